@@ -1,0 +1,66 @@
+"""The env contract every nsjax environment follows (thesis section 4).
+
+nsjax reuses Brax's ``Env``/``State``/``Wrapper`` rather than writing twins:
+
+* ``reset(key) -> State`` and ``step(state, action) -> State`` are pure and jit/vmap cleanly;
+  static model data (the MJX model, the maze map, the goal) lives on the env object, never in
+  the state.
+* ``State.obs`` is ``[obs_dim]`` float32, ``State.reward`` and ``State.done`` are scalars
+  (float32, ``done`` is 1.0 when the episode ended for any reason).
+* Termination and time-limit truncation are kept apart: Brax's ``EpisodeWrapper`` (applied by
+  ``envs.make``) counts ``info['steps']`` and sets ``info['truncation']`` to 1.0 only when the
+  time limit, not the task, ended the episode. ``terminated = done * (1 - truncation)``. GAE
+  bootstraps with V(s') on truncation and not on termination.
+* ``State.metrics`` holds per-step scalars the trainer logs, always with the same keys from
+  ``reset`` on. Envs with a goal report ``metrics['success']`` (1.0 on the step the goal is
+  reached).
+
+On top of Brax's ``Env`` an nsjax env (``NSEnv``) declares:
+
+* ``episode_length``: the default time limit (thesis Table 10), used by ``envs.make``;
+* ``has_success``: whether ``metrics['success']`` is meaningful;
+* ``behavior(state) -> [2]``: the planar position used for trajectories, Frechet distances and
+  plots (the ball's (x, y) in the mazes, the Swimmer's front tip);
+* ``mj_model``: the ``mujoco.MjModel`` for rendering, or ``None`` for host envs.
+
+All actions live in ``[-1, 1]^action_size``; the trainer clips sampled actions to these bounds
+before the env sees them.
+"""
+
+from __future__ import annotations
+
+import abc
+from typing import Any
+
+import jax
+from brax.envs.base import Env, State, Wrapper
+from brax.envs.wrappers.training import EpisodeWrapper
+
+__all__ = ["Env", "State", "Wrapper", "EpisodeWrapper", "NSEnv", "terminated"]
+
+ACTION_LOW = -1.0
+ACTION_HIGH = 1.0
+
+
+class NSEnv(Env, abc.ABC):
+    """A Brax env with the few extra facts nsjax needs (see the module docstring)."""
+
+    #: default time limit in env steps (thesis Table 10)
+    episode_length: int = 1000
+    #: whether ``state.metrics['success']`` marks reaching a goal
+    has_success: bool = False
+    #: the MuJoCo model, for rendering (None for host envs)
+    mj_model: Any = None
+
+    @abc.abstractmethod
+    def behavior(self, state: State) -> jax.Array:
+        """The planar behaviour coordinates of one state: ``[2]`` float32."""
+
+    @property
+    def backend(self) -> str:
+        return "mjx"
+
+
+def terminated(state: State) -> jax.Array:
+    """1.0 where the task (not the time limit) ended the episode; same shape as ``state.done``."""
+    return state.done * (1.0 - state.info["truncation"])

@@ -1,0 +1,240 @@
+"""Typed configuration: one frozen dataclass per concern, each field documented.
+
+The defaults are the thesis's (SPEC.md "Numbers"; Stable-Baselines3 PPO defaults as the thesis
+used them, Table 10 for iterations and steps per env). The command line of ``train.py`` is
+generated from these dataclasses (``add_arguments`` / ``from_arguments``), so a field added here
+is a flag there. Values derived from a config come from functions (``batch_size``,
+``n_minibatches``, ``snapshot_iterations``), never written back into it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+NOVELTY_MODES = ("none", "lstm", "ae", "both")
+#: novelty modes implemented so far; the others answer with a clear error
+IMPLEMENTED_NOVELTY = ("none", "lstm")
+
+
+def _f(default: Any, help: str, **kw) -> Any:
+    return field(default=default, metadata={"help": help, **kw})
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """PPO with Stable-Baselines3 semantics (thesis section 3.2, SPEC "PPO")."""
+
+    lr: float = _f(3e-4, "Adam learning rate (policy and value)")
+    gamma: float = _f(0.99, "discount factor")
+    gae_lambda: float = _f(0.95, "GAE lambda")
+    clip_eps: float = _f(0.2, "PPO ratio clip range")
+    ent_coef: float = _f(0.0, "entropy bonus coefficient")
+    vf_coef: float = _f(0.5, "value loss coefficient")
+    max_grad_norm: float = _f(0.5, "global gradient-norm clip")
+    minibatch_size: int = _f(32, "samples per minibatch")
+    n_epochs: int = _f(3, "passes over the rollout per update")
+    hidden: tuple[int, ...] = _f((64, 64), "hidden sizes of the policy and value MLPs (tanh)")
+    log_std_init: float = _f(0.0, "initial state-independent log standard deviation")
+    normalize_advantages: bool = _f(True, "normalise advantages per minibatch")
+    n_eval_episodes: int = _f(8, "deterministic evaluation episodes after every update")
+
+
+@dataclass(frozen=True)
+class LSTMConfig:
+    """On-policy LSTM-AE novelty (thesis section 7, SPEC "LSTM-AE" and "LSTM novelty")."""
+
+    enc_hidden: int = _f(8, "LSTM encoder width; its last output is the code")
+    dec_hidden: int = _f(16, "LSTM decoder width (followed by a linear layer to obs_dim)")
+    ae_lr: float = _f(1e-3, "LSTM-AE Adam learning rate")
+    ae_grad_clip: float = _f(1.0, "LSTM-AE gradient-norm clip")
+    ae_train_steps: int = _f(10, "at most this many Adam steps per rollout")
+    ae_loss_stop: float = _f(1e-3, "stop the LSTM-AE training once its loss is below this")
+    eps_decay: float = _f(0.01, "novelty scale eps = exp(-eps_decay * iteration)")
+    novelty_weight: float = _f(0.5, "reward = (1 - w) r_task + w * eps * score")
+
+
+@dataclass(frozen=True)
+class EnvDefaults:
+    """Per-env defaults of thesis Table 10: episode length equals the steps per env."""
+
+    iterations: int
+    n_steps: int
+
+
+ENV_DEFAULTS: dict[str, EnvDefaults] = {
+    "maze": EnvDefaults(iterations=100, n_steps=1024),
+    "open-maze": EnvDefaults(iterations=100, n_steps=512),
+    "swimmer": EnvDefaults(iterations=200, n_steps=1024),
+    "walker": EnvDefaults(iterations=200, n_steps=1536),
+    "ur5": EnvDefaults(iterations=250, n_steps=512),
+}
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """What to train, how long, how many seeds, and where the run directory goes."""
+
+    env: str = _f("maze", "environment name (envs.names())", cli=False)
+    novelty: str = _f("lstm", f"novelty mode: one of {', '.join(NOVELTY_MODES)}", cli=False)
+    seeds: int = _f(1, "seeds trained side by side in one vmapped program")
+    seed: int = _f(0, "base PRNG seed; seed s of the sweep uses fold_in(key(seed), s)")
+    iterations: int = _f(100, "rollout-train iterations (Table 10 default per env)")
+    n_envs: int = _f(8, "parallel training envs per seed")
+    n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
+    episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
+    fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
+    n_snapshots: int = _f(10, "intermediate policies saved at even intervals")
+    chunk: int = _f(5, "iterations scanned inside one jit call between progress reports")
+    out: str = _f("", "run directory (default runs/<env>-<novelty>-<time>)", cli=False)
+    ppo: PPOConfig = field(default_factory=PPOConfig)
+    lstm: LSTMConfig = field(default_factory=LSTMConfig)
+
+    @classmethod
+    def for_env(cls, env: str, **overrides: Any) -> RunConfig:
+        """A config with thesis Table 10's iterations and steps for ``env``, then ``overrides``."""
+        d = ENV_DEFAULTS.get(env)
+        base = {} if d is None else {"iterations": d.iterations, "n_steps": d.n_steps}
+        return cls(env=env, **{**base, **overrides})
+
+
+def batch_size(cfg: RunConfig) -> int:
+    """Samples per seed per update: ``n_envs * n_steps``."""
+    return cfg.n_envs * cfg.n_steps
+
+
+def n_minibatches(cfg: RunConfig) -> int:
+    """Minibatches per epoch (the last partial minibatch is dropped, as a fixed shape needs)."""
+    return batch_size(cfg) // cfg.ppo.minibatch_size
+
+
+def episode_length(cfg: RunConfig) -> int:
+    """The env time limit: ``cfg.episode_length`` or, when 0, ``n_steps``."""
+    return cfg.episode_length or cfg.n_steps
+
+
+def snapshot_iterations(cfg: RunConfig) -> list[int]:
+    """Iterations (0-based) after which an intermediate policy is saved, evenly spaced, last
+    iteration included: for 100 iterations and 10 snapshots, 9, 19, ..., 99."""
+    k = min(cfg.n_snapshots, cfg.iterations)
+    return [math.ceil((i + 1) * cfg.iterations / k) - 1 for i in range(k)]
+
+
+def validate(cfg: RunConfig) -> None:
+    """Raise ``ValueError`` with a one-line fix for an impossible config."""
+    checks = [
+        (cfg.novelty in NOVELTY_MODES, f"--novelty must be one of {', '.join(NOVELTY_MODES)}"),
+        (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
+        (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),
+        (cfg.n_envs >= 1, f"--n-envs must be at least 1, got {cfg.n_envs}"),
+        (cfg.n_steps >= 2, f"--n-steps must be at least 2, got {cfg.n_steps}"),
+        (cfg.episode_length >= 0, "--episode-length must be 0 (= n_steps) or positive"),
+        (cfg.chunk >= 1, f"--chunk must be at least 1, got {cfg.chunk}"),
+        (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
+        (cfg.ppo.minibatch_size >= 1, "--minibatch-size must be at least 1"),
+        (
+            cfg.n_envs * cfg.n_steps >= cfg.ppo.minibatch_size,
+            f"--n-envs x --n-steps ({cfg.n_envs * cfg.n_steps}) must be at least "
+            f"--minibatch-size ({cfg.ppo.minibatch_size})",
+        ),
+        (cfg.ppo.n_epochs >= 1, "--n-epochs must be at least 1"),
+        (cfg.ppo.n_eval_episodes >= 1, "--n-eval-episodes must be at least 1"),
+        (cfg.lstm.ae_train_steps >= 0, "--ae-train-steps must be 0 or more"),
+    ]
+    for ok, msg in checks:
+        if not ok:
+            raise ValueError(msg)
+    if cfg.novelty not in IMPLEMENTED_NOVELTY:
+        raise ValueError(
+            f"--novelty {cfg.novelty} (the between-policy linear-AE archive) is not implemented "
+            f"yet; use one of {', '.join(IMPLEMENTED_NOVELTY)}"
+        )
+
+
+# --- command line generated from the dataclasses -------------------------------------------
+
+
+def _flag(name: str) -> str:
+    return "--" + name.replace("_", "-")
+
+
+def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any) -> None:
+    group = parser.add_argument_group(cls.__name__, (cls.__doc__ or "").strip())
+    for f in dataclasses.fields(cls):
+        if not f.metadata.get("cli", True) or "help" not in f.metadata:
+            continue
+        default = getattr(defaults, f.name)
+        kind = type(default)
+        if kind is bool:
+            group.add_argument(
+                _flag(f.name),
+                dest=f.name,
+                action=argparse.BooleanOptionalAction,
+                default=None,
+                help=f"{f.metadata['help']} (default {default})",
+            )
+        elif kind is tuple:
+            group.add_argument(
+                _flag(f.name),
+                dest=f.name,
+                type=int,
+                nargs="+",
+                default=None,
+                help=f"{f.metadata['help']} (default {' '.join(map(str, default))})",
+            )
+        else:
+            group.add_argument(
+                _flag(f.name),
+                dest=f.name,
+                type=kind,
+                default=None,
+                help=f"{f.metadata['help']} (default {default})",
+            )
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add one flag per config field (except env, novelty and out, which the CLI owns)."""
+    _add_fields(parser, RunConfig, RunConfig())
+    _add_fields(parser, PPOConfig, PPOConfig())
+    _add_fields(parser, LSTMConfig, LSTMConfig())
+
+
+def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
+    out = {}
+    for f in dataclasses.fields(cls):
+        v = getattr(ns, f.name, None)
+        if v is not None and f.metadata.get("cli", True):
+            out[f.name] = tuple(v) if isinstance(v, list) else v
+    return out
+
+
+def from_arguments(ns: argparse.Namespace, env: str, novelty: str, out: str = "") -> RunConfig:
+    """Build the run config: Table 10 defaults for ``env``, then the flags that were given."""
+    run = _pick(ns, RunConfig)
+    run.pop("ppo", None)
+    run.pop("lstm", None)
+    return RunConfig.for_env(
+        env,
+        novelty=novelty,
+        out=out,
+        ppo=PPOConfig(**_pick(ns, PPOConfig)),
+        lstm=LSTMConfig(**_pick(ns, LSTMConfig)),
+        **run,
+    )
+
+
+def to_dict(cfg: RunConfig) -> dict[str, Any]:
+    """The config as plain JSON-able data."""
+    return dataclasses.asdict(cfg)
+
+
+def from_dict(d: dict[str, Any]) -> RunConfig:
+    """Inverse of ``to_dict`` (unknown keys are an error, so a stale file is caught)."""
+    d = dict(d)
+    ppo = dict(d.pop("ppo", {}))
+    if "hidden" in ppo:
+        ppo["hidden"] = tuple(ppo["hidden"])
+    return RunConfig(ppo=PPOConfig(**ppo), lstm=LSTMConfig(**d.pop("lstm", {})), **d)

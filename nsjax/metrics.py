@@ -1,0 +1,237 @@
+"""The thesis's evaluation metrics: unique trajectories, maze paths, success (sections 6.4, 7.2).
+
+Unique trajectories (SPEC.md "How unique trajectories are counted", thesis Tables 13 and 14),
+with the Frechet distance of ``nsjax.frechet`` and a threshold of 2.5 m:
+
+* ``unique_vs_all`` (between-policy novelty, Table 13): a trajectory counts when its distance
+  to *every other* trajectory of the run is above the threshold.
+* ``unique_consecutive`` (the LSTM-AE's intermediate policies, Table 14): policy k is compared
+  with policy k - 1 only ("policy number 2 is only compared against policy 1, policy 3 against
+  policy 2"). Convention: the first policy has no predecessor to resemble and counts as unique,
+  so K policies give at most K unique ones. The thesis reports "x/10" for 10 intermediate
+  policies; with the first policy left out the best possible score would be 9/10, so this is the
+  reading under which its scale is reachable. Both rules use a strict ``>``.
+
+Deceptive Maze paths (thesis section 6.4, Table 12 "unique successful paths", of 2): the map
+(SPEC.md) is mirror-symmetric about x = 0. The start room (x, y near (0, 2)) and the dead end
+below it (down to y = -1, the local optimum above the goal) are cut off from the bottom corridor
+(y < -2.5, where the goal (0, -4) is) by the wall row 7, y in [-2.5, -1.5], which has only two
+gaps: cell (7, 1) at x = -6 and cell (7, 13) at x = +6. A successful trajectory therefore leaves
+the upper part for the last time before it first reaches the goal through one of the two gaps, and
+the sign of its x at that moment names the path: ``maze_path``.
+
+Success over training (``[S, I]`` arrays of ``metrics.jsonl``, S seeds by I iterations):
+``first_success``, ``success_rate``, ``runs_solved``.
+
+Everything here is plain numpy on host arrays (jax arrays are accepted and converted).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+
+from nsjax import frechet as frechet_lib
+
+#: SPEC.md: a trajectory is unique when its Frechet distance is above 2.5 (metres)
+DEFAULT_THRESHOLD = 2.5
+#: Deceptive Maze goal (SPEC.md) and the distance at which the episode ends
+MAZE_GOAL = (0.0, -4.0)
+MAZE_GOAL_RADIUS = 0.45
+#: one env step moves the ball at most 5 m/s * 0.01 s; a recorded trajectory may stop one step
+#: short of the goal, so success is read off a trajectory with this much slack
+MAZE_STEP_SLACK = 0.05
+#: the top of the bottom corridor in the Deceptive Maze: y below this is row 7 or lower
+MAZE_GATE_Y = -2.5
+
+PATHS = ("left", "right")
+
+
+# --- unique trajectories ---------------------------------------------------------------------
+
+
+def _square(dist) -> np.ndarray:
+    d = np.asarray(dist, dtype=np.float64)
+    if d.ndim != 2 or d.shape[0] != d.shape[1]:
+        raise ValueError(f"a distance matrix must be [K, K], got shape {d.shape}")
+    return d
+
+
+def unique_vs_all_mask(dist, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
+    """``[K]`` bool: trajectory k's distance to every other trajectory is above ``threshold``.
+
+    Args:
+      dist: ``[K, K]`` distance matrix (e.g. ``frechet.pairwise``); the diagonal is ignored.
+    A single trajectory (K = 1) is unique.
+    """
+    d = _square(dist).copy()
+    np.fill_diagonal(d, np.inf)
+    return np.all(d > threshold, axis=1)
+
+
+def unique_vs_all(dist, threshold: float = DEFAULT_THRESHOLD) -> int:
+    """Number of trajectories farther than ``threshold`` from every other (thesis Table 13).
+
+    Args:
+      dist: ``[K, K]`` distance matrix.
+    Returns: an int in ``[0, K]``.
+    """
+    return int(unique_vs_all_mask(dist, threshold).sum())
+
+
+def unique_consecutive_mask(
+    x, threshold: float = DEFAULT_THRESHOLD, lengths=None
+) -> np.ndarray:
+    """``[K]`` bool: policy 0 (always unique) and each k > 0 farther than ``threshold`` from k - 1.
+
+    Args:
+      x: either a ``[K, K]`` distance matrix (``dist[k, k - 1]`` is used), or ``[K, T, d]``
+        trajectories in policy order, whose consecutive Frechet distances are computed.
+      lengths: ``[K]`` valid lengths of the trajectories (only with ``[K, T, d]`` input).
+    """
+    a = np.asarray(x)
+    if a.ndim == 3:
+        steps = np.asarray(frechet_lib.consecutive(a, lengths), dtype=np.float64)
+    elif a.ndim == 2:
+        d = _square(a)
+        k = np.arange(1, d.shape[0])
+        steps = d[k, k - 1]
+    else:
+        raise ValueError(f"want a [K, K] distance matrix or [K, T, d] trajectories, got {a.shape}")
+    return np.concatenate([[True], steps > threshold]) if a.shape[0] else np.zeros(0, bool)
+
+
+def unique_consecutive(x, threshold: float = DEFAULT_THRESHOLD, lengths=None) -> int:
+    """Number of unique intermediate policies by the consecutive rule (thesis Table 14).
+
+    Policy 0 counts by convention (see the module docstring), so the result is in ``[1, K]``
+    for K >= 1. ``x`` is a ``[K, K]`` distance matrix or ``[K, T, d]`` trajectories.
+    """
+    return int(unique_consecutive_mask(x, threshold, lengths).sum())
+
+
+# --- Deceptive Maze paths --------------------------------------------------------------------
+
+
+def _valid(xy, length) -> np.ndarray:
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"a maze trajectory must be [T, 2], got shape {xy.shape}")
+    n = xy.shape[0] if length is None else int(np.clip(int(length), 0, xy.shape[0]))
+    return xy[:n]
+
+
+def goal_step(
+    xy,
+    length=None,
+    goal: Sequence[float] = MAZE_GOAL,
+    radius: float = MAZE_GOAL_RADIUS + MAZE_STEP_SLACK,
+) -> int:
+    """First step at which a trajectory is within ``radius`` of ``goal``, or -1 if never.
+
+    Args:
+      xy: ``[T, 2]`` positions; length: valid steps (``None``: all T).
+    """
+    p = _valid(xy, length)
+    hit = np.linalg.norm(p - np.asarray(goal, dtype=np.float64), axis=1) <= radius
+    return int(np.argmax(hit)) if hit.any() else -1
+
+
+def reached_goal(xy, length=None, goal=MAZE_GOAL, radius=MAZE_GOAL_RADIUS + MAZE_STEP_SLACK):
+    """Whether the valid prefix of ``xy [T, 2]`` comes within ``radius`` of ``goal``."""
+    return goal_step(xy, length, goal, radius) >= 0
+
+
+def maze_path(
+    xy,
+    length=None,
+    *,
+    goal: Sequence[float] = MAZE_GOAL,
+    radius: float = MAZE_GOAL_RADIUS + MAZE_STEP_SLACK,
+    gate_y: float = MAZE_GATE_Y,
+    min_abs_x: float = 1.0,
+) -> str:
+    """Which corridor a Deceptive Maze trajectory took to the goal: 'left', 'right' or 'none'.
+
+    Args:
+      xy: ``[T, 2]`` ball positions; length: valid steps (``None``: all T).
+      goal, radius: the goal and the distance that counts as reaching it.
+      gate_y: the top of the bottom corridor (the y of the wall row's lower edge, -2.5).
+      min_abs_x: how far from the mirror axis the crossing must be to be named.
+
+    Returns 'none' when the goal is never reached (or reached without ever having been above
+    ``gate_y``, or the crossing is within ``min_abs_x`` of x = 0, which the map's walls rule
+    out). Otherwise the side (x < 0: 'left', x > 0: 'right') at the last step above ``gate_y``
+    before the goal is first reached, i.e. the gap in the wall row it came through last.
+    """
+    p = _valid(xy, length)
+    t_goal = goal_step(p, None, goal, radius)
+    if t_goal < 0:
+        return "none"
+    above = np.nonzero(p[:t_goal, 1] > gate_y)[0]
+    if above.size == 0:
+        return "none"
+    x = p[above[-1], 0]
+    if x <= -min_abs_x:
+        return "left"
+    if x >= min_abs_x:
+        return "right"
+    return "none"
+
+
+def maze_paths(xy, lengths=None, **kw) -> list[str]:
+    """``maze_path`` of every trajectory of ``xy [K, T, 2]`` with ``lengths [K]``."""
+    xy = np.asarray(xy)
+    lengths = [None] * xy.shape[0] if lengths is None else np.asarray(lengths)
+    return [maze_path(xy[k], lengths[k], **kw) for k in range(xy.shape[0])]
+
+
+def distinct_successful_paths(paths: Sequence[str]) -> int:
+    """How many of the two paths ('left', 'right') occur among ``paths`` (thesis Table 12)."""
+    return len({p for p in paths if p in PATHS})
+
+
+# --- success over training -------------------------------------------------------------------
+
+
+def _runs(success) -> np.ndarray:
+    s = np.asarray(success, dtype=np.float64)
+    if s.ndim == 1:
+        s = s[None]
+    if s.ndim != 2:
+        raise ValueError(f"a success array must be [S, I], got shape {s.shape}")
+    return s
+
+
+def first_success(success, level: float = 0.0) -> np.ndarray:
+    """``[S]`` int: the first iteration (0-based) whose success is above ``level``, -1 if none.
+
+    Args:
+      success: ``[S, I]`` (or ``[I]``) per-iteration success, e.g. ``eval_success`` (fraction
+        of the evaluation episodes that reached the goal) or ``success_rate`` (fraction of the
+        training envs); NaN (not recorded) counts as no success.
+    """
+    hit = np.nan_to_num(_runs(success), nan=-np.inf) > level
+    return np.where(hit.any(axis=1), np.argmax(hit, axis=1), -1)
+
+
+def success_rate(success) -> np.ndarray:
+    """``[S]``: the mean over iterations of ``success [S, I]`` (NaN ignored; NaN if none)."""
+    s = _runs(success)
+    out = np.full(s.shape[0], np.nan)
+    ok = ~np.all(np.isnan(s), axis=1)
+    out[ok] = np.nanmean(s[ok], axis=1)
+    return out
+
+
+def runs_solved(success, level: float = 0.0) -> int:
+    """Number of seeds whose success rose above ``level`` at least once ("solved in N runs")."""
+    return int((first_success(success, level) >= 0).sum())
+
+
+def at_iterations(metric, iterations) -> np.ndarray:
+    """``[S, K]``: a ``[S, I]`` metric read at the ``[K]`` snapshot iterations, e.g. the
+    evaluation return of each intermediate policy."""
+    m = _runs(metric)
+    return m[:, np.asarray(iterations, dtype=int)]

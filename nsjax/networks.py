@@ -1,0 +1,139 @@
+"""Flax networks: the PPO actor and critic (thesis section 3.2) and the LSTM-AE (section 7).
+
+* ``Actor``: MLP of tanh layers (default [64, 64]) to the Gaussian mean, plus a
+  state-independent ``log_std`` parameter; orthogonal init with gain sqrt(2), 0.01 on the head
+  (Stable-Baselines3's ``ortho_init``).
+* ``Critic``: the same MLP, separate weights, to one value; head gain 1.
+* ``LSTMAutoencoder``: encoder = one LSTM layer (hidden 8) whose output at the end of each
+  episode segment is the code; decoder = that code repeated over the segment into one LSTM
+  layer (hidden 16) and a linear layer to ``obs_dim``. Sequences may hold several episodes
+  (an early-terminated one and the start of the next): ``starts`` marks each episode's first
+  step, and no state crosses that boundary in either direction.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+
+
+def _dense(features: int, gain: float) -> nn.Dense:
+    return nn.Dense(
+        features, kernel_init=nn.initializers.orthogonal(gain), bias_init=nn.initializers.zeros
+    )
+
+
+class MLP(nn.Module):
+    """tanh MLP with orthogonal init: ``[..., in] -> [..., out]``."""
+
+    hidden: Sequence[int]
+    out: int
+    head_gain: float
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        for h in self.hidden:
+            x = nn.tanh(_dense(h, math.sqrt(2.0))(x))
+        return _dense(self.out, self.head_gain)(x)
+
+
+class Actor(nn.Module):
+    """Gaussian policy: ``obs [..., obs_dim] -> (mean [..., act_dim], log_std [act_dim])``."""
+
+    action_size: int
+    hidden: Sequence[int] = (64, 64)
+    log_std_init: float = 0.0
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        mean = MLP(self.hidden, self.action_size, 0.01)(obs)
+        log_std = self.param(
+            "log_std", nn.initializers.constant(self.log_std_init), (self.action_size,)
+        )
+        return mean, log_std
+
+
+class Critic(nn.Module):
+    """State value: ``obs [..., obs_dim] -> [...]``."""
+
+    hidden: Sequence[int] = (64, 64)
+
+    @nn.compact
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return MLP(self.hidden, 1, 1.0)(obs)[..., 0]
+
+
+def gaussian_log_prob(x: jax.Array, mean: jax.Array, log_std: jax.Array) -> jax.Array:
+    """Diagonal Gaussian log-density summed over the last axis: ``[..., d] -> [...]``."""
+    z = (x - mean) * jnp.exp(-log_std)
+    return jnp.sum(-0.5 * z**2 - log_std - 0.5 * jnp.log(2.0 * jnp.pi), axis=-1)
+
+
+def gaussian_entropy(log_std: jax.Array) -> jax.Array:
+    """Entropy of a diagonal Gaussian with these log-stds: ``[d] -> []``."""
+    return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e))
+
+
+class _SegmentLSTM(nn.Module):
+    """One LSTM layer over ``x [T, d]`` whose carry is zeroed where ``starts [T]`` is 1."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x: jax.Array, starts: jax.Array) -> jax.Array:
+        cell = nn.OptimizedLSTMCell(self.features)
+
+        def body(cell, carry, inp):
+            xt, st = inp
+            carry = jax.tree.map(lambda c: jnp.where(st, jnp.zeros_like(c), c), carry)
+            carry, y = cell(carry, xt)
+            return carry, y
+
+        scan = nn.scan(
+            body, variable_broadcast="params", split_rngs={"params": False}, in_axes=0, out_axes=0
+        )
+        carry = cell.initialize_carry(jax.random.key(0), x[0].shape)
+        _, ys = scan(cell, carry, (x, starts))
+        return ys
+
+
+def segment_ends(starts: jax.Array) -> jax.Array:
+    """``[T]`` flags of each episode segment's last step, from its first-step flags ``[T]``."""
+    return jnp.concatenate([starts[1:], jnp.ones_like(starts[:1])]).astype(bool)
+
+
+def broadcast_segment_last(y: jax.Array, starts: jax.Array) -> jax.Array:
+    """Give every step the value ``y [T, d]`` had at the last step of its episode segment."""
+    ends = segment_ends(starts)
+
+    def back(nxt, inp):
+        yt, end = inp
+        cur = jnp.where(end, yt, nxt)
+        return cur, cur
+
+    _, out = jax.lax.scan(back, y[-1], (y, ends), reverse=True)
+    return out
+
+
+class LSTMAutoencoder(nn.Module):
+    """LSTM-AE over one env's sequence: ``(x [T, obs_dim], starts [T]) -> recon [T, obs_dim]``.
+
+    Each episode segment (a run of steps from a ``starts`` flag to the next) is encoded to the
+    encoder's output at its last step and decoded from that code alone.
+    """
+
+    obs_dim: int
+    enc_hidden: int = 8
+    dec_hidden: int = 16
+
+    @nn.compact
+    def __call__(self, x: jax.Array, starts: jax.Array) -> jax.Array:
+        starts = starts.astype(bool).at[0].set(True)
+        enc = _SegmentLSTM(self.enc_hidden, name="encoder")(x, starts)
+        code = broadcast_segment_last(enc, starts)
+        dec = _SegmentLSTM(self.dec_hidden, name="decoder")(code, starts)
+        return nn.Dense(self.obs_dim, name="output")(dec)

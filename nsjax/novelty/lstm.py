@@ -1,0 +1,138 @@
+"""On-policy novelty with an LSTM autoencoder (thesis section 7; SPEC.md "LSTM novelty").
+
+After each rollout every env's state sequence is reconstructed by the LSTM-AE; the per-step
+mean absolute error e_t, normalised by the rollout's largest error (all envs), is the score
+``2 e_t / max(e) - 1`` in [-1, 1], scaled by eps = exp(-eps_decay * iteration) and mixed 50/50
+into the rewards. The LSTM-AE then trains on the same sequences (up to ``ae_train_steps`` Adam
+steps with gradient clipping, stopping once the loss is below ``ae_loss_stop``), so the policy
+must keep moving away from what it just did.
+
+Episodes that end inside a rollout are separate segments (``starts`` flags): no state of the
+next episode leaks into the code or the reconstruction of the one before it.
+
+Deviation from the thesis's loop: the Adam steps are taken on the mean loss over all envs'
+sequences at once (one batched step), not env by env; see docs/RESULTS.md.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from nsjax.config import LSTMConfig
+from nsjax.networks import LSTMAutoencoder
+from nsjax.rollout import Transition, episode_starts
+
+
+@flax.struct.dataclass
+class LSTMState:
+    params: Any
+    opt_state: Any
+
+
+def normalise_errors(errors: jax.Array) -> jax.Array:
+    """``2 e / max(e) - 1`` over the whole array (``[T, N]`` -> ``[T, N]``, values in [-1, 1])."""
+    return 2.0 * errors / (jnp.max(errors) + 1e-12) - 1.0
+
+
+def epsilon(iteration: jax.Array, decay: float) -> jax.Array:
+    """The novelty scale ``exp(-decay * iteration)``: 1.0 at the first rollout (iteration 0)."""
+    return jnp.exp(-decay * jnp.asarray(iteration, jnp.float32))
+
+
+def reconstruction_errors(
+    module: LSTMAutoencoder, params: Any, obs: jax.Array, starts: jax.Array
+) -> jax.Array:
+    """Per-step mean absolute reconstruction error: ``obs [T, N, d], starts [T, N] -> [T, N]``."""
+    recon = jax.vmap(module.apply, in_axes=(None, 1, 1), out_axes=1)(params, obs, starts)
+    return jnp.mean(jnp.abs(recon - obs), axis=-1)
+
+
+def lstm_novelty_score(
+    params: Any,
+    obs: jax.Array,
+    starts: jax.Array | None = None,
+    iteration: jax.Array | int = 0,
+    enc_hidden: int = 8,
+    dec_hidden: int = 16,
+    eps_decay: float = 0.01,
+) -> jax.Array:
+    """The LSTM novelty score of a rollout, ``[T, N]``, for a user's own arrays.
+
+    ``params``: LSTM-AE parameters (``LSTMNovelty.init(key).params``); ``obs [T, N, obs_dim]``;
+    ``starts [T, N]`` episode-start flags (default: one episode per env). Returns
+    ``eps(iteration) * (2 e / max(e) - 1)``. Jit it with ``enc_hidden``, ``dec_hidden`` static.
+    """
+    module = LSTMAutoencoder(obs.shape[-1], enc_hidden, dec_hidden)
+    if starts is None:
+        starts = jnp.zeros(obs.shape[:2]).at[0].set(1.0)
+    errors = reconstruction_errors(module, params, obs, starts)
+    return epsilon(iteration, eps_decay) * normalise_errors(errors)
+
+
+class LSTMNovelty:
+    """The on-policy novelty term (``nsjax.novelty.NoveltyTerm``)."""
+
+    name = "lstm"
+
+    def __init__(self, cfg: LSTMConfig, obs_size: int):
+        self.cfg = cfg
+        self.module = LSTMAutoencoder(obs_size, cfg.enc_hidden, cfg.dec_hidden)
+        self.optimizer = optax.chain(
+            optax.clip_by_global_norm(cfg.ae_grad_clip), optax.adam(cfg.ae_lr)
+        )
+        self.obs_size = obs_size
+
+    def init(self, key: jax.Array) -> LSTMState:
+        params = self.module.init(
+            key, jnp.zeros((2, self.obs_size)), jnp.array([1.0, 0.0], jnp.float32)
+        )
+        return LSTMState(params=params, opt_state=self.optimizer.init(params))
+
+    def score(
+        self, state: LSTMState, tr: Transition, iteration: jax.Array
+    ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+        errors = reconstruction_errors(self.module, state.params, tr.obs, episode_starts(tr.done))
+        eps = epsilon(iteration, self.cfg.eps_decay)
+        score = eps * normalise_errors(errors)
+        metrics = {"epsilon": eps, "novelty_mean": jnp.mean(score), "lstm_error": errors.mean()}
+        return score, jnp.asarray(self.cfg.novelty_weight, jnp.float32), metrics
+
+    def loss(self, params: Any, obs: jax.Array, starts: jax.Array) -> jax.Array:
+        """Mean-squared reconstruction error over ``obs [T, N, d]``."""
+        recon = jax.vmap(self.module.apply, in_axes=(None, 1, 1), out_axes=1)(params, obs, starts)
+        return jnp.mean((recon - obs) ** 2)
+
+    def update(
+        self, state: LSTMState, tr: Transition, key: jax.Array
+    ) -> tuple[LSTMState, dict[str, jax.Array]]:
+        del key
+        obs, starts = tr.obs, episode_starts(tr.done)
+        grad_fn = jax.value_and_grad(self.loss)
+        stop = self.cfg.ae_loss_stop
+
+        def cond(c):
+            i, _, _, loss = c
+            return (i < self.cfg.ae_train_steps) & (loss >= stop)
+
+        def body(c):
+            i, params, opt_state, _ = c
+            loss, grads = grad_fn(params, obs, starts)
+            updates, new_opt = self.optimizer.update(grads, opt_state, params)
+            new_params = optax.apply_updates(params, updates)
+            keep = loss < stop  # already good enough: stop without stepping
+            params, opt_state = jax.tree.map(
+                lambda old, new: jnp.where(keep, old, new),
+                (params, opt_state),
+                (new_params, new_opt),
+            )
+            return i + jnp.where(keep, 0, 1), params, opt_state, loss
+
+        init = (jnp.int32(0), state.params, state.opt_state, jnp.float32(jnp.inf))
+        steps, params, opt_state, loss = jax.lax.while_loop(cond, body, init)
+        metrics = {"lstm_loss": loss, "lstm_steps": steps.astype(jnp.float32)}
+        return LSTMState(params=params, opt_state=opt_state), metrics

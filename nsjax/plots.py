@@ -1,0 +1,323 @@
+"""Figures of the thesis's evaluation (sections 5.2, 6.4 and 7.2) and MuJoCo GIFs.
+
+* ``plot_trajectories``: behaviour trajectories over the maze walls, one colour per
+  (intermediate) policy, like thesis figures 21-23 and 27b-29;
+* ``plot_final_positions``: scatter of where the exploration episodes ended (figures 22a, 27a,
+  30);
+* ``plot_distance_matrix``: the Frechet distances between the policies' trajectories;
+* ``plot_coupling``: one pair's Frechet coupling matrix (figure 8);
+* ``plot_learning_curves``: per-iteration metrics, seed mean in bold and each seed thin;
+* ``render_gif``: a ``[T, nq]`` qpos sequence through ``mujoco.Renderer`` into a GIF.
+
+Matplotlib runs on the Agg backend (no display needed). Every ``plot_*`` returns the figure and,
+given ``path``, saves it there as PNG and closes it. A maze map is a list of rows of 1 (wall),
+0 (free), "r" (start) and "g" (goal), cell (i, j) centred at ``x = j + 0.5 - W / 2``,
+``y = H / 2 - (i + 0.5)`` (SPEC.md); ``None`` is the open maze (no walls).
+"""
+
+from __future__ import annotations
+
+import os
+import warnings
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Rectangle  # noqa: E402
+
+#: the Deceptive Maze of SPEC.md (15 wide, 11 tall; start (0, 2), goal (0, -4))
+DECEPTIVE_MAZE = [
+    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
+    [1, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 1, 0, "r", 0, 1, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 1, 1, 0, 1, 1, 0, 0, 0, 0, 1],
+    [1, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 1],
+    [1, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 1],
+    [1, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1],
+    [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 0, 1, "g", 1, 0, 0, 0, 0, 0, 1],
+    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
+]
+
+#: the learning-curve panels, in order, with their titles (only keys present are drawn)
+CURVES = (
+    ("eval_return", "evaluation return"),
+    ("eval_success", "evaluation success"),
+    ("train_return", "training return"),
+    ("success_rate", "training success rate"),
+    ("novelty_mean", "novelty score (mean)"),
+    ("epsilon", "novelty epsilon"),
+    ("lstm_loss", "LSTM-AE loss"),
+    ("alpha", "alpha"),
+)
+
+
+def cell_center(i: int, j: int, maze_map: Sequence[Sequence[Any]]) -> tuple[float, float]:
+    """The (x, y) centre of cell (row i, column j) of ``maze_map``."""
+    h, w = len(maze_map), len(maze_map[0])
+    return j + 0.5 - w / 2, h / 2 - (i + 0.5)
+
+
+def draw_maze(ax: plt.Axes, maze_map: Sequence[Sequence[Any]] | None) -> None:
+    """Draw the walls (grey squares), start (circle) and goal (star) of ``maze_map`` on ``ax``."""
+    if maze_map is None:
+        return
+    h, w = len(maze_map), len(maze_map[0])
+    for i, row in enumerate(maze_map):
+        for j, c in enumerate(row):
+            x, y = cell_center(i, j, maze_map)
+            if c == 1:
+                ax.add_patch(Rectangle((x - 0.5, y - 0.5), 1, 1, color="0.35", lw=0))
+            elif c == "r":
+                ax.plot(x, y, "o", ms=9, mfc="none", mec="k", mew=1.5, zorder=5)
+            elif c == "g":
+                ax.plot(x, y, "*", ms=14, color="gold", mec="k", zorder=5)
+    ax.set_xlim(-w / 2, w / 2)
+    ax.set_ylim(-h / 2, h / 2)
+    ax.set_aspect("equal")
+
+
+def _finish(fig: plt.Figure, path: str | Path | None) -> plt.Figure:
+    if path is not None:
+        fig.savefig(path, dpi=100, bbox_inches="tight")
+        plt.close(fig)
+    return fig
+
+
+def _axes(n: int, size: float = 4.0) -> tuple[plt.Figure, np.ndarray]:
+    cols = min(n, 5)
+    rows = -(-n // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(size * cols, size * rows), squeeze=False)
+    for ax in axes.flat[n:]:
+        ax.set_visible(False)
+    return fig, axes.flat[:n]
+
+
+def plot_trajectories(
+    xy,
+    lengths=None,
+    labels: Sequence[str] | None = None,
+    maze_map: Sequence[Sequence[Any]] | None = DECEPTIVE_MAZE,
+    titles: Sequence[str] | None = None,
+    path: str | Path | None = None,
+) -> plt.Figure:
+    """Trajectories over the maze, one colour per policy, one panel per seed.
+
+    Args:
+      xy: ``[S, K, T, 2]`` (or ``[K, T, 2]`` for one panel) planar trajectories.
+      lengths: ``[S, K]`` (or ``[K]``) valid steps; ``None``: all T.
+      labels: ``K`` legend entries (default "policy 1".."policy K").
+      maze_map: the walls to draw under them (``None``: open maze, no walls).
+      titles: ``S`` panel titles.
+    """
+    xy = np.asarray(xy)
+    if xy.ndim == 3:
+        xy = xy[None]
+        lengths = None if lengths is None else np.asarray(lengths)[None]
+    s, k, t = xy.shape[:3]
+    lengths = np.full((s, k), t) if lengths is None else np.asarray(lengths)
+    labels = list(labels) if labels is not None else [f"policy {i + 1}" for i in range(k)]
+    colors = plt.get_cmap("tab10" if k <= 10 else "viridis")(np.linspace(0, 1, k) if k > 10
+                                                             else np.arange(k))
+    fig, axes = _axes(s)
+    for si, ax in enumerate(axes):
+        draw_maze(ax, maze_map)
+        for ki in range(k):
+            n = int(lengths[si, ki])
+            ax.plot(xy[si, ki, :n, 0], xy[si, ki, :n, 1], color=colors[ki], lw=1.3,
+                    label=labels[ki])
+            ax.plot(xy[si, ki, n - 1, 0], xy[si, ki, n - 1, 1], "o", color=colors[ki], ms=4)
+        if maze_map is None:
+            ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(titles[si] if titles else f"seed {si}")
+    axes[-1].legend(loc="center left", bbox_to_anchor=(1.02, 0.5), fontsize=8)
+    return _finish(fig, path)
+
+
+def plot_final_positions(
+    final_xy,
+    maze_map: Sequence[Sequence[Any]] | None = DECEPTIVE_MAZE,
+    titles: Sequence[str] | None = None,
+    path: str | Path | None = None,
+) -> plt.Figure:
+    """Scatter of exploration end points, coloured by iteration, one panel per seed.
+
+    Args:
+      final_xy: ``[S, I, N, 2]`` where each of the N training envs' episode ended in each of
+        the I iterations (``rollout_final_xy`` of the run directory); ``[I, N, 2]`` for one.
+    """
+    p = np.asarray(final_xy)
+    if p.ndim == 3:
+        p = p[None]
+    s, it, n = p.shape[:3]
+    fig, axes = _axes(s)
+    color = np.repeat(np.arange(it), n)
+    for si, ax in enumerate(axes):
+        draw_maze(ax, maze_map)
+        sc = ax.scatter(p[si, :, :, 0].ravel(), p[si, :, :, 1].ravel(), c=color, s=6,
+                        cmap="viridis", vmin=0, vmax=max(it - 1, 1), zorder=4)
+        if maze_map is None:
+            ax.set_aspect("equal", adjustable="datalim")
+        ax.set_title(titles[si] if titles else f"seed {si}")
+    fig.colorbar(sc, ax=list(axes), label="iteration", shrink=0.8)
+    return _finish(fig, path)
+
+
+def plot_distance_matrix(
+    dist,
+    labels: Sequence[str] | None = None,
+    threshold: float | None = None,
+    titles: Sequence[str] | None = None,
+    path: str | Path | None = None,
+) -> plt.Figure:
+    """Heatmap of Frechet distances between trajectories, values written in, one per seed.
+
+    Args:
+      dist: ``[S, K, K]`` (or ``[K, K]``) distance matrices.
+      labels: ``K`` tick labels; threshold: cells at or below it are marked "x" (not unique).
+    """
+    d = np.asarray(dist, dtype=float)
+    if d.ndim == 2:
+        d = d[None]
+    s, k = d.shape[:2]
+    labels = list(labels) if labels is not None else [str(i + 1) for i in range(k)]
+    fig, axes = _axes(s)
+    vmax = float(np.nanmax(d)) if d.size else 1.0
+    for si, ax in enumerate(axes):
+        im = ax.imshow(d[si], cmap="magma", vmin=0, vmax=vmax or 1.0)
+        for a in range(k):
+            for b in range(k):
+                if a == b:
+                    continue
+                mark = "x" if threshold is not None and d[si, a, b] <= threshold else ""
+                ax.text(b, a, f"{d[si, a, b]:.1f}{mark}", ha="center", va="center",
+                        fontsize=6 if k > 6 else 8,
+                        color="w" if d[si, a, b] < 0.6 * vmax else "k")
+        ax.set_xticks(range(k), labels, fontsize=7, rotation=90)
+        ax.set_yticks(range(k), labels, fontsize=7)
+        ax.set_title(titles[si] if titles else f"seed {si}")
+    fig.colorbar(im, ax=list(axes), label="Frechet distance", shrink=0.8)
+    return _finish(fig, path)
+
+
+def plot_coupling(
+    ca, title: str = "Frechet coupling matrix", labels=("p", "q"),
+    path: str | Path | None = None,
+) -> plt.Figure:
+    """Heatmap of a coupling matrix ``ca [n, m]`` (``frechet.coupling_matrix``), figure 8 style:
+    rows are steps of the first curve, columns of the second; the last cell is the distance."""
+    ca = np.asarray(ca, dtype=float)
+    fig, ax = plt.subplots(figsize=(5, 4.5))
+    im = ax.imshow(ca, cmap="viridis", origin="upper", aspect="auto", interpolation="nearest")
+    fig.colorbar(im, ax=ax, label="Frechet distance of the prefixes")
+    ax.set_xlabel(f"step of {labels[1]}")
+    ax.set_ylabel(f"step of {labels[0]}")
+    valid = np.argwhere(~np.isnan(ca))
+    if valid.size:
+        i, j = valid.max(axis=0)
+        title += f"\ndistance {ca[i, j]:.3f}"
+    ax.set_title(title)
+    return _finish(fig, path)
+
+
+def plot_learning_curves(
+    metrics: Mapping[str, Any],
+    keys: Sequence[tuple[str, str]] = CURVES,
+    path: str | Path | None = None,
+) -> plt.Figure:
+    """Per-iteration curves: the mean over seeds in bold, every seed as a thin line.
+
+    Args:
+      metrics: key -> ``[S, I]`` array (NaN where not recorded), e.g. ``Run.metric(key)``.
+        Keys that are absent or all NaN are skipped.
+      keys: (key, title) pairs, in panel order.
+    """
+    present = [
+        (k, t) for k, t in keys
+        if k in metrics and np.size(metrics[k]) and not np.all(np.isnan(metrics[k]))
+    ]
+    fig, axes = _axes(max(len(present), 1), size=3.2)
+    for ax, (key, title) in zip(axes, present, strict=False):
+        m = np.asarray(metrics[key], dtype=float)
+        m = m[None] if m.ndim == 1 else m
+        it = np.arange(m.shape[1])
+        for si in range(m.shape[0]):
+            ax.plot(it, m[si], lw=0.7, alpha=0.5, color=f"C{si % 10}")
+        with warnings.catch_warnings():  # all-NaN iterations give NaN, quietly
+            warnings.simplefilter("ignore", RuntimeWarning)
+            mean = np.nanmean(m, axis=0)
+        ax.plot(it, mean, lw=2.0, color="k", label=f"mean of {m.shape[0]}")
+        ax.set_title(title)
+        ax.set_xlabel("iteration")
+    if not present:
+        axes[0].text(0.5, 0.5, "no metrics recorded", ha="center", va="center")
+    else:
+        axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    return _finish(fig, path)
+
+
+# --- GIFs --------------------------------------------------------------------------------------
+
+GL_HINT = (
+    "set MUJOCO_GL=egl (Debian/Ubuntu: apt-get install -y libegl1 libgl1-mesa-dri) "
+    "or MUJOCO_GL=osmesa (apt-get install -y libosmesa6) before starting Python"
+)
+
+
+class RenderError(RuntimeError):
+    """MuJoCo could not open an OpenGL context; the message says how to get one."""
+
+
+def render_gif(
+    mj_model: Any,
+    qpos,
+    path: str | Path,
+    fps: float = 30.0,
+    width: int = 320,
+    height: int = 240,
+    camera: int | str = -1,
+    every: int = 1,
+) -> Path:
+    """Render a ``[T, nq]`` qpos sequence of ``mj_model`` into a GIF at ``path``.
+
+    Each frame sets ``qpos`` (velocities zero), runs ``mj_forward`` and renders with
+    ``mujoco.Renderer`` from ``camera`` (-1: the free camera). ``every`` keeps every n-th
+    frame. Needs an OpenGL backend: without one this raises ``RenderError`` whose one-line
+    message says which ``MUJOCO_GL`` to set and what to install.
+    """
+    import imageio.v2 as imageio
+    import mujoco
+
+    qpos = np.asarray(qpos, dtype=np.float64)
+    if qpos.ndim != 2 or qpos.shape[1] != mj_model.nq:
+        raise ValueError(f"qpos must be [T, nq={mj_model.nq}], got shape {qpos.shape}")
+    try:
+        renderer = mujoco.Renderer(mj_model, height=height, width=width)
+    except Exception as e:  # FatalError, AttributeError, ImportError: no usable GL library
+        gl = os.environ.get("MUJOCO_GL", "unset")
+        raise RenderError(
+            f"MuJoCo cannot render (MUJOCO_GL={gl}: {type(e).__name__}: "
+            f"{str(e).splitlines()[0] if str(e) else ''}); {GL_HINT}"
+        ) from e
+    data = mujoco.MjData(mj_model)
+    frames = []
+    try:
+        for q in qpos[::every]:
+            data.qpos[:] = q
+            data.qvel[:] = 0.0
+            mujoco.mj_forward(mj_model, data)
+            renderer.update_scene(data, camera=camera)
+            frames.append(renderer.render().copy())
+    finally:
+        renderer.close()
+    path = Path(path)
+    imageio.mimsave(path, frames, duration=1000.0 / fps * every, loop=0)
+    return path

@@ -1,0 +1,149 @@
+"""Rollouts: the scanned training rollout and the deterministic evaluation episodes.
+
+Thesis section 3.2 (PPO's data collection, Stable-Baselines3 semantics) and section 6.2 (the
+evaluation episodes whose mean return is the "fitness" the dynamic alpha compares).
+
+Env state is carried across rollouts, as Stable-Baselines3 carries its vectorised envs: an
+episode that ends inside a rollout is replaced by a fresh start (drawn once per rollout), and
+the transition keeps the true final observation so GAE can bootstrap on truncation.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.base import ACTION_HIGH, ACTION_LOW, State, terminated
+from nsjax.networks import gaussian_log_prob
+from nsjax.ppo import Networks, Params
+
+
+class Transition(NamedTuple):
+    """One rollout, every field ``[T, N, ...]`` (T steps of N envs)."""
+
+    obs: jax.Array  # [T, N, obs_dim]  s_t
+    action: jax.Array  # [T, N, act_dim] the unclipped Gaussian sample
+    log_prob: jax.Array  # [T, N]
+    reward: jax.Array  # [T, N]          task reward r_t
+    done: jax.Array  # [T, N]            the episode ended at t (any reason)
+    terminated: jax.Array  # [T, N]      the task ended it (no bootstrap)
+    next_obs: jax.Array  # [T, N, obs_dim] s_{t+1} before any auto-reset
+    xy: jax.Array  # [T, N, 2]           behaviour coordinates after the step (before reset)
+    success: jax.Array  # [T, N]         the goal was reached at t (0 for envs without one)
+
+
+def episode_starts(done: jax.Array) -> jax.Array:
+    """``[T, N]`` flags of the steps that begin an episode segment of the rollout: step 0 and
+    every step after a ``done [T, N]``."""
+    return jnp.concatenate([jnp.ones_like(done[:1]), done[:-1]], axis=0)
+
+
+def _where_done(done: jax.Array, new: Any, old: Any) -> Any:
+    def pick(n, o):
+        d = jnp.reshape(done, done.shape + (1,) * (n.ndim - done.ndim)).astype(bool)
+        return jnp.where(d, n, o)
+
+    return jax.tree.map(pick, new, old)
+
+
+def _success(state: State) -> jax.Array:
+    return state.metrics.get("success", jnp.zeros_like(state.reward))
+
+
+def rollout(
+    env: Any,
+    nets: Networks,
+    params: Params,
+    env_state: State,
+    reset_state: State,
+    key: jax.Array,
+    n_steps: int,
+) -> tuple[State, Transition]:
+    """Roll ``n_steps`` of N envs with sampled actions (clipped to the action bounds for the env).
+
+    ``env_state`` and ``reset_state`` are batched states ``[N]``; an env whose episode ends is
+    replaced by its ``reset_state``. Returns the env state after the rollout and the
+    ``Transition`` of ``[n_steps, N, ...]`` arrays.
+    """
+    step_fn = jax.vmap(env.step)
+    behavior = jax.vmap(env.behavior)
+
+    def body(state, key_t):
+        mean, log_std = nets.actor.apply(params.actor, state.obs)
+        noise = jax.random.normal(key_t, mean.shape)
+        action = mean + jnp.exp(log_std) * noise
+        log_prob = gaussian_log_prob(action, mean, log_std)
+        nstate = step_fn(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
+        tr = Transition(
+            obs=state.obs,
+            action=action,
+            log_prob=log_prob,
+            reward=nstate.reward,
+            done=nstate.done,
+            terminated=terminated(nstate),
+            next_obs=nstate.obs,
+            xy=behavior(nstate),
+            success=_success(nstate),
+        )
+        return _where_done(nstate.done, reset_state, nstate), tr
+
+    return jax.lax.scan(body, env_state, jax.random.split(key, n_steps))
+
+
+class EvalResult(NamedTuple):
+    """Deterministic evaluation episodes (thesis 6.2's fitness)."""
+
+    ret: jax.Array  # [E] episode returns
+    success: jax.Array  # [E] 1 where the goal was reached
+    length: jax.Array  # [E] steps until the episode ended
+    xy: jax.Array  # [T, 2] behaviour trajectory of episode 0 (frozen after it ends)
+
+
+def evaluate(
+    env: Any, nets: Networks, params: Params, key: jax.Array, n_episodes: int, length: int
+) -> EvalResult:
+    """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action."""
+    state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
+    step_fn = jax.vmap(env.step)
+    behavior = jax.vmap(env.behavior)
+
+    def body(carry, _):
+        state, alive, ret, succ, steps = carry
+        mean, _ = nets.actor.apply(params.actor, state.obs)
+        nstate = step_fn(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
+        ret = ret + alive * nstate.reward
+        succ = jnp.maximum(succ, alive * _success(nstate))
+        steps = steps + alive
+        xy0 = behavior(nstate)[0]
+        alive = alive * (1.0 - nstate.done)
+        return (nstate, alive, ret, succ, steps), xy0
+
+    zeros = jnp.zeros((n_episodes,), jnp.float32)
+    init = (state, jnp.ones_like(zeros), zeros, zeros, zeros)
+    (_, _, ret, succ, steps), xy = jax.lax.scan(body, init, None, length=length)
+    # freeze episode 0's trajectory at its last live step
+    idx = jnp.minimum(jnp.arange(length), steps[0].astype(jnp.int32) - 1)
+    return EvalResult(ret=ret, success=succ, length=steps, xy=xy[idx])
+
+
+def episode_qpos(env: Any, nets: Networks, params: Params, key: jax.Array) -> np.ndarray:
+    """One deterministic episode's MuJoCo ``qpos``, ``[T, nq]`` (host side, for GIFs)."""
+
+    @jax.jit
+    def run(key):
+        state = env.reset(key)
+
+        def body(state, _):
+            mean, _ = nets.actor.apply(params.actor, state.obs)
+            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
+            return nstate, (nstate.pipeline_state.qpos, nstate.done)
+
+        _, (qpos, done) = jax.lax.scan(body, state, None, length=env.episode_length)
+        return jnp.concatenate([state.pipeline_state.qpos[None], qpos]), done
+
+    qpos, done = jax.device_get(run(key))
+    ends = np.flatnonzero(done)
+    return qpos if ends.size == 0 else qpos[: ends[0] + 2]

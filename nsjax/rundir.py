@@ -1,0 +1,151 @@
+"""What a run directory holds, written and read in this one place.
+
+A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures off these)::
+
+    config.json        the full RunConfig (nsjax.config.to_dict)
+    metrics.jsonl      one JSON object per (iteration, seed): see METRIC_KEYS
+    trajectories.npz   behaviour trajectories (planar x, y) of the evaluation episodes:
+                         eval_xy            [S, I, T, 2]  evaluation episode 0 of every iteration
+                         eval_len           [S, I]        its valid steps (early termination)
+                         rollout_final_xy   [S, I, N, 2]  where each training env's first episode
+                                                          of the rollout ended (or its last step)
+                         snapshot_iterations [K]          iterations of the intermediate policies
+                         snapshot_xy        [S, K, T, 2]  their deterministic episodes
+                         snapshot_len       [S, K]
+    checkpoints/final      orbax: the final policy and value parameters, seeds stacked [S, ...]
+    checkpoints/snapshots  orbax: the K intermediate policies, stacked [S, K, ...]
+    summary.json       written last: per-seed results, steps per second, compile time
+
+``summary.json`` is written last, so a directory without it is an unfinished run. S = seeds,
+I = iterations, T = episode length, N = training envs per seed, K = snapshots.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from nsjax import config as config_lib
+
+CONFIG = "config.json"
+METRICS = "metrics.jsonl"
+TRAJECTORIES = "trajectories.npz"
+SUMMARY = "summary.json"
+CHECKPOINTS = "checkpoints"
+
+TRAJECTORY_KEYS = (
+    "eval_xy",
+    "eval_len",
+    "rollout_final_xy",
+    "snapshot_iterations",
+    "snapshot_xy",
+    "snapshot_len",
+)
+
+
+class RunDirError(ValueError):
+    """A run directory that is missing, incomplete or corrupt; the message says how to mend it."""
+
+
+def create(path: str | Path) -> Path:
+    """Make a new, empty run directory. Refuses an existing non-empty one (nothing is lost)."""
+    p = Path(path)
+    if p.exists() and (not p.is_dir() or any(p.iterdir())):
+        raise RunDirError(
+            f"run directory {p} already exists; pass a new --out or remove it first"
+        )
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def write_config(path: Path, cfg: config_lib.RunConfig) -> None:
+    (path / CONFIG).write_text(json.dumps(config_lib.to_dict(cfg), indent=2) + "\n")
+
+
+def append_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
+    """Append rows (one per iteration and seed) to ``metrics.jsonl``."""
+    with open(path / METRICS, "a") as fh:
+        for row in rows:
+            fh.write(json.dumps(row) + "\n")
+
+
+def write_trajectories(path: Path, **arrays: np.ndarray) -> None:
+    missing = set(TRAJECTORY_KEYS) - set(arrays)
+    if missing:
+        raise ValueError(f"write_trajectories is missing {sorted(missing)}")
+    np.savez_compressed(path / TRAJECTORIES, **arrays)
+
+
+def save_params(path: Path, name: str, tree: Any) -> None:
+    """Save a parameter pytree with orbax under ``checkpoints/<name>``."""
+    import orbax.checkpoint as ocp
+
+    target = (path / CHECKPOINTS / name).absolute()
+    with ocp.StandardCheckpointer() as ckptr:
+        ckptr.save(target, tree)
+
+
+def load_params(path: Path, name: str, like: Any | None = None) -> Any:
+    """Restore ``checkpoints/<name>``; ``like`` (a pytree of the right shapes) if given."""
+    import orbax.checkpoint as ocp
+
+    target = (Path(path) / CHECKPOINTS / name).absolute()
+    if not target.exists():
+        raise RunDirError(f"{target} is missing: the run did not finish; train it again")
+    try:
+        with ocp.StandardCheckpointer() as ckptr:
+            return ckptr.restore(target, like) if like is not None else ckptr.restore(target)
+    except Exception as e:  # orbax raises many kinds for a damaged directory
+        raise RunDirError(f"checkpoint {target} is unreadable ({type(e).__name__}): {e}") from e
+
+
+def write_summary(path: Path, summary: dict[str, Any]) -> None:
+    (path / SUMMARY).write_text(json.dumps(summary, indent=2) + "\n")
+
+
+@dataclass(frozen=True)
+class Run:
+    """A finished run directory, read back."""
+
+    path: Path
+    config: config_lib.RunConfig
+    metrics: list[dict[str, Any]]
+    trajectories: dict[str, np.ndarray]
+    summary: dict[str, Any]
+
+    def metric(self, key: str) -> np.ndarray:
+        """``[S, I]`` array of one metric (NaN where absent)."""
+        s, i = self.config.seeds, self.config.iterations
+        out = np.full((s, i), np.nan)
+        for row in self.metrics:
+            if key in row and row[key] is not None:
+                out[row["seed"], row["iteration"]] = row[key]
+        return out
+
+
+def load(path: str | Path) -> Run:
+    """Read a finished run directory; ``RunDirError`` with a fix when it is missing or broken."""
+    p = Path(path)
+    if not p.is_dir():
+        raise RunDirError(f"run directory {p} does not exist; pass the --out of a train.py run")
+    for name in (CONFIG, METRICS, TRAJECTORIES, SUMMARY):
+        if not (p / name).is_file():
+            raise RunDirError(
+                f"{p} has no {name}: it is not a finished train.py run (train it again)"
+            )
+    try:
+        cfg = config_lib.from_dict(json.loads((p / CONFIG).read_text()))
+        metrics = [json.loads(line) for line in (p / METRICS).read_text().splitlines() if line]
+        with np.load(p / TRAJECTORIES) as z:
+            traj = {k: z[k] for k in z.files}
+        summary = json.loads((p / SUMMARY).read_text())
+    except (ValueError, TypeError, OSError, KeyError) as e:
+        raise RunDirError(f"{p} is corrupt ({type(e).__name__}: {e}); train it again") from e
+    missing = set(TRAJECTORY_KEYS) - set(traj)
+    if missing:
+        raise RunDirError(f"{p / TRAJECTORIES} lacks {sorted(missing)}; train it again")
+    return Run(path=p, config=cfg, metrics=metrics, trajectories=traj, summary=summary)

@@ -1,0 +1,193 @@
+"""The one rollout-train step, and the scanned, vmapped training built from it.
+
+``make_train(cfg, env)`` returns a ``Trainer`` whose functions are pure:
+
+* ``init(key) -> TrainState`` (one seed);
+* ``step(state, key) -> (state, StepInfo)``: roll out ``n_envs`` envs for ``n_steps``
+  (``lax.scan``), let every novelty term score the rollout, mix the scores into the rewards
+  (``mix_rewards``, the one place), compute GAE, run the PPO epochs, train the novelty terms on
+  the same rollout, and run the deterministic evaluation episodes (thesis sections 3.2, 6.2, 7);
+* ``run_chunk(state, seed_key, n) -> (state, StepInfo [n])``: ``n`` steps under ``lax.scan``,
+  the key of iteration i being ``fold_in(seed_key, i)``.
+
+Seeds are a ``vmap`` axis: ``jax.jit(jax.vmap(run_chunk, (0, 0, None)), static_argnums=2)``
+trains many seeds in one program (``train.py`` does this; nothing here is jitted).
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from nsjax import config as config_lib
+from nsjax import ppo
+from nsjax.config import RunConfig
+from nsjax.novelty import LSTMNovelty, NoveltyTerm, mix_rewards
+from nsjax.rollout import Transition, evaluate, rollout
+
+
+@flax.struct.dataclass
+class TrainState:
+    """Everything one seed carries from one iteration to the next."""
+
+    params: ppo.Params
+    opt_state: Any
+    env_state: Any  # batched env State [n_envs]
+    episode_return: jax.Array  # [n_envs] task return of each env's running episode
+    novelty: dict[str, Any]  # each novelty term's own state, by name
+    iteration: jax.Array  # [] int32, iterations done
+
+
+class StepInfo(NamedTuple):
+    """What one iteration reports: scalar metrics and the arrays the run directory keeps."""
+
+    metrics: dict[str, jax.Array]  # scalars (see nsjax.rundir)
+    eval_xy: jax.Array  # [T_ep, 2] evaluation episode 0's behaviour trajectory
+    eval_len: jax.Array  # [] its length
+    rollout_final_xy: jax.Array  # [n_envs, 2] where each env's first episode of the rollout ended
+    actor: Any  # the actor parameters after this iteration's update (for snapshots)
+
+
+class Trainer(NamedTuple):
+    cfg: RunConfig
+    env: Any
+    nets: ppo.Networks
+    terms: tuple[NoveltyTerm, ...]
+    init: Any
+    step: Any
+    run_chunk: Any
+
+
+def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
+    """The novelty terms of ``cfg.novelty`` (``none`` -> no term)."""
+    config_lib.validate(cfg)
+    if cfg.novelty == "lstm":
+        return (LSTMNovelty(cfg.lstm, obs_size),)
+    return ()
+
+
+def _first_end_xy(tr: Transition) -> jax.Array:
+    """``[N, 2]``: behaviour at each env's first episode end in the rollout, else its last step."""
+    t = tr.done.shape[0]
+    first = jnp.argmax(tr.done > 0, axis=0)
+    idx = jnp.where(jnp.any(tr.done > 0, axis=0), first, t - 1)
+    return jnp.take_along_axis(tr.xy, idx[None, :, None], axis=0)[0]
+
+
+def make_train(cfg: RunConfig, env: Any) -> Trainer:
+    """Build the pure training functions for ``cfg`` on ``env`` (an ``envs.make`` env)."""
+    config_lib.validate(cfg)
+    obs_size, act_size = env.observation_size, env.action_size
+    nets = ppo.make_networks(cfg.ppo, act_size)
+    optimizer = ppo.make_optimizer(cfg.ppo)
+    terms = novelty_terms(cfg, obs_size)
+    reset_batch = jax.vmap(env.reset)
+
+    def init(key: jax.Array) -> TrainState:
+        key_params, key_env, key_terms = jax.random.split(key, 3)
+        params = ppo.init_params(nets, key_params, obs_size)
+        term_keys = jax.random.split(key_terms, max(len(terms), 1))
+        return TrainState(
+            params=params,
+            opt_state=optimizer.init(params),
+            env_state=reset_batch(jax.random.split(key_env, cfg.n_envs)),
+            episode_return=jnp.zeros((cfg.n_envs,), jnp.float32),
+            novelty={t.name: t.init(k) for t, k in zip(terms, term_keys, strict=False)},
+            iteration=jnp.int32(0),
+        )
+
+    def step(state: TrainState, key: jax.Array) -> tuple[TrainState, StepInfo]:
+        key_reset, key_roll, key_update, key_terms, key_eval = jax.random.split(key, 5)
+
+        # 1. rollout (env state carried over; episodes that end restart from a fresh state)
+        reset_state = reset_batch(jax.random.split(key_reset, cfg.n_envs))
+        env_state, tr = rollout(
+            env, nets, state.params, state.env_state, reset_state, key_roll, cfg.n_steps
+        )
+
+        # 2. novelty scores, mixed into the rewards before GAE: the one place
+        metrics: dict[str, jax.Array] = {}
+        scored = []
+        for term in terms:
+            score, weight, m = term.score(state.novelty[term.name], tr, state.iteration)
+            scored.append((score, weight))
+            metrics.update(m)
+        reward = mix_rewards(tr.reward, scored)
+
+        # 3. GAE (bootstrap on truncation) and the PPO update
+        value = nets.critic.apply(state.params.critic, tr.obs)
+        next_value = nets.critic.apply(state.params.critic, tr.next_obs)
+        adv, ret = ppo.gae(
+            reward, value, next_value, tr.terminated, tr.done, cfg.ppo.gamma, cfg.ppo.gae_lambda
+        )
+        flat = lambda x: x.reshape((-1,) + x.shape[2:])
+        batch = ppo.Batch(
+            obs=flat(tr.obs),
+            action=flat(tr.action),
+            log_prob=flat(tr.log_prob),
+            advantage=flat(adv),
+            ret=flat(ret),
+        )
+        params, opt_state, info = ppo.update(
+            state.params, state.opt_state, batch, key_update, nets, optimizer, cfg.ppo
+        )
+
+        # 4. the novelty terms train on the rollout they just scored
+        novelty = dict(state.novelty)
+        for term, k in zip(terms, jax.random.split(key_terms, max(len(terms), 1)), strict=False):
+            novelty[term.name], m = term.update(state.novelty[term.name], tr, k)
+            metrics.update(m)
+
+        # 5. deterministic evaluation of the updated policy (the fitness of thesis 6.2)
+        ev = evaluate(
+            env, nets, params, key_eval, cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
+        )
+
+        # episode bookkeeping: task return of the episodes that finished in this rollout
+        def ep_body(running, inp):
+            r, d = inp
+            running = running + r
+            return running * (1.0 - d), (running * d, d)
+
+        episode_return, (finished, ends) = jax.lax.scan(
+            ep_body, state.episode_return, (tr.reward, tr.done)
+        )
+        n_ends = ends.sum()
+        metrics.update(
+            train_return=jnp.where(n_ends > 0, finished.sum() / jnp.maximum(n_ends, 1), jnp.nan),
+            success_rate=jnp.mean(jnp.max(tr.success, axis=0)),
+            eval_return=ev.ret.mean(),
+            eval_success=ev.success.mean(),
+            reward_mean=reward.mean(),
+            task_reward_mean=tr.reward.mean(),
+            **info._asdict(),
+        )
+        new_state = TrainState(
+            params=params,
+            opt_state=opt_state,
+            env_state=env_state,
+            episode_return=episode_return,
+            novelty=novelty,
+            iteration=state.iteration + 1,
+        )
+        out = StepInfo(
+            metrics=metrics,
+            eval_xy=ev.xy,
+            eval_len=ev.length[0],
+            rollout_final_xy=_first_end_xy(tr),
+            actor=params.actor,
+        )
+        return new_state, out
+
+    def run_chunk(state: TrainState, seed_key: jax.Array, n: int) -> tuple[TrainState, StepInfo]:
+        def body(s, _):
+            return step(s, jax.random.fold_in(seed_key, s.iteration))
+
+        return jax.lax.scan(body, state, None, length=n)
+
+    return Trainer(
+        cfg=cfg, env=env, nets=nets, terms=terms, init=init, step=step, run_chunk=run_chunk
+    )
