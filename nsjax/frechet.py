@@ -16,11 +16,14 @@ only diagonals k - 1 and k - 2, so each step is one vectorised ``[min(n, m)]`` o
 memory is O(n + m) (the whole ``[n, m]`` table is kept only by ``coupling_matrix``, for heatmaps
 like the thesis's figure 8).
 
-Padded batches: every function takes optional valid lengths. Cell (i, j) of the table depends only
-on cells (i', j') with i' <= i and j' <= j, so the distance of the valid prefixes is the table's
-value at ``(len_p - 1, len_q - 1)`` of the padded curves; whatever the padding holds never reaches
-it. That makes ``frechet`` vmap over a batch of curves of one padded length ``T`` with their own
-lengths, which is how ``pairwise`` fills a whole ``[K, K]`` matrix in one call.
+Padded batches: every function takes optional valid lengths. The points past a curve's length
+are replaced by its last valid point before the scan, which leaves the distance unchanged (any
+coupling of the extended curves, its indices clamped to the valid lengths, is a coupling of the
+valid prefixes with the same point pairs, and the valid prefixes' best coupling extends by
+pairing the repeated last points), so the answer is always the table's last cell and whatever
+the padding held never matters. That makes ``frechet`` vmap over a batch of curves of one padded
+length ``T`` with their own lengths, which is how ``pairwise`` fills a whole ``[K, K]`` matrix in
+one call.
 
 Nothing here is jitted: callers wrap with ``jax.jit`` (the shapes, and ``batch_size``, are static).
 """
@@ -54,46 +57,52 @@ def _length(length: jax.Array | int | None, n: int) -> jax.Array:
     return jnp.clip(jnp.asarray(length, jnp.int32), 1, n)
 
 
-def _scan(p: jax.Array, q: jax.Array, readout: tuple[jax.Array, jax.Array] | None, keep: bool):
+def _scan(p: jax.Array, q: jax.Array, keep: bool) -> tuple[jax.Array, jax.Array | None]:
     """Fill the coupling table of ``p [n, d]`` and ``q [m, d]`` by anti-diagonals.
 
     Diagonal k is held as a vector ``v[i] = ca[i, k - i]`` for ``i < n`` (``inf`` where
     ``k - i`` is outside ``[0, m)``). Then ``ca[i - 1, j]`` is ``prev[i - 1]``, ``ca[i, j - 1]``
-    is ``prev[i]`` and ``ca[i - 1, j - 1]`` is ``prev2[i - 1]``.
+    is ``prev[i]`` and ``ca[i - 1, j - 1]`` is ``prev2[i - 1]``. The curves are held
+    coordinate-major (``[d, n]``: measured faster on CPU than ``[n, d]``), and q's out-of-range
+    points are ``inf``, so cells off the table come out ``inf`` without a mask. The table is
+    filled with squared distances and the square root taken at the end: max and min commute
+    with the monotone square root, and the loop saves one per cell.
 
-    Returns ``(value, diagonals)``: ``value`` is ``ca[readout]`` for ``readout = (i, j)`` (or
-    None), ``diagonals`` the ``[n + m - 1, n]`` stack of all diagonals when ``keep`` (or None).
+    Returns ``(ca[n - 1, m - 1], diagonals)``: ``diagonals`` is the ``[n + m - 1, n]`` stack of
+    all diagonals when ``keep``, else None.
     """
     n, m = p.shape[0], q.shape[0]
     dtype = jnp.result_type(p.dtype, q.dtype)
-    p, q = p.astype(dtype), q.astype(dtype)
     inf = jnp.asarray(jnp.inf, dtype)
-    idx = jnp.arange(n)
-    # q reversed and padded by n - 1 rows on both sides: the q rows of diagonal k, i.e.
+    p_t = p.astype(dtype).T  # [d, n]
+    # q reversed, padded by n - 1 columns of inf on both sides: the q points of diagonal k,
     # q[k - i] for i = 0..n-1, are the contiguous window starting at (m - 1 - k) + (n - 1).
-    pad = jnp.zeros((n - 1, q.shape[1]), dtype)
-    q_rev = jnp.concatenate([pad, q[::-1], pad], axis=0)
-    shift = lambda v: jnp.concatenate([jnp.full((1,), inf, dtype), v[:-1]])
-    if readout is not None:
-        ri, rj = readout
-        rk = ri + rj
+    pad = jnp.full((q.shape[1], n - 1), inf, dtype)
+    q_rev = jnp.concatenate([pad, q.astype(dtype)[::-1].T, pad], axis=1)  # [d, m + 2n - 2]
+    first = jnp.full((1,), inf, dtype)
+    shift = lambda v: jnp.concatenate([first, v[:-1]])  # v[i - 1], inf at i = 0
+
+    def dist(k):
+        qk = lax.dynamic_slice_in_dim(q_rev, m - 1 - k + n - 1, n, axis=1)
+        return jnp.sum((p_t - qk) ** 2, axis=0)  # [n] squared, inf off the table
 
     def step(carry, k):
-        prev2, prev, value = carry
-        j = k - idx
-        valid = (j >= 0) & (j < m)
-        qk = lax.dynamic_slice_in_dim(q_rev, m - 1 - k + n - 1, n, axis=0)
-        d = jnp.sqrt(jnp.sum((p - qk) ** 2, axis=-1))
+        prev2, prev = carry
         best = jnp.minimum(jnp.minimum(shift(prev), prev), shift(prev2))
-        best = jnp.where(k == 0, -inf, best)  # cell (0, 0) has no predecessor
-        cur = jnp.where(valid, jnp.maximum(best, d), inf)
-        if readout is not None:
-            value = jnp.where(k == rk, cur[ri], value)
-        return (prev, cur, value), (cur if keep else None)
+        cur = jnp.maximum(best, dist(k))
+        return (prev, cur), (cur if keep else None)
 
-    init = (jnp.full((n,), inf, dtype), jnp.full((n,), inf, dtype), jnp.zeros((), dtype))
-    (_, _, value), diagonals = lax.scan(step, init, jnp.arange(n + m - 1))
-    return (value if readout is not None else None), diagonals
+    diag0 = jnp.full((n,), inf, dtype).at[0].set(dist(0)[0])  # only cell (0, 0)
+    init = (jnp.full((n,), inf, dtype), diag0)
+    (_, last), rest = lax.scan(step, init, jnp.arange(1, n + m - 1))
+    diagonals = jnp.sqrt(jnp.concatenate([diag0[None], rest], axis=0)) if keep else None
+    return jnp.sqrt(last[n - 1]), diagonals
+
+
+def _edge_pad(x: jax.Array, length: jax.Array) -> jax.Array:
+    """``x [n, d]`` with the points from ``length`` on replaced by ``x[length - 1]``."""
+    i = jnp.arange(x.shape[0])
+    return x[jnp.minimum(i, length - 1)]
 
 
 def frechet(
@@ -120,10 +129,13 @@ def frechet(
     p, q = _curve(p), _curve(q)
     if p.shape[1] != q.shape[1]:
         raise ValueError(f"curves of different dimension: {p.shape} and {q.shape}")
-    lp, lq = _length(len_p, p.shape[0]), _length(len_q, q.shape[0])
+    if len_p is not None:
+        p = _edge_pad(p, _length(len_p, p.shape[0]))
+    if len_q is not None:
+        q = _edge_pad(q, _length(len_q, q.shape[0]))
     if p.shape[0] > q.shape[0]:  # the distance is symmetric: scan along the shorter curve
-        p, q, lp, lq = q, p, lq, lp
-    value, _ = _scan(p, q, (lp - 1, lq - 1), keep=False)
+        p, q = q, p
+    value, _ = _scan(p, q, keep=False)
     return value
 
 
@@ -150,7 +162,7 @@ def coupling_matrix(
     if p.shape[1] != q.shape[1]:
         raise ValueError(f"curves of different dimension: {p.shape} and {q.shape}")
     n, m = p.shape[0], q.shape[0]
-    _, diagonals = _scan(p, q, None, keep=True)  # [n + m - 1, n]
+    _, diagonals = _scan(p, q, keep=True)  # [n + m - 1, n]
     i = jnp.arange(n)[:, None]
     j = jnp.arange(m)[None, :]
     ca = diagonals[i + j, i]

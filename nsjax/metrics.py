@@ -80,9 +80,7 @@ def unique_vs_all(dist, threshold: float = DEFAULT_THRESHOLD) -> int:
     return int(unique_vs_all_mask(dist, threshold).sum())
 
 
-def unique_consecutive_mask(
-    x, threshold: float = DEFAULT_THRESHOLD, lengths=None
-) -> np.ndarray:
+def unique_consecutive_mask(x, threshold: float = DEFAULT_THRESHOLD, lengths=None) -> np.ndarray:
     """``[K]`` bool: policy 0 (always unique) and each k > 0 farther than ``threshold`` from k - 1.
 
     Args:

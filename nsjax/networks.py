@@ -78,26 +78,38 @@ def gaussian_entropy(log_std: jax.Array) -> jax.Array:
     return jnp.sum(log_std + 0.5 * jnp.log(2.0 * jnp.pi * jnp.e))
 
 
+def _torch_uniform(hidden: int):
+    """PyTorch's LSTM init (the thesis's stack): U(-1/sqrt(hidden), 1/sqrt(hidden))."""
+    k = 1.0 / math.sqrt(hidden)
+    return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -k, k)
+
+
 class _SegmentLSTM(nn.Module):
-    """One LSTM layer over ``x [T, d]`` whose carry is zeroed where ``starts [T]`` is 1."""
+    """One LSTM layer (gates as thesis eq. 18) over ``x [T, d]``; the carry is zeroed where
+    ``starts [T]`` is 1. The input projection of all T steps is one matmul outside the
+    recurrence, so each sequential step is one small matmul and the gates."""
 
     features: int
 
     @nn.compact
     def __call__(self, x: jax.Array, starts: jax.Array) -> jax.Array:
-        cell = nn.OptimizedLSTMCell(self.features)
+        h = self.features
+        init = _torch_uniform(h)
+        x_proj = nn.Dense(4 * h, kernel_init=init, bias_init=init, name="input")(x)  # [T, 4h]
+        w_h = self.param("recurrent", init, (h, 4 * h))
 
-        def body(cell, carry, inp):
+        def body(carry, inp):
+            c, y = carry
             xt, st = inp
-            carry = jax.tree.map(lambda c: jnp.where(st, jnp.zeros_like(c), c), carry)
-            carry, y = cell(carry, xt)
-            return carry, y
+            keep = 1.0 - st
+            c, y = c * keep, y * keep
+            i, f, g, o = jnp.split(xt + y @ w_h, 4, axis=-1)
+            c = nn.sigmoid(f) * c + nn.sigmoid(i) * jnp.tanh(g)
+            y = nn.sigmoid(o) * jnp.tanh(c)
+            return (c, y), y
 
-        scan = nn.scan(
-            body, variable_broadcast="params", split_rngs={"params": False}, in_axes=0, out_axes=0
-        )
-        carry = cell.initialize_carry(jax.random.key(0), x[0].shape)
-        _, ys = scan(cell, carry, (x, starts))
+        zeros = jnp.zeros(x.shape[:-2] + (h,), x.dtype)
+        _, ys = jax.lax.scan(body, (zeros, zeros), (x_proj, starts.astype(x.dtype)[..., None]))
         return ys
 
 

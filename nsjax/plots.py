@@ -124,15 +124,17 @@ def plot_trajectories(
     s, k, t = xy.shape[:3]
     lengths = np.full((s, k), t) if lengths is None else np.asarray(lengths)
     labels = list(labels) if labels is not None else [f"policy {i + 1}" for i in range(k)]
-    colors = plt.get_cmap("tab10" if k <= 10 else "viridis")(np.linspace(0, 1, k) if k > 10
-                                                             else np.arange(k))
+    colors = plt.get_cmap("tab10" if k <= 10 else "viridis")(
+        np.linspace(0, 1, k) if k > 10 else np.arange(k)
+    )
     fig, axes = _axes(s)
     for si, ax in enumerate(axes):
         draw_maze(ax, maze_map)
         for ki in range(k):
             n = int(lengths[si, ki])
-            ax.plot(xy[si, ki, :n, 0], xy[si, ki, :n, 1], color=colors[ki], lw=1.3,
-                    label=labels[ki])
+            ax.plot(
+                xy[si, ki, :n, 0], xy[si, ki, :n, 1], color=colors[ki], lw=1.3, label=labels[ki]
+            )
             ax.plot(xy[si, ki, n - 1, 0], xy[si, ki, n - 1, 1], "o", color=colors[ki], ms=4)
         if maze_map is None:
             ax.set_aspect("equal", adjustable="datalim")
@@ -161,8 +163,16 @@ def plot_final_positions(
     color = np.repeat(np.arange(it), n)
     for si, ax in enumerate(axes):
         draw_maze(ax, maze_map)
-        sc = ax.scatter(p[si, :, :, 0].ravel(), p[si, :, :, 1].ravel(), c=color, s=6,
-                        cmap="viridis", vmin=0, vmax=max(it - 1, 1), zorder=4)
+        sc = ax.scatter(
+            p[si, :, :, 0].ravel(),
+            p[si, :, :, 1].ravel(),
+            c=color,
+            s=6,
+            cmap="viridis",
+            vmin=0,
+            vmax=max(it - 1, 1),
+            zorder=4,
+        )
         if maze_map is None:
             ax.set_aspect("equal", adjustable="datalim")
         ax.set_title(titles[si] if titles else f"seed {si}")
@@ -197,9 +207,15 @@ def plot_distance_matrix(
                 if a == b:
                     continue
                 mark = "x" if threshold is not None and d[si, a, b] <= threshold else ""
-                ax.text(b, a, f"{d[si, a, b]:.1f}{mark}", ha="center", va="center",
-                        fontsize=6 if k > 6 else 8,
-                        color="w" if d[si, a, b] < 0.6 * vmax else "k")
+                ax.text(
+                    b,
+                    a,
+                    f"{d[si, a, b]:.1f}{mark}",
+                    ha="center",
+                    va="center",
+                    fontsize=6 if k > 6 else 8,
+                    color="w" if d[si, a, b] < 0.6 * vmax else "k",
+                )
         ax.set_xticks(range(k), labels, fontsize=7, rotation=90)
         ax.set_yticks(range(k), labels, fontsize=7)
         ax.set_title(titles[si] if titles else f"seed {si}")
@@ -208,12 +224,17 @@ def plot_distance_matrix(
 
 
 def plot_coupling(
-    ca, title: str = "Frechet coupling matrix", labels=("p", "q"),
+    ca,
+    title: str = "Frechet coupling matrix",
+    labels=("p", "q"),
     path: str | Path | None = None,
 ) -> plt.Figure:
     """Heatmap of a coupling matrix ``ca [n, m]`` (``frechet.coupling_matrix``), figure 8 style:
     rows are steps of the first curve, columns of the second; the last cell is the distance."""
     ca = np.asarray(ca, dtype=float)
+    rows, cols = ~np.isnan(ca).all(axis=1), ~np.isnan(ca).all(axis=0)
+    if rows.any():  # crop the padding (NaN rows and columns past the valid lengths)
+        ca = ca[: np.flatnonzero(rows)[-1] + 1, : np.flatnonzero(cols)[-1] + 1]
     fig, ax = plt.subplots(figsize=(5, 4.5))
     im = ax.imshow(ca, cmap="viridis", origin="upper", aspect="auto", interpolation="nearest")
     fig.colorbar(im, ax=ax, label="Frechet distance of the prefixes")
@@ -240,7 +261,8 @@ def plot_learning_curves(
       keys: (key, title) pairs, in panel order.
     """
     present = [
-        (k, t) for k, t in keys
+        (k, t)
+        for k, t in keys
         if k in metrics and np.size(metrics[k]) and not np.all(np.isnan(metrics[k]))
     ]
     fig, axes = _axes(max(len(present), 1), size=3.2)
@@ -267,13 +289,42 @@ def plot_learning_curves(
 # --- GIFs --------------------------------------------------------------------------------------
 
 GL_HINT = (
-    "set MUJOCO_GL=egl (Debian/Ubuntu: apt-get install -y libegl1 libgl1-mesa-dri) "
+    "set MUJOCO_GL=egl (Debian/Ubuntu: apt-get install -y libegl1 libegl-mesa0 libgl1-mesa-dri) "
     "or MUJOCO_GL=osmesa (apt-get install -y libosmesa6) before starting Python"
 )
 
 
 class RenderError(RuntimeError):
     """MuJoCo could not open an OpenGL context; the message says how to get one."""
+
+
+def default_camera(mj_model: Any, aspect: float = 4 / 3) -> Any:
+    """The model's first camera if it has one (the Swimmer's tracking camera), else a free
+    camera looking straight down on everything but the floor planes (the mazes), framed for an
+    image of ``aspect`` = width / height."""
+    import mujoco
+
+    if mj_model.ncam > 0:
+        return 0
+    data = mujoco.MjData(mj_model)
+    mujoco.mj_forward(mj_model, data)
+    solid = mj_model.geom_type != mujoco.mjtGeom.mjGEOM_PLANE
+    cam = mujoco.MjvCamera()
+    mujoco.mjv_defaultFreeCamera(mj_model, cam)
+    if solid.any():  # world bounding box of the solid geoms (rotated local boxes)
+        rot = np.abs(data.geom_xmat[solid].reshape(-1, 3, 3))
+        aabb = mj_model.geom_aabb[solid]
+        mid = data.geom_xpos[solid] + np.einsum(
+            "gij,gj->gi", data.geom_xmat[solid].reshape(-1, 3, 3), aabb[:, :3]
+        )
+        ext = np.einsum("gij,gj->gi", rot, aabb[:, 3:])
+        lo, hi = (mid - ext).min(axis=0), (mid + ext).max(axis=0)
+        cam.lookat = (lo + hi) / 2
+        half = max((hi[1] - lo[1]) / 2, (hi[0] - lo[0]) / 2 / aspect)
+        cam.distance = 1.05 * half / np.tan(np.deg2rad(mj_model.vis.global_.fovy / 2))
+    cam.elevation = -90.0
+    cam.azimuth = 90.0
+    return cam
 
 
 def render_gif(
@@ -283,15 +334,18 @@ def render_gif(
     fps: float = 30.0,
     width: int = 320,
     height: int = 240,
-    camera: int | str = -1,
+    camera: Any = None,
     every: int = 1,
 ) -> Path:
     """Render a ``[T, nq]`` qpos sequence of ``mj_model`` into a GIF at ``path``.
 
     Each frame sets ``qpos`` (velocities zero), runs ``mj_forward`` and renders with
-    ``mujoco.Renderer`` from ``camera`` (-1: the free camera). ``every`` keeps every n-th
-    frame. Needs an OpenGL backend: without one this raises ``RenderError`` whose one-line
-    message says which ``MUJOCO_GL`` to set and what to install.
+    ``mujoco.Renderer`` from ``camera`` (a camera id or name, -1 for MuJoCo's free camera, an
+    ``mujoco.MjvCamera``, or ``None`` for ``default_camera``). ``every`` keeps every n-th frame;
+    each frame lasts ``every / fps`` seconds (GIF stores hundredths; most viewers slow frames
+    shorter than 0.02 s down to 0.1 s, so keep ``every / fps >= 0.02``). Needs an OpenGL
+    backend: without one this raises ``RenderError`` whose one-line message says which
+    ``MUJOCO_GL`` to set and what to install.
     """
     import imageio.v2 as imageio
     import mujoco
@@ -308,6 +362,7 @@ def render_gif(
             f"{str(e).splitlines()[0] if str(e) else ''}); {GL_HINT}"
         ) from e
     data = mujoco.MjData(mj_model)
+    camera = default_camera(mj_model, width / height) if camera is None else camera
     frames = []
     try:
         for q in qpos[::every]:

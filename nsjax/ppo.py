@@ -98,6 +98,12 @@ def gae(
     return adv, adv + value
 
 
+def clipped_surrogate_loss(ratio: jax.Array, adv: jax.Array, clip_eps: float) -> jax.Array:
+    """``-mean(min(ratio A, clip(ratio, 1 - eps, 1 + eps) A))`` over ``[M]`` samples."""
+    clipped = jnp.clip(ratio, 1.0 - clip_eps, 1.0 + clip_eps)
+    return -jnp.mean(jnp.minimum(ratio * adv, clipped * adv))
+
+
 class LossInfo(NamedTuple):
     policy_loss: jax.Array
     value_loss: jax.Array
@@ -122,8 +128,7 @@ def ppo_loss(
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     log_ratio = log_prob - batch.log_prob
     ratio = jnp.exp(log_ratio)
-    surrogate = jnp.minimum(ratio * adv, jnp.clip(ratio, 1 - cfg.clip_eps, 1 + cfg.clip_eps) * adv)
-    policy_loss = -surrogate.mean()
+    policy_loss = clipped_surrogate_loss(ratio, adv, cfg.clip_eps)
     value_loss = jnp.mean((batch.ret - value) ** 2)
     entropy = gaussian_entropy(log_std)
     loss = policy_loss + cfg.vf_coef * value_loss - cfg.ent_coef * entropy

@@ -1,0 +1,435 @@
+"""Point-mass mazes on MJX: the Deceptive Maze and the Open Maze (thesis section 4.4).
+
+The physics is Gymnasium-Robotics' PointMaze (``gymnasium_robotics/envs/assets/point/point.xml``
+and ``maze_v4.Maze.make_maze``): a sphere of radius 0.1 on two slide joints (x, y) with damping 1,
+two motors with gear 100 and ctrl in [-1, 1], gravity 0, the Euler integrator with timestep 0.01,
+one physics step per env step, and the joint velocities clipped to [-5, 5] *before* every step
+(``PointEnv._clip_velocity``). Walls are boxes of 1 m cells, 0.4 m high, built from a map given
+as data: a list of rows with ``1`` wall, ``0`` free, ``"r"`` start and ``"g"`` goal; cell
+``(i, j)`` is centred at ``x = j + 0.5 - W/2``, ``y = H/2 - (i + 0.5)``.
+
+Two changes make it fast under MJX without changing the dynamics:
+
+* Wall cells are merged into a few rectangles (greedy: widest run of cells, then grown downwards),
+  so the sphere is tested against far fewer boxes than the reference's one box per cell.
+* MJX's broad phase keeps only the ``max_geom_pairs`` sphere-box pairs that are closest by
+  bounding sphere (``<custom><numeric name="max_geom_pairs">``, read by
+  ``mujoco/mjx/_src/collision_driver.py``). The cap is not guessed: ``required_geom_pairs``
+  checks on a fine grid of ball positions that every box within contact range always ranks
+  inside the cap, and the cap is set to that number.
+
+The reference's sphere-ground contact is dropped: with gravity 0 and no z joint its Jacobian is
+zero, so it never exerts a generalized force (checked against the reference model; its
+``qfrc_constraint`` stays 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+from mujoco import mjx
+
+from envs import mjx_exact
+from envs.base import NSEnv, State
+
+__all__ = [
+    "DECEPTIVE_MAP",
+    "OPEN_MAP",
+    "Maze",
+    "DeceptiveMaze",
+    "OpenMaze",
+    "parse_map",
+    "merge_walls",
+    "maze_xml",
+    "required_geom_pairs",
+]
+
+#: the Double Deceptive Maze of the thesis (fig. 6): 15 wide, 11 tall, start (0, 2), goal (0, -4)
+DECEPTIVE_MAP: list[list[Any]] = [
+    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
+    [1, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 1, 0, "r", 0, 1, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 1, 1, 0, 1, 1, 0, 0, 0, 0, 1],
+    [1, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 1],
+    [1, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 1],
+    [1, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1],
+    [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1],
+    [1, 0, 0, 0, 0, 0, 1, "g", 1, 0, 0, 0, 0, 0, 1],
+    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
+]
+
+#: no walls: one free start cell centred on the origin
+OPEN_MAP: list[list[Any]] = [["r"]]
+
+BALL_RADIUS = 0.1
+WALL_HEIGHT = 0.4
+#: geom margin of point.xml; a pair is a contact when its distance is below the sum (0.004)
+GEOM_MARGIN = 0.002
+
+_REWARDS = ("distance", "forward", "none")
+
+
+def parse_map(maze_map: Sequence[Sequence[Any]]) -> tuple[np.ndarray, tuple | None, tuple | None]:
+    """Read a map: ``(walls [H, W] bool, start (x, y) or None, goal (x, y) or None)``.
+
+    Cells are ``1``/``"1"`` (wall), ``0``/``"0"`` (free), ``"r"`` (start) or ``"g"`` (goal). At most
+    one ``"r"`` and one ``"g"``. Raises ``ValueError`` for ragged maps or unknown cells.
+    """
+    rows = [list(r) for r in maze_map]
+    if not rows or not rows[0]:
+        raise ValueError("maze map must have at least one row and one column")
+    width = len(rows[0])
+    if any(len(r) != width for r in rows):
+        raise ValueError("maze map rows must all have the same length")
+    height = len(rows)
+    walls = np.zeros((height, width), dtype=bool)
+    starts, goals = [], []
+    for i, row in enumerate(rows):
+        for j, cell in enumerate(row):
+            key = str(cell).strip().lower()
+            xy = (j + 0.5 - width / 2, height / 2 - (i + 0.5))
+            if key == "1":
+                walls[i, j] = True
+            elif key == "r":
+                starts.append(xy)
+            elif key == "g":
+                goals.append(xy)
+            elif key != "0":
+                raise ValueError(f"unknown maze cell {cell!r} at ({i}, {j}); use 1, 0, 'r' or 'g'")
+    if len(starts) > 1 or len(goals) > 1:
+        raise ValueError("maze map may hold at most one 'r' and one 'g'")
+    return walls, (starts[0] if starts else None), (goals[0] if goals else None)
+
+
+def merge_walls(walls: np.ndarray, max_len: int | None = None) -> list[tuple[int, int, int, int]]:
+    """Greedy rectangle cover of the wall cells: a list of ``(i0, j0, rows, cols)``.
+
+    Row-major scan; from each uncovered wall cell take the longest run to the right (at most
+    ``max_len``), then grow it down while the whole run below is uncovered wall. The rectangles
+    are disjoint and cover exactly the wall cells.
+    """
+    walls = np.asarray(walls, dtype=bool)
+    height, width = walls.shape
+    limit = max(height, width) if max_len is None else int(max_len)
+    used = np.zeros_like(walls)
+    rects = []
+    for i in range(height):
+        for j in range(width):
+            if not walls[i, j] or used[i, j]:
+                continue
+            cols = 1
+            while cols < limit and j + cols < width and walls[i, j + cols] and not used[i, j + cols]:
+                cols += 1
+            rows = 1
+            while (
+                rows < limit
+                and i + rows < height
+                and walls[i + rows, j : j + cols].all()
+                and not used[i + rows, j : j + cols].any()
+            ):
+                rows += 1
+            used[i : i + rows, j : j + cols] = True
+            rects.append((i, j, rows, cols))
+    return rects
+
+
+def maze_xml(
+    rects: Sequence[tuple[int, int, int, int]],
+    shape: tuple[int, int],
+    goal: tuple | None = None,
+    max_geom_pairs: int | None = None,
+) -> str:
+    """The MJCF of the point mass with wall boxes ``rects`` on a map of ``shape = (H, W)``.
+
+    Options, defaults, ball and motors are those of Gymnasium-Robotics' ``point.xml``; walls are
+    boxes like ``Maze.make_maze`` writes them (0.4 m high, resting on z = 0), one per rectangle.
+    The ground plane is kept for rendering only (no collisions).
+    """
+    height, width = shape
+    walls = []
+    for k, (i0, j0, rows, cols) in enumerate(rects):
+        x = j0 + cols / 2 - width / 2
+        y = height / 2 - (i0 + rows / 2)
+        walls.append(
+            f'    <geom name="wall_{k}" type="box" pos="{x} {y} {WALL_HEIGHT / 2}" '
+            f'size="{cols / 2} {rows / 2} {WALL_HEIGHT / 2}" contype="1" conaffinity="1" '
+            f'rgba="0.7 0.5 0.3 1.0"/>'
+        )
+    gx, gy = goal if goal is not None else (0.0, 0.0)
+    target_rgba = "1 0 0 0.7" if goal is not None else "1 0 0 0"
+    custom = ""
+    if max_geom_pairs is not None:
+        custom = (
+            f'  <custom>\n    <numeric name="max_geom_pairs" data="{int(max_geom_pairs)}"/>\n'
+            "  </custom>\n"
+        )
+    wall_text = "\n".join(walls)
+    return f"""<mujoco model="point_maze">
+  <compiler inertiafromgeom="true" angle="radian" coordinate="local"/>
+  <option timestep="0.01" gravity="0 0 0" iterations="20" integrator="Euler"/>
+{custom}  <default>
+    <joint damping="1" limited="false"/>
+    <geom friction=".5 .1 .1" density="1000" margin="{GEOM_MARGIN}" condim="1" contype="2"
+          conaffinity="1"/>
+  </default>
+  <asset>
+    <texture type="2d" name="groundplane" builtin="checker" rgb1="0.2 0.3 0.4"
+             rgb2="0.1 0.2 0.3" width="100" height="100"/>
+    <material name="groundplane" texture="groundplane" texrepeat="20 20"/>
+  </asset>
+  <visual>
+    <headlight ambient=".4 .4 .4" diffuse=".8 .8 .8" specular="0.1 0.1 0.1"/>
+    <map znear=".01"/>
+  </visual>
+  <worldbody>
+    <light pos="0 0 10" dir="0 0 -1" directional="true"/>
+    <geom name="ground" size="40 40 0.25" pos="0 0 -0.1" type="plane" contype="0"
+          conaffinity="0" material="groundplane"/>
+{wall_text}
+    <site name="target" pos="{gx} {gy} {WALL_HEIGHT / 2}" size="0.2" rgba="{target_rgba}"
+          type="sphere"/>
+    <body name="particle" pos="0 0 0">
+      <geom name="particle_geom" type="sphere" size="{BALL_RADIUS}" rgba="0.3 0.6 0.3 1"
+            contype="1"/>
+      <joint name="ball_x" type="slide" pos="0 0 0" axis="1 0 0"/>
+      <joint name="ball_y" type="slide" pos="0 0 0" axis="0 1 0"/>
+    </body>
+  </worldbody>
+  <actuator>
+    <motor name="motor_x" joint="ball_x" ctrlrange="-1.0 1.0" ctrllimited="true" gear="100"/>
+    <motor name="motor_y" joint="ball_y" ctrlrange="-1.0 1.0" ctrllimited="true" gear="100"/>
+  </actuator>
+</mujoco>
+"""
+
+
+def _box_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
+    """Signed distance from sphere centres ``points [P, 2]`` to boxes ``[B, 4]`` (cx, cy, hx, hy)
+    minus the ball radius: ``[P, B]`` (the sphere's centre height lies within the walls')."""
+    d = np.abs(points[:, None, :] - boxes[None, :, :2]) - boxes[None, :, 2:]
+    outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
+    inside = np.minimum(d.max(axis=-1), 0.0)
+    return outside + inside - BALL_RADIUS
+
+
+def required_geom_pairs(
+    mj_model: mujoco.MjModel,
+    resolution: float = 0.02,
+    reach: float = 0.02,
+    max_penetration: float = 0.03,
+) -> int:
+    """The smallest MJX ``max_geom_pairs`` that never drops a wall the ball could touch.
+
+    MJX keeps the ``k`` sphere-box pairs with the smallest ``|c_ball - c_box| - (r_ball + r_box)``
+    (bounding spheres ``geom_rbound``). On a grid of ball positions (``resolution`` m; over the
+    map and one cell around it; positions penetrating a wall by more than ``max_penetration`` are
+    skipped) this finds how many pairs must be kept so that every box closer than the contact
+    margin plus ``reach`` is kept, counting ties against us. Returns 0 when there are no walls.
+    """
+    ball = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "particle_geom")
+    ids = [g for g in range(mj_model.ngeom) if mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    if not ids:
+        return 0
+    ids = np.array(ids)
+    pos = mj_model.geom_pos[ids]
+    boxes = np.concatenate([pos[:, :2], mj_model.geom_size[ids, :2]], axis=1)
+    rbound = mj_model.geom_rbound[ids] + mj_model.geom_rbound[ball]
+    lo = (boxes[:, :2] - boxes[:, 2:]).min(axis=0) - 1.0
+    hi = (boxes[:, :2] + boxes[:, 2:]).max(axis=0) + 1.0
+    xs = np.arange(lo[0], hi[0] + resolution, resolution)
+    ys = np.arange(lo[1], hi[1] + resolution, resolution)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    contact = 2 * GEOM_MARGIN + reach
+    need = 1
+    for chunk in np.array_split(grid, max(1, len(grid) // 20000)):
+        dist = _box_distance(chunk, boxes)
+        keep = dist.min(axis=1) >= -max_penetration
+        dist = dist[keep]
+        if not len(dist):
+            continue
+        p3 = np.concatenate([chunk[keep], np.zeros((keep.sum(), 1))], axis=1)
+        est = np.linalg.norm(p3[:, None, :] - pos[None], axis=-1) - rbound[None]
+        must = dist < contact
+        worst = np.where(must, est, -np.inf).max(axis=1)
+        rank = (est <= worst[:, None]).sum(axis=1)
+        need = max(need, int(rank.max()))
+    return need
+
+
+
+class Maze(NSEnv):
+    """A point mass in a maze built from ``maze_map`` (see the module docstring).
+
+    Observation ``[x, y, vx, vy]`` float32 (after the step, as the reference); action ``[2]`` in
+    ``[-1, 1]`` (motor ctrl). Rewards per step, chosen by ``reward``:
+
+    * ``"distance"``: ``1 - d / distance_scale``, ``d`` the distance to the goal;
+    * ``"forward"``: ``forward_scale * vx``;
+    * ``"none"``: 0.
+
+    With a goal, ``d <= goal_radius`` adds ``goal_bonus`` to that step's reward and, when
+    ``terminate_at_goal``, ends the episode. ``start``/``goal`` (x, y) override the map's ``"r"``
+    and ``"g"`` cells. ``max_geom_pairs=None`` picks the smallest safe cap
+    (``required_geom_pairs``); ``0`` or a negative value turns the cap off. ``merge=False`` keeps
+    one box per wall cell, like the reference.
+
+    Metrics: with a goal ``{'distance', 'success'}``; without ``{'x_velocity',
+    'distance_from_start'}``.
+    """
+
+    def __init__(
+        self,
+        maze_map: Sequence[Sequence[Any]] = DECEPTIVE_MAP,
+        reward: str = "distance",
+        *,
+        start: Sequence[float] | None = None,
+        goal: Sequence[float] | None = None,
+        distance_scale: float = 5.0,
+        forward_scale: float = 0.1,
+        goal_radius: float = 0.45,
+        goal_bonus: float = 2500.0,
+        terminate_at_goal: bool = True,
+        velocity_limit: float = 5.0,
+        episode_length: int = 1024,
+        max_geom_pairs: int | None = None,
+        merge: bool = True,
+        solver: str = "exact",
+    ):
+        if solver not in ("exact", "mjx"):
+            raise ValueError(f"solver must be 'exact' or 'mjx', got {solver!r}")
+        if reward not in _REWARDS:
+            raise ValueError(f"reward must be one of {_REWARDS}, got {reward!r}")
+        walls, map_start, map_goal = parse_map(maze_map)
+        start = map_start if start is None else tuple(float(v) for v in start)
+        goal = map_goal if goal is None else tuple(float(v) for v in goal)
+        if start is None:
+            raise ValueError("maze map has no 'r' start cell and no start= was given")
+        if reward == "distance" and goal is None:
+            raise ValueError("reward='distance' needs a goal ('g' cell or goal=)")
+        self.maze_map = [list(r) for r in maze_map]
+        self.walls = walls
+        self.reward_type = reward
+        self.start = np.asarray(start, dtype=np.float32)
+        self.goal = None if goal is None else np.asarray(goal, dtype=np.float32)
+        self.distance_scale = float(distance_scale)
+        self.forward_scale = float(forward_scale)
+        self.goal_radius = float(goal_radius)
+        self.goal_bonus = float(goal_bonus)
+        self.terminate_at_goal = bool(terminate_at_goal)
+        self.velocity_limit = float(velocity_limit)
+        self.episode_length = int(episode_length)
+        self.has_success = self.goal is not None
+
+        if merge:
+            self.rects = merge_walls(walls)
+        else:
+            self.rects = [(i, j, 1, 1) for i, j in zip(*np.nonzero(walls), strict=True)]
+        shape = walls.shape
+        if max_geom_pairs is None:
+            probe = mujoco.MjModel.from_xml_string(maze_xml(self.rects, shape, goal))
+            max_geom_pairs = required_geom_pairs(probe)
+        cap = int(max_geom_pairs) if max_geom_pairs > 0 else None
+        if cap is not None and cap >= len(self.rects):
+            cap = None  # no culling needed
+        self.max_geom_pairs = cap
+        self.xml = maze_xml(self.rects, shape, goal, cap)
+        self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
+        self._mjx_model = mjx.put_model(self.mj_model)
+        self._data0 = mjx.make_data(self._mjx_model)
+        self.solver = solver
+        if solver == "exact":
+            mjx_exact.check_model(self.mj_model, self._data0)
+            self._physics_step = mjx_exact.step
+        else:
+            self._physics_step = mjx.step
+
+    # -- Env interface -------------------------------------------------------------------------
+
+    @property
+    def observation_size(self) -> int:
+        return 4
+
+    @property
+    def action_size(self) -> int:
+        return 2
+
+    def _metrics(self, qpos: jax.Array, qvel: jax.Array) -> tuple[dict, jax.Array]:
+        if self.goal is None:
+            metrics = {
+                "x_velocity": qvel[0],
+                "distance_from_start": jnp.linalg.norm(qpos - self.start),
+            }
+            return metrics, jnp.zeros(())
+        dist = jnp.linalg.norm(qpos - self.goal)
+        success = (dist <= self.goal_radius).astype(jnp.float32)
+        return {"distance": dist, "success": success}, success
+
+    def _reward(self, qpos: jax.Array, qvel: jax.Array, success: jax.Array) -> jax.Array:
+        if self.reward_type == "distance":
+            reward = 1.0 - jnp.linalg.norm(qpos - self.goal) / self.distance_scale
+        elif self.reward_type == "forward":
+            reward = self.forward_scale * qvel[0]
+        else:
+            reward = jnp.zeros(())
+        return reward + self.goal_bonus * success
+
+    def reset(self, rng: jax.Array) -> State:
+        """``rng [2]`` (unused: the start has no noise) -> State with ``obs [4]``."""
+        del rng
+        data = self._data0.replace(qpos=jnp.asarray(self.start), qvel=jnp.zeros(2))
+        data = mjx.forward(self._mjx_model, data)
+        obs = jnp.concatenate([data.qpos, data.qvel]).astype(jnp.float32)
+        metrics, _ = self._metrics(data.qpos, data.qvel)
+        metrics = {k: jnp.zeros(()) if k == "success" else v for k, v in metrics.items()}
+        zero = jnp.zeros(())
+        return State(data, obs, zero, zero, metrics, {})
+
+    def step(self, state: State, action: jax.Array) -> State:
+        """``action [2]`` in ``[-1, 1]`` -> the next State (one physics step)."""
+        data = state.pipeline_state
+        lim = self.velocity_limit
+        data = data.replace(
+            qvel=jnp.clip(data.qvel, -lim, lim), ctrl=jnp.clip(action, -1.0, 1.0)
+        )
+        data = self._physics_step(self._mjx_model, data)
+        qpos, qvel = data.qpos, data.qvel
+        obs = jnp.concatenate([qpos, qvel]).astype(jnp.float32)
+        metrics, success = self._metrics(qpos, qvel)
+        reward = self._reward(qpos, qvel, success)
+        done = success if self.terminate_at_goal else jnp.zeros(())
+        return state.replace(
+            pipeline_state=data, obs=obs, reward=reward, done=done, metrics=metrics
+        )
+
+    def behavior(self, state: State) -> jax.Array:
+        """The ball's ``(x, y)``: ``[2]`` float32."""
+        return state.obs[..., :2]
+
+
+class DeceptiveMaze(Maze):
+    """The Double Deceptive Maze (``maze``): ``DECEPTIVE_MAP``, reward ``1 - d/5``, +2500 and
+    termination at ``d <= 0.45``, 1024 steps. ``overrides`` go to ``Maze``."""
+
+    def __init__(self, **overrides):
+        kwargs = dict(maze_map=DECEPTIVE_MAP, reward="distance", episode_length=1024)
+        kwargs.update(overrides)
+        super().__init__(**kwargs)
+
+
+class OpenMaze(Maze):
+    """The Open Maze (``open-maze``): no walls, start (0, 0), 512 steps, never terminates;
+    reward ``0.1 * vx`` with ``fitness`` and 0 without. ``overrides`` go to ``Maze``."""
+
+    def __init__(self, fitness: bool = True, **overrides):
+        kwargs = dict(
+            maze_map=OPEN_MAP, reward="forward" if fitness else "none", episode_length=512
+        )
+        kwargs.update(overrides)
+        super().__init__(**kwargs)
+        self.fitness = bool(fitness)

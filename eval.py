@@ -1,0 +1,375 @@
+"""Evaluate a train.py run: ``python eval.py RUN_DIR [--threshold 2.5] [--gif] [--out DIR]``.
+
+A thin CLI over ``nsjax.metrics``, ``nsjax.frechet`` and ``nsjax.plots`` (thesis sections 5, 6.4
+and 7.2): reads the run directory (``nsjax.rundir.load``), prints one table row per seed, and
+writes ``eval.json`` and PNG figures into the run directory (or ``--out``):
+
+* evaluation return, final and best; for the Deceptive Maze the evaluation success (final, mean
+  over iterations) and the first iteration with a success (training envs / evaluation episodes);
+* the intermediate policies' (snapshots') trajectories: Frechet distance matrix, unique ones by
+  the consecutive rule (thesis Table 14; policy 1 counts by convention) and against all (Table
+  13), threshold 2.5 by default;
+* Deceptive Maze: which corridor (left / right) each successful snapshot took, and how many of
+  the two paths the run found (Table 12).
+
+Figures: ``learning_curves.png``, ``trajectories.png`` (snapshots over the walls, a panel per
+seed), ``final_positions.png`` (where the training episodes ended), ``frechet.png`` (distance
+matrices), ``coupling.png`` (seed 0's first against last snapshot, thesis figure 8). ``--gif``
+renders each seed's final policy for MuJoCo envs (``final_seed<s>.gif``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _headless_gl() -> None:
+    """Without a display, point MuJoCo's renderer at EGL, else OSMesa, whichever library is
+    installed (MUJOCO_GL is read when mujoco is imported, so this runs first; a MUJOCO_GL
+    already set is kept)."""
+    import ctypes.util
+
+    if os.environ.get("DISPLAY") or "MUJOCO_GL" in os.environ:
+        return
+    for backend, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if ctypes.util.find_library(lib):
+            os.environ["MUJOCO_GL"] = backend
+            return
+
+
+_headless_gl()
+
+EVAL_JSON = "eval.json"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0],
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    )
+    p.add_argument("run_dir", help="a finished train.py run directory")
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=2.5,
+        help="Frechet distance above which two trajectories differ (unique trajectories)",
+    )
+    p.add_argument("--gif", action="store_true", help="render each seed's final policy (MuJoCo)")
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--out", default="", help="where eval.json and the figures go (default: the run directory)"
+    )
+    return p.parse_args(argv)
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe: numpy to Python, NaN/inf to None."""
+    import numpy as np
+
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _has(a) -> bool:
+    import numpy as np
+
+    return bool(np.size(a)) and not bool(np.all(np.isnan(a)))
+
+
+def snapshot_distances(xy, lengths):
+    """``[S, K, K]`` Frechet matrices of the ``[S, K, T, 2]`` snapshot trajectories."""
+    import jax
+    import numpy as np
+
+    from nsjax import frechet
+
+    return np.asarray(jax.jit(jax.vmap(frechet.pairwise))(xy, lengths), dtype=np.float64)
+
+
+def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
+    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``."""
+    import numpy as np
+
+    from nsjax import metrics
+
+    cfg, tr = run.config, run.trajectories
+    s_count = cfg.seeds
+    is_maze = cfg.env == "maze"
+    ret = run.metric("eval_return")
+    ev_succ = run.metric("eval_success")
+    tr_succ = run.metric("success_rate")
+    # train.py records whether the env has a goal; older or hand-made runs: whatever is there
+    has_success = bool(run.summary.get("has_success", _has(ev_succ) or _has(tr_succ)))
+    snap_iters = np.asarray(tr["snapshot_iterations"], dtype=int)
+    snap_xy = np.asarray(tr["snapshot_xy"], dtype=np.float32)
+    snap_len = np.asarray(tr["snapshot_len"], dtype=np.int32)
+    k = snap_xy.shape[1]
+    dist = snapshot_distances(snap_xy, snap_len)
+    snap_ret = metrics.at_iterations(ret, snap_iters)
+    first_ev = metrics.first_success(ev_succ)
+    first_tr = metrics.first_success(tr_succ)
+    rate = metrics.success_rate(ev_succ)
+
+    seeds = []
+    for s in range(s_count):
+        cons = metrics.unique_consecutive_mask(dist[s], threshold)
+        alls = metrics.unique_vs_all_mask(dist[s], threshold)
+        row = {
+            "seed": s,
+            "eval_return_final": float(ret[s, -1]),
+            "eval_return_best": float(np.nanmax(ret[s])) if _has(ret[s]) else math.nan,
+            "snapshot_iterations": snap_iters,
+            "snapshot_eval_return": snap_ret[s],
+            "frechet": dist[s],
+            "consecutive_distances": dist[s][np.arange(1, k), np.arange(k - 1)],
+            "unique_consecutive": int(cons.sum()),
+            "unique_consecutive_mask": cons,
+            "unique_vs_all": int(alls.sum()),
+            "unique_vs_all_mask": alls,
+        }
+        if has_success:
+            row.update(
+                eval_success_final=float(ev_succ[s, -1]),
+                success_rate=float(rate[s]),
+                first_success_eval=int(first_ev[s]) if first_ev[s] >= 0 else None,
+                first_success_train=int(first_tr[s]) if first_tr[s] >= 0 else None,
+            )
+        if is_maze:
+            paths = metrics.maze_paths(snap_xy[s], snap_len[s])
+            eval_paths = metrics.maze_paths(tr["eval_xy"][s], tr["eval_len"][s])
+            row.update(
+                snapshot_paths=paths,
+                snapshot_success=[p != "none" for p in paths],
+                distinct_paths=metrics.distinct_successful_paths(paths),
+                eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
+                distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
+            )
+        seeds.append(row)
+
+    agg: dict[str, Any] = {
+        "snapshots": k,
+        "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
+        "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
+        "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
+    }
+    if has_success:
+        agg["runs_solved_train"] = metrics.runs_solved(tr_succ)
+        agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
+    if is_maze:
+        agg["distinct_paths_mean"] = float(np.mean([r["distinct_paths"] for r in seeds]))
+    summary = {
+        key: run.summary[key]
+        for key in ("steps_per_second", "compile_seconds")
+        if key in run.summary
+    }
+    return {
+        "run_dir": str(run.path),
+        "env": cfg.env,
+        "novelty": cfg.novelty,
+        "seeds": s_count,
+        "iterations": cfg.iterations,
+        "threshold": threshold,
+        "per_seed": seeds,
+        "aggregate": agg,
+        "summary": summary,
+    }
+
+
+def _fmt(v: Any, spec: str = ".2f") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec) if isinstance(v, float) else str(v)
+
+
+def print_table(result: dict[str, Any]) -> None:
+    """One line per seed, then the means over seeds."""
+    seeds, agg = result["per_seed"], result["aggregate"]
+    k = agg["snapshots"]
+    has_success = "runs_solved_train" in agg
+    is_maze = "distinct_paths_mean" in agg
+    cols = [("seed", 4), ("ret final", 10), ("ret best", 10)]
+    if has_success:
+        cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
+    cols += [(f"uniq consec/{k}", 14), (f"uniq all/{k}", 11)]
+    if is_maze:
+        cols += [("snapshot paths L/R", 18)]
+    print(
+        f"{result['env']} / {result['novelty']}: {result['run_dir']}  "
+        f"(Frechet threshold {result['threshold']})"
+    )
+    print("  ".join(f"{name:>{w}}" for name, w in cols))
+    for r in seeds:
+        vals = [str(r["seed"]), _fmt(r["eval_return_final"]), _fmt(r["eval_return_best"])]
+        if has_success:
+            vals += [
+                _fmt(r["eval_success_final"]),
+                _fmt(r["success_rate"]),
+                f"{_fmt(r['first_success_train'])}/{_fmt(r['first_success_eval'])}",
+            ]
+        vals += [str(r["unique_consecutive"]), str(r["unique_vs_all"])]
+        if is_maze:
+            p = r["snapshot_paths"]
+            vals += [f"{p.count('left')}/{p.count('right')} ({r['distinct_paths']} of 2)"]
+        print("  ".join(f"{v:>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
+    line = (
+        f"mean over {result['seeds']} seeds: unique consecutive "
+        f"{agg['unique_consecutive_mean']:.1f}/{k}, unique vs all "
+        f"{agg['unique_vs_all_mean']:.1f}/{k}"
+    )
+    if has_success:
+        line += (
+            f"; goal reached in {agg['runs_solved_train']} of {result['seeds']} runs "
+            f"(evaluation: {agg['runs_solved_eval']})"
+        )
+    if is_maze:
+        line += f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2"
+    print(line)
+    sm = result["summary"]
+    if "steps_per_second" in sm:
+        print(
+            f"training: {sm['steps_per_second']:,.0f} steps/s, compile "
+            f"{sm.get('compile_seconds', math.nan):.1f} s"
+        )
+
+
+def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
+    """The PNG figures of a run; returns their file names."""
+    import numpy as np
+
+    from nsjax import frechet, plots
+
+    cfg, tr = run.config, run.trajectories
+    maze_map = plots.DECEPTIVE_MAZE if cfg.env == "maze" else None
+    snap_iters = [int(i) for i in tr["snapshot_iterations"]]
+    labels = [f"{n + 1}: it {i}" for n, i in enumerate(snap_iters)]
+    per_seed = result["per_seed"]
+    titles = [
+        f"seed {r['seed']}: {r['unique_consecutive']}/{len(snap_iters)} unique (consecutive)"
+        for r in per_seed
+    ]
+    written = []
+
+    def save(name, fn, *a, **kw):
+        fn(*a, path=out / name, **kw)
+        written.append(name)
+
+    keys = [k for k, _ in plots.CURVES]
+    save("learning_curves.png", plots.plot_learning_curves, {k: run.metric(k) for k in keys})
+    save(
+        "trajectories.png",
+        plots.plot_trajectories,
+        tr["snapshot_xy"],
+        tr["snapshot_len"],
+        labels=labels,
+        maze_map=maze_map,
+        titles=titles,
+    )
+    save(
+        "final_positions.png", plots.plot_final_positions, tr["rollout_final_xy"], maze_map=maze_map
+    )
+    dist = np.stack([np.asarray(r["frechet"]) for r in per_seed])
+    save(
+        "frechet.png",
+        plots.plot_distance_matrix,
+        dist,
+        labels=[str(i) for i in snap_iters],
+        threshold=result["threshold"],
+    )
+    xy, ln = tr["snapshot_xy"][0], tr["snapshot_len"][0]
+    last = len(snap_iters) - 1
+    ca = frechet.coupling_matrix(xy[0], xy[last], ln[0], ln[last])
+    save(
+        "coupling.png",
+        plots.plot_coupling,
+        ca,
+        title=f"seed 0: snapshot {snap_iters[0]} vs {snap_iters[last]}",
+        labels=(f"iteration {snap_iters[0]}", f"iteration {snap_iters[last]}"),
+    )
+    return written
+
+
+def _make_env(cfg):
+    import envs
+    from nsjax import config as config_lib
+
+    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **overrides)
+
+
+def write_gifs(run, out: Path) -> list[str]:
+    """Render one deterministic episode of each seed's final policy (``final_seed<s>.gif``)."""
+    import jax
+
+    from nsjax import plots, ppo, rollout, rundir
+
+    cfg = run.config
+    env = _make_env(cfg)
+    mj_model = getattr(env, "mj_model", None)
+    if mj_model is None:
+        print(f"note: {cfg.env} has no MuJoCo model to render; no GIFs", file=sys.stderr)
+        return []
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    final = rundir.load_params(run.path, "final")
+    written = []
+    for s in range(cfg.seeds):
+        pick = lambda x, s=s: x[s]
+        params = ppo.Params(
+            actor=jax.tree.map(pick, final["actor"]), critic=jax.tree.map(pick, final["critic"])
+        )
+        qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
+        name = f"final_seed{s}.gif"
+        plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
+        written.append(name)
+    return written
+
+
+def write_json(result: dict[str, Any], out: Path) -> Path:
+    """Write ``eval.json`` (NaN as null) into ``out``."""
+    path = out / EVAL_JSON
+    path.write_text(json.dumps(_clean(result), indent=1) + "\n")
+    return path
+
+
+def main(argv: list[str] | None = None) -> int:
+    ns = parse_args(argv)
+    from nsjax import rundir
+    from nsjax.plots import RenderError
+
+    try:
+        run = rundir.load(ns.run_dir)
+        out = Path(ns.out) if ns.out else run.path
+        out.mkdir(parents=True, exist_ok=True)
+        result = evaluate(run, ns.threshold)
+        print_table(result)
+        result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
+        write_json(result, out)
+        if ns.gif:
+            result["figures"] += write_gifs(run, out)
+            write_json(result, out)
+    except rundir.RunDirError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except RenderError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    print(f"wrote {out / EVAL_JSON} and {len(result['figures'])} figures to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,93 @@
+"""train.py end to end on a tiny open maze, and its clear errors on bad input."""
+
+import json
+
+import numpy as np
+import pytest
+
+import train
+from nsjax import rundir
+from nsjax.config import RunConfig, snapshot_iterations, validate
+
+TINY = ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--quiet"]
+TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    rc = train.main(["--env", "open-maze", "--novelty", "lstm", "--seeds", "2", "--out", str(out)] + TINY)
+    assert rc == 0
+    return out
+
+
+def test_run_directory_is_complete(tiny_run, capsys):
+    run = rundir.load(tiny_run)
+    assert run.config.env == "open-maze" and run.config.seeds == 2 and run.config.n_steps == 32
+    assert len(run.metrics) == 4 * 2
+    assert {"eval_return", "lstm_loss", "epsilon", "novelty_mean", "steps_per_second"} <= set(
+        run.metrics[0]
+    )
+    eps = run.metric("epsilon")
+    np.testing.assert_allclose(eps[0], np.exp(-0.01 * np.arange(4)), rtol=1e-5)
+    t = run.trajectories
+    assert t["eval_xy"].shape == (2, 4, 32, 2)
+    assert t["rollout_final_xy"].shape == (2, 4, 2, 2)
+    assert list(t["snapshot_iterations"]) == [1, 3]
+    assert t["snapshot_xy"].shape == (2, 2, 32, 2)
+    assert np.all(np.isfinite(t["eval_xy"]))
+    assert run.summary["steps_per_second"] > 0 and run.summary["compile_seconds"] > 0
+    snaps = rundir.load_params(tiny_run, "snapshots")
+    kernel = snaps["params"]["MLP_0"]["Dense_0"]["kernel"]
+    assert kernel.shape[:2] == (2, 2)  # [seeds, snapshots, ...]
+
+
+def test_seeds_differ_and_same_seed_repeats(tiny_run, tmp_path):
+    run = rundir.load(tiny_run)
+    ev = run.metric("eval_return")
+    assert not np.allclose(ev[0], ev[1])
+    out = tmp_path / "again"
+    args = ["--env", "open-maze", "--novelty", "lstm", "--seeds", "1", "--out", str(out)] + TINY
+    assert train.main(args) == 0
+    np.testing.assert_allclose(rundir.load(out).metric("eval_return")[0], ev[0], rtol=1e-4)
+
+
+def test_existing_run_directory_is_refused_and_kept(tiny_run, capsys):
+    before = (tiny_run / rundir.METRICS).read_text()
+    rc = train.main(["--env", "open-maze", "--out", str(tiny_run)] + TINY)
+    assert rc == 2
+    err = capsys.readouterr().err
+    assert "already exists" in err and err.count("\n") == 1
+    assert (tiny_run / rundir.METRICS).read_text() == before
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [
+        (["--env", "mazee"], "unknown env 'mazee'"),
+        (["--env", "maze", "--n-envs", "0"], "--n-envs must be at least 1"),
+        (["--env", "maze", "--iterations", "0"], "--iterations must be at least 1"),
+        (["--env", "maze", "--novelty", "shiny"], "--novelty must be one of"),
+        (["--env", "maze", "--novelty", "ae"], "not implemented yet"),
+        (["--env", "maze", "--n-steps", "2", "--n-envs", "1"], "must be at least --minibatch-size"),
+    ],
+)
+def test_bad_input_is_one_clear_line(args, needle, tmp_path, capsys):
+    out = tmp_path / "never"
+    assert train.main(args + ["--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert needle in err and err.startswith("error: ") and err.count("\n") == 1
+    assert not out.exists()
+
+
+def test_snapshot_iterations_even_and_last_included():
+    cfg = RunConfig(iterations=100)
+    assert snapshot_iterations(cfg) == [9, 19, 29, 39, 49, 59, 69, 79, 89, 99]
+    assert snapshot_iterations(RunConfig(iterations=3, n_snapshots=10)) == [0, 1, 2]
+    validate(RunConfig.for_env("swimmer"))
+    assert RunConfig.for_env("swimmer").iterations == 200
+
+
+def test_config_json_round_trips(tiny_run):
+    d = json.loads((tiny_run / rundir.CONFIG).read_text())
+    assert d["lstm"]["ae_train_steps"] == 2 and d["ppo"]["n_eval_episodes"] == 2
