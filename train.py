@@ -100,7 +100,9 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     run_s = 0.0
     it = 0
     all_rows: list[dict] = []
-    bar = tqdm(total=cfg.iterations, disable=not progress, unit="it", desc=f"{cfg.env}/{cfg.novelty}")
+    bar = tqdm(
+        total=cfg.iterations, disable=not progress, unit="it", desc=f"{cfg.env}/{cfg.novelty}"
+    )
     for n in sizes:
         t = time.perf_counter()
         state, info = compiled[n](state, run_keys)
@@ -198,7 +200,9 @@ def print_summary(summary: dict, run_path: Path) -> None:
         if summary["has_success"]:
             a = s["first_success_iteration"]
             b = s["first_eval_success_iteration"]
-            line += f"  {str(a if a is not None else '-'):>14} / {str(b if b is not None else '-'):<12}"
+            line += (
+                f"  {str(a if a is not None else '-'):>14} / {str(b if b is not None else '-'):<12}"
+            )
         print(line)
     if summary["has_success"]:
         solved = sum(s["first_success_iteration"] is not None for s in summary["seeds"])

@@ -75,9 +75,10 @@ def main() -> None:
     by = {(r["novelty"], r["seeds"]): r for r in rows}
     for seeds in a.seeds:
         if ("none", seeds) in by and ("lstm", seeds) in by:
-            ratio = by[("lstm", seeds)]["seconds_per_iteration"] / by[("none", seeds)][
-                "seconds_per_iteration"
-            ]
+            ratio = (
+                by[("lstm", seeds)]["seconds_per_iteration"]
+                / by[("none", seeds)]["seconds_per_iteration"]
+            )
             print(f"lstm / none time per iteration, {seeds} seed(s): {ratio:.2f}")
     sb3 = 3000.0
     for r in rows:

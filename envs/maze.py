@@ -69,8 +69,13 @@ OPEN_MAP: list[list[Any]] = [["r"]]
 
 BALL_RADIUS = 0.1
 WALL_HEIGHT = 0.4
-#: geom margin of point.xml; a pair is a contact when its distance is below the sum (0.004)
+#: geom margin of point.xml; there a sphere-wall pair is a contact when its distance is below the
+#: sum of both margins (0.004), and the contact's equilibrium is at that distance
 GEOM_MARGIN = 0.002
+#: MJX's sphere-box collider ignores margins (it reports no contact until the shapes overlap), so
+#: the ball collides through a massless sphere enlarged by both margins, with margin 0: the same
+#: contact distance ``dist - margin`` as native MuJoCo, hence the same constraint rows
+COLLISION_RADIUS = BALL_RADIUS + 2 * GEOM_MARGIN
 
 _REWARDS = ("distance", "forward", "none")
 
@@ -158,7 +163,7 @@ def maze_xml(
         y = height / 2 - (i0 + rows / 2)
         walls.append(
             f'    <geom name="wall_{k}" type="box" pos="{x} {y} {WALL_HEIGHT / 2}" '
-            f'size="{cols / 2} {rows / 2} {WALL_HEIGHT / 2}" contype="1" conaffinity="1" '
+            f'size="{cols / 2} {rows / 2} {WALL_HEIGHT / 2}" margin="0" contype="1" conaffinity="1" '
             f'rgba="0.7 0.5 0.3 1.0"/>'
         )
     gx, gy = goal if goal is not None else (0.0, 0.0)
@@ -196,7 +201,9 @@ def maze_xml(
           type="sphere"/>
     <body name="particle" pos="0 0 0">
       <geom name="particle_geom" type="sphere" size="{BALL_RADIUS}" rgba="0.3 0.6 0.3 1"
-            contype="1"/>
+            contype="0" conaffinity="0"/>
+      <geom name="particle_collision" type="sphere" size="{COLLISION_RADIUS}" density="0"
+            margin="0" contype="1" conaffinity="1" group="3" rgba="0 0 0 0"/>
       <joint name="ball_x" type="slide" pos="0 0 0" axis="1 0 0"/>
       <joint name="ball_y" type="slide" pos="0 0 0" axis="0 1 0"/>
     </body>
@@ -211,11 +218,11 @@ def maze_xml(
 
 def _box_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """Signed distance from sphere centres ``points [P, 2]`` to boxes ``[B, 4]`` (cx, cy, hx, hy)
-    minus the ball radius: ``[P, B]`` (the sphere's centre height lies within the walls')."""
+    minus the collision radius: ``[P, B]`` (the centre's height lies within the walls')."""
     d = np.abs(points[:, None, :] - boxes[None, :, :2]) - boxes[None, :, 2:]
     outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
     inside = np.minimum(d.max(axis=-1), 0.0)
-    return outside + inside - BALL_RADIUS
+    return outside + inside - COLLISION_RADIUS
 
 
 def required_geom_pairs(
@@ -229,10 +236,10 @@ def required_geom_pairs(
     MJX keeps the ``k`` sphere-box pairs with the smallest ``|c_ball - c_box| - (r_ball + r_box)``
     (bounding spheres ``geom_rbound``). On a grid of ball positions (``resolution`` m; over the
     map and one cell around it; positions penetrating a wall by more than ``max_penetration`` are
-    skipped) this finds how many pairs must be kept so that every box closer than the contact
-    margin plus ``reach`` is kept, counting ties against us. Returns 0 when there are no walls.
+    skipped) this finds how many pairs must be kept so that every box that is in contact, or
+    within ``reach`` of it, is kept, counting ties against us. Returns 0 when there are no walls.
     """
-    ball = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "particle_geom")
+    ball = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "particle_collision")
     ids = [g for g in range(mj_model.ngeom) if mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
     if not ids:
         return 0
@@ -245,7 +252,6 @@ def required_geom_pairs(
     xs = np.arange(lo[0], hi[0] + resolution, resolution)
     ys = np.arange(lo[1], hi[1] + resolution, resolution)
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
-    contact = 2 * GEOM_MARGIN + reach
     need = 1
     for chunk in np.array_split(grid, max(1, len(grid) // 20000)):
         dist = _box_distance(chunk, boxes)
@@ -255,7 +261,7 @@ def required_geom_pairs(
             continue
         p3 = np.concatenate([chunk[keep], np.zeros((keep.sum(), 1))], axis=1)
         est = np.linalg.norm(p3[:, None, :] - pos[None], axis=-1) - rbound[None]
-        must = dist < contact
+        must = dist < reach
         worst = np.where(must, est, -np.inf).max(axis=1)
         rank = (est <= worst[:, None]).sum(axis=1)
         need = max(need, int(rank.max()))
@@ -345,9 +351,9 @@ class Maze(NSEnv):
         self.solver = solver
         if solver == "exact":
             mjx_exact.check_model(self.mj_model, self._data0)
-            self._physics_step = mjx_exact.step
+            self._physics_step, self._forward = mjx_exact.step, mjx_exact.forward
         else:
-            self._physics_step = mjx.step
+            self._physics_step, self._forward = mjx.step, mjx.forward
 
     # -- Env interface -------------------------------------------------------------------------
 
@@ -383,7 +389,7 @@ class Maze(NSEnv):
         """``rng [2]`` (unused: the start has no noise) -> State with ``obs [4]``."""
         del rng
         data = self._data0.replace(qpos=jnp.asarray(self.start), qvel=jnp.zeros(2))
-        data = mjx.forward(self._mjx_model, data)
+        data = self._forward(self._mjx_model, data)
         obs = jnp.concatenate([data.qpos, data.qvel]).astype(jnp.float32)
         metrics, _ = self._metrics(data.qpos, data.qvel)
         metrics = {k: jnp.zeros(()) if k == "success" else v for k, v in metrics.items()}

@@ -83,9 +83,9 @@ class Swimmer(NSEnv):
         self.solver = solver
         if solver == "exact":
             mjx_exact.check_model(sim_model, self._data0)
-            self._physics_step = mjx_exact.step
+            self._physics_step, self._forward = mjx_exact.step, mjx_exact.forward
         else:
-            self._physics_step = mjx.step
+            self._physics_step, self._forward = mjx.step, mjx.forward
         self.dt = float(self.mj_model.opt.timestep) * self.frame_skip
 
     @property
@@ -107,7 +107,7 @@ class Swimmer(NSEnv):
         qpos = jnp.asarray(self.mj_model.qpos0) + jax.random.uniform(k1, (nq,), minval=-s, maxval=s)
         qvel = jax.random.uniform(k2, (nv,), minval=-s, maxval=s)
         data = self._data0.replace(qpos=qpos, qvel=qvel)
-        data = mjx.forward(self._mjx_model, data)
+        data = self._forward(self._mjx_model, data)
         zero = jnp.zeros(())
         metrics = {
             "x_position": data.qpos[0],

@@ -169,7 +169,9 @@ def update(
 
     def epoch(carry, key_perm):
         perm = jax.random.permutation(key_perm, n)[: n_mb * cfg.minibatch_size]
-        mbs = jax.tree.map(lambda x: x[perm].reshape((n_mb, cfg.minibatch_size) + x.shape[1:]), batch)
+        mbs = jax.tree.map(
+            lambda x: x[perm].reshape((n_mb, cfg.minibatch_size) + x.shape[1:]), batch
+        )
         return jax.lax.scan(minibatch_step, carry, mbs)
 
     (params, opt_state), infos = jax.lax.scan(

@@ -53,27 +53,25 @@ def _success(state: State) -> jax.Array:
     return state.metrics.get("success", jnp.zeros_like(state.reward))
 
 
-def rollout(
+def _scan(
     env: Any,
     nets: Networks,
     params: Params,
-    env_state: State,
+    state: State,
     reset_state: State,
     key: jax.Array,
     n_steps: int,
+    sample: jax.Array,
 ) -> tuple[State, Transition]:
-    """Roll ``n_steps`` of N envs with sampled actions (clipped to the action bounds for the env).
-
-    ``env_state`` and ``reset_state`` are batched states ``[N]``; an env whose episode ends is
-    replaced by its ``reset_state``. Returns the env state after the rollout and the
-    ``Transition`` of ``[n_steps, N, ...]`` arrays.
-    """
+    """``n_steps`` of B envs; env b samples its action where ``sample [B]`` is 1, else takes the
+    mean. Actions are clipped to the action bounds for the env; an env whose episode ends is
+    replaced by its ``reset_state`` (the transition keeps the true final observation)."""
     step_fn = jax.vmap(env.step)
     behavior = jax.vmap(env.behavior)
 
     def body(state, key_t):
         mean, log_std = nets.actor.apply(params.actor, state.obs)
-        noise = jax.random.normal(key_t, mean.shape)
+        noise = jax.random.normal(key_t, mean.shape) * sample[:, None]
         action = mean + jnp.exp(log_std) * noise
         log_prob = gaussian_log_prob(action, mean, log_std)
         nstate = step_fn(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
@@ -90,7 +88,26 @@ def rollout(
         )
         return _where_done(nstate.done, reset_state, nstate), tr
 
-    return jax.lax.scan(body, env_state, jax.random.split(key, n_steps))
+    return jax.lax.scan(body, state, jax.random.split(key, n_steps))
+
+
+def rollout(
+    env: Any,
+    nets: Networks,
+    params: Params,
+    env_state: State,
+    reset_state: State,
+    key: jax.Array,
+    n_steps: int,
+) -> tuple[State, Transition]:
+    """Roll ``n_steps`` of N envs with sampled actions (clipped to the action bounds for the env).
+
+    ``env_state`` and ``reset_state`` are batched states ``[N]``; an env whose episode ends is
+    replaced by its ``reset_state``. Returns the env state after the rollout and the
+    ``Transition`` of ``[n_steps, N, ...]`` arrays.
+    """
+    sample = jnp.ones((env_state.obs.shape[0],), jnp.float32)
+    return _scan(env, nets, params, env_state, reset_state, key, n_steps, sample)
 
 
 class EvalResult(NamedTuple):
@@ -102,31 +119,66 @@ class EvalResult(NamedTuple):
     xy: jax.Array  # [T, 2] behaviour trajectory of episode 0 (frozen after it ends)
 
 
+def summarize_episodes(tr: Transition) -> EvalResult:
+    """The first episode of each of E envs in ``tr`` (fields ``[T, E, ...]``): steps after its
+    end do not count."""
+    alive = jnp.cumprod(1.0 - tr.done, axis=0)
+    alive = jnp.concatenate([jnp.ones_like(alive[:1]), alive[:-1]], axis=0)  # before step t
+    length = alive.sum(axis=0)
+    t = tr.done.shape[0]
+    idx = jnp.minimum(jnp.arange(t), length[0].astype(jnp.int32) - 1)
+    return EvalResult(
+        ret=(alive * tr.reward).sum(axis=0),
+        success=(alive * tr.success).max(axis=0),
+        length=length,
+        xy=tr.xy[idx, 0],
+    )
+
+
 def evaluate(
     env: Any, nets: Networks, params: Params, key: jax.Array, n_episodes: int, length: int
 ) -> EvalResult:
-    """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action."""
+    """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action; episode e
+    starts from ``env.reset(jax.random.split(key, n_episodes)[e])``."""
     state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
-    step_fn = jax.vmap(env.step)
-    behavior = jax.vmap(env.behavior)
+    sample = jnp.zeros((n_episodes,), jnp.float32)
+    _, tr = _scan(env, nets, params, state, state, key, length, sample)
+    return summarize_episodes(tr)
 
-    def body(carry, _):
-        state, alive, ret, succ, steps = carry
-        mean, _ = nets.actor.apply(params.actor, state.obs)
-        nstate = step_fn(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
-        ret = ret + alive * nstate.reward
-        succ = jnp.maximum(succ, alive * _success(nstate))
-        steps = steps + alive
-        xy0 = behavior(nstate)[0]
-        alive = alive * (1.0 - nstate.done)
-        return (nstate, alive, ret, succ, steps), xy0
 
-    zeros = jnp.zeros((n_episodes,), jnp.float32)
-    init = (state, jnp.ones_like(zeros), zeros, zeros, zeros)
-    (_, _, ret, succ, steps), xy = jax.lax.scan(body, init, None, length=length)
-    # freeze episode 0's trajectory at its last live step
-    idx = jnp.minimum(jnp.arange(length), steps[0].astype(jnp.int32) - 1)
-    return EvalResult(ret=ret, success=succ, length=steps, xy=xy[idx])
+def rollout_and_evaluate(
+    env: Any,
+    nets: Networks,
+    params: Params,
+    env_state: State,
+    reset_state: State,
+    eval_state: State,
+    key: jax.Array,
+    n_steps: int,
+    eval_length: int,
+) -> tuple[State, Transition, EvalResult]:
+    """``rollout`` of N envs and ``evaluate`` of E fresh envs (``eval_state [E]``) of the same
+    policy in one scan, so the two share each sequential step (``eval_length <= n_steps``).
+
+    Returns the N envs' state after the rollout, their ``Transition [n_steps, N, ...]`` and the
+    evaluation of the E episodes' first ``eval_length`` steps.
+    """
+    n, e = env_state.obs.shape[0], eval_state.obs.shape[0]
+    cat = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
+    sample = jnp.concatenate([jnp.ones((n,)), jnp.zeros((e,))]).astype(jnp.float32)
+    state, tr = _scan(
+        env,
+        nets,
+        params,
+        cat(env_state, eval_state),
+        cat(reset_state, eval_state),
+        key,
+        n_steps,
+        sample,
+    )
+    train = jax.tree.map(lambda x: x[:, :n], tr)
+    ev = jax.tree.map(lambda x: x[:eval_length, n:], tr)
+    return jax.tree.map(lambda x: x[:n], state), train, summarize_episodes(ev)
 
 
 def episode_qpos(env: Any, nets: Networks, params: Params, key: jax.Array) -> np.ndarray:

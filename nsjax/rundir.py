@@ -55,9 +55,7 @@ def create(path: str | Path) -> Path:
     """Make a new, empty run directory. Refuses an existing non-empty one (nothing is lost)."""
     p = Path(path)
     if p.exists() and (not p.is_dir() or any(p.iterdir())):
-        raise RunDirError(
-            f"run directory {p} already exists; pass a new --out or remove it first"
-        )
+        raise RunDirError(f"run directory {p} already exists; pass a new --out or remove it first")
     p.mkdir(parents=True, exist_ok=True)
     return p
 

@@ -6,7 +6,8 @@
 * ``step(state, key) -> (state, StepInfo)``: roll out ``n_envs`` envs for ``n_steps``
   (``lax.scan``), let every novelty term score the rollout, mix the scores into the rewards
   (``mix_rewards``, the one place), compute GAE, run the PPO epochs, train the novelty terms on
-  the same rollout, and run the deterministic evaluation episodes (thesis sections 3.2, 6.2, 7);
+  the same rollout; the deterministic evaluation episodes of the policy that collected the
+  rollout share the rollout's scan (thesis sections 3.2, 6.2, 7);
 * ``run_chunk(state, seed_key, n) -> (state, StepInfo [n])``: ``n`` steps under ``lax.scan``,
   the key of iteration i being ``fold_in(seed_key, i)``.
 
@@ -26,7 +27,7 @@ from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
 from nsjax.novelty import LSTMNovelty, NoveltyTerm, mix_rewards
-from nsjax.rollout import Transition, evaluate, rollout
+from nsjax.rollout import Transition, evaluate, rollout, rollout_and_evaluate
 
 
 @flax.struct.dataclass
@@ -48,7 +49,7 @@ class StepInfo(NamedTuple):
     eval_xy: jax.Array  # [T_ep, 2] evaluation episode 0's behaviour trajectory
     eval_len: jax.Array  # [] its length
     rollout_final_xy: jax.Array  # [n_envs, 2] where each env's first episode of the rollout ended
-    actor: Any  # the actor parameters after this iteration's update (for snapshots)
+    actor: Any  # the actor that collected this rollout and was evaluated (for snapshots)
 
 
 class Trainer(NamedTuple):
@@ -85,6 +86,8 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
     optimizer = ppo.make_optimizer(cfg.ppo)
     terms = novelty_terms(cfg, obs_size)
     reset_batch = jax.vmap(env.reset)
+    ep_len = config_lib.episode_length(cfg)
+    fused_eval = ep_len <= cfg.n_steps  # evaluation episodes fit in the rollout's scan
 
     def init(key: jax.Array) -> TrainState:
         key_params, key_env, key_terms = jax.random.split(key, 3)
@@ -102,11 +105,28 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
     def step(state: TrainState, key: jax.Array) -> tuple[TrainState, StepInfo]:
         key_reset, key_roll, key_update, key_terms, key_eval = jax.random.split(key, 5)
 
-        # 1. rollout (env state carried over; episodes that end restart from a fresh state)
+        # 1. rollout (env state carried over; episodes that end restart from a fresh state),
+        # and the deterministic evaluation of the same policy (the fitness of thesis 6.2,
+        # taken at the end of each rollout as the thesis's callback did), in one scan
         reset_state = reset_batch(jax.random.split(key_reset, cfg.n_envs))
-        env_state, tr = rollout(
-            env, nets, state.params, state.env_state, reset_state, key_roll, cfg.n_steps
-        )
+        if fused_eval:
+            eval_state = reset_batch(jax.random.split(key_eval, cfg.ppo.n_eval_episodes))
+            env_state, tr, ev = rollout_and_evaluate(
+                env,
+                nets,
+                state.params,
+                state.env_state,
+                reset_state,
+                eval_state,
+                key_roll,
+                cfg.n_steps,
+                ep_len,
+            )
+        else:
+            env_state, tr = rollout(
+                env, nets, state.params, state.env_state, reset_state, key_roll, cfg.n_steps
+            )
+            ev = evaluate(env, nets, state.params, key_eval, cfg.ppo.n_eval_episodes, ep_len)
 
         # 2. novelty scores, mixed into the rewards before GAE: the one place
         metrics: dict[str, jax.Array] = {}
@@ -141,11 +161,6 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             novelty[term.name], m = term.update(state.novelty[term.name], tr, k)
             metrics.update(m)
 
-        # 5. deterministic evaluation of the updated policy (the fitness of thesis 6.2)
-        ev = evaluate(
-            env, nets, params, key_eval, cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
-        )
-
         # episode bookkeeping: task return of the episodes that finished in this rollout
         def ep_body(running, inp):
             r, d = inp
@@ -178,7 +193,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             eval_xy=ev.xy,
             eval_len=ev.length[0],
             rollout_final_xy=_first_end_xy(tr),
-            actor=params.actor,
+            actor=state.params.actor,
         )
         return new_state, out
 

@@ -16,7 +16,9 @@ TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "tiny"
-    rc = train.main(["--env", "open-maze", "--novelty", "lstm", "--seeds", "2", "--out", str(out)] + TINY)
+    rc = train.main(
+        ["--env", "open-maze", "--novelty", "lstm", "--seeds", "2", "--out", str(out)] + TINY
+    )
     assert rc == 0
     return out
 

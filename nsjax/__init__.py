@@ -1,0 +1,37 @@
+"""nsjax: novelty search with generalised behaviour metrics, on JAX and MJX.
+
+The public functions a user imports. The scorers are jitted here, at the top, so they are
+plain functions to call on your own arrays:
+
+* ``lstm_novelty_score(params, obs [T, N, d], starts [T, N] | None, iteration)`` -> ``[T, N]``
+  (thesis section 7);
+* ``frechet_distance(p [n, d], q [m, d], len_p=None, len_q=None)`` -> ``[]`` (section 5);
+* ``frechet_matrix(trajs [K, T, d], lengths [K] | None)`` -> ``[K, K]``;
+* ``frechet_coupling(p [n, d], q [m, d])`` -> ``[n, m]`` (the heatmap of figure 8).
+
+Training: ``make_train(cfg, env)`` (``nsjax.train``), configs in ``nsjax.config``.
+"""
+
+import jax
+
+from nsjax import frechet as _frechet
+from nsjax.config import LSTMConfig, PPOConfig, RunConfig
+from nsjax.novelty.lstm import lstm_novelty_score as _lstm_novelty_score
+from nsjax.train import TrainState, make_train
+
+lstm_novelty_score = jax.jit(_lstm_novelty_score, static_argnames=("enc_hidden", "dec_hidden"))
+frechet_distance = jax.jit(_frechet.frechet)
+frechet_matrix = jax.jit(_frechet.pairwise, static_argnames=("batch_size",))
+frechet_coupling = jax.jit(_frechet.coupling_matrix)
+
+__all__ = [
+    "LSTMConfig",
+    "PPOConfig",
+    "RunConfig",
+    "TrainState",
+    "make_train",
+    "lstm_novelty_score",
+    "frechet_distance",
+    "frechet_matrix",
+    "frechet_coupling",
+]
