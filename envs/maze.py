@@ -8,19 +8,30 @@ one physics step per env step, and the joint velocities clipped to [-5, 5] *befo
 as data: a list of rows with ``1`` wall, ``0`` free, ``"r"`` start and ``"g"`` goal; cell
 ``(i, j)`` is centred at ``x = j + 0.5 - W/2``, ``y = H/2 - (i + 0.5)``.
 
-Two changes make it fast under MJX without changing the dynamics:
+Three things make it fast under MJX while keeping the reference's dynamics (``tests/test_envs.py``
+steps it beside Gymnasium-Robotics' PointMaze: a few 1e-4 m apart after 400 steps with many wall
+hits):
 
-* Wall cells are merged into a few rectangles (greedy: widest run of cells, then grown downwards),
-  so the sphere is tested against far fewer boxes than the reference's one box per cell.
-* MJX's broad phase keeps only the ``max_geom_pairs`` sphere-box pairs that are closest by
-  bounding sphere (``<custom><numeric name="max_geom_pairs">``, read by
+* MJX's broad phase keeps only the ``max_geom_pairs`` sphere-box pairs that are closest by bounding
+  sphere (``<custom><numeric name="max_geom_pairs">``, read by
   ``mujoco/mjx/_src/collision_driver.py``). The cap is not guessed: ``required_geom_pairs``
-  checks on a fine grid of ball positions that every box within contact range always ranks
-  inside the cap, and the cap is set to that number.
+  checks on a fine grid of ball positions that every box in contact range always ranks inside
+  the cap, and the cap is set to that number (3 for one box per cell, 4 for merged walls, on the
+  Deceptive Maze).
+* The few contact rows are solved exactly (``envs.mjx_exact``) instead of by MJX's Newton solver.
+* The reference's sphere-ground contact is dropped: with gravity 0 and no z joint its Jacobian is
+  zero, so it never exerts a generalized force (its ``qfrc_constraint`` stays 0 in the reference).
 
-The reference's sphere-ground contact is dropped: with gravity 0 and no z joint its Jacobian is
-zero, so it never exerts a generalized force (checked against the reference model; its
-``qfrc_constraint`` stays 0).
+One change makes it *match* the reference: MJX's sphere-box collider ignores geom margins (it
+reports nothing until the shapes overlap), whereas MuJoCo makes a contact once the distance is
+below both margins (0.004) and balances it at that distance. The ball therefore collides through a
+massless sphere 0.004 larger with margin 0, which gives the same constraint rows as native MuJoCo.
+
+Walls stay one box per wall cell by default, like the reference: a ball sliding along a wall over
+the seam between two cells gets a small sideways kick from the next box's edge there, and merging
+cells into rectangles (``merge=True``, greedy ``merge_walls``) removes that kick, which moves
+trajectories by up to about 0.4 m within 100 steps of bang-bang control. With the cap and the exact
+solve, one box per cell is also the faster choice (cap 3 against 4).
 """
 
 from __future__ import annotations
@@ -219,24 +230,24 @@ def maze_xml(
 def _box_distance(points: np.ndarray, boxes: np.ndarray) -> np.ndarray:
     """Signed distance from sphere centres ``points [P, 2]`` to boxes ``[B, 4]`` (cx, cy, hx, hy)
     minus the collision radius: ``[P, B]`` (the centre's height lies within the walls')."""
-    d = np.abs(points[:, None, :] - boxes[None, :, :2]) - boxes[None, :, 2:]
-    outside = np.linalg.norm(np.maximum(d, 0.0), axis=-1)
-    inside = np.minimum(d.max(axis=-1), 0.0)
-    return outside + inside - COLLISION_RADIUS
+    dx = np.abs(points[:, None, 0] - boxes[None, :, 0]) - boxes[None, :, 2]
+    dy = np.abs(points[:, None, 1] - boxes[None, :, 1]) - boxes[None, :, 3]
+    outside = np.sqrt(np.square(np.maximum(dx, 0.0)) + np.square(np.maximum(dy, 0.0)))
+    return outside + np.minimum(np.maximum(dx, dy), 0.0) - COLLISION_RADIUS
 
 
 def required_geom_pairs(
     mj_model: mujoco.MjModel,
     resolution: float = 0.02,
-    reach: float = 0.02,
-    max_penetration: float = 0.03,
+    reach: float = 0.03,
+    max_penetration: float = 0.1,
 ) -> int:
     """The smallest MJX ``max_geom_pairs`` that never drops a wall the ball could touch.
 
     MJX keeps the ``k`` sphere-box pairs with the smallest ``|c_ball - c_box| - (r_ball + r_box)``
     (bounding spheres ``geom_rbound``). On a grid of ball positions (``resolution`` m; over the
     map and one cell around it; positions penetrating a wall by more than ``max_penetration`` are
-    skipped) this finds how many pairs must be kept so that every box that is in contact, or
+    skipped: the soft contacts let a ball at 5 m/s about 0.05 m deep) this finds how many pairs must be kept so that every box that is in contact, or
     within ``reach`` of it, is kept, counting ties against us. Returns 0 when there are no walls.
     """
     ball = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "particle_collision")
@@ -245,24 +256,27 @@ def required_geom_pairs(
         return 0
     ids = np.array(ids)
     pos = mj_model.geom_pos[ids]
-    boxes = np.concatenate([pos[:, :2], mj_model.geom_size[ids, :2]], axis=1)
+    boxes = np.concatenate([pos[:, :2], mj_model.geom_size[ids, :2]], axis=1).astype(np.float32)
     rbound = mj_model.geom_rbound[ids] + mj_model.geom_rbound[ball]
     lo = (boxes[:, :2] - boxes[:, 2:]).min(axis=0) - 1.0
     hi = (boxes[:, :2] + boxes[:, 2:]).max(axis=0) + 1.0
     xs = np.arange(lo[0], hi[0] + resolution, resolution)
     ys = np.arange(lo[1], hi[1] + resolution, resolution)
-    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2)
+    grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2).astype(np.float32)
     need = 1
     for chunk in np.array_split(grid, max(1, len(grid) // 20000)):
         dist = _box_distance(chunk, boxes)
-        keep = dist.min(axis=1) >= -max_penetration
-        dist = dist[keep]
-        if not len(dist):
+        keep = (dist.min(axis=1) >= -max_penetration) & (dist.min(axis=1) < reach)
+        dist, pts = dist[keep], chunk[keep]
+        if not len(pts):
             continue
-        p3 = np.concatenate([chunk[keep], np.zeros((keep.sum(), 1))], axis=1)
-        est = np.linalg.norm(p3[:, None, :] - pos[None], axis=-1) - rbound[None]
-        must = dist < reach
-        worst = np.where(must, est, -np.inf).max(axis=1)
+        est = np.sqrt(
+            np.square(pts[:, None, 0] - pos[None, :, 0])
+            + np.square(pts[:, None, 1] - pos[None, :, 1])
+            + np.square(pos[None, :, 2])
+        )
+        est = est - rbound[None]
+        worst = np.where(dist < reach, est, -np.inf).max(axis=1)
         rank = (est <= worst[:, None]).sum(axis=1)
         need = max(need, int(rank.max()))
     return need
@@ -282,8 +296,9 @@ class Maze(NSEnv):
     With a goal, ``d <= goal_radius`` adds ``goal_bonus`` to that step's reward and, when
     ``terminate_at_goal``, ends the episode. ``start``/``goal`` (x, y) override the map's ``"r"``
     and ``"g"`` cells. ``max_geom_pairs=None`` picks the smallest safe cap
-    (``required_geom_pairs``); ``0`` or a negative value turns the cap off. ``merge=False`` keeps
-    one box per wall cell, like the reference.
+    (``required_geom_pairs``); ``0`` or a negative value turns the cap off. ``merge=True`` merges
+    wall cells into rectangles (not the reference's seams; see the module docstring).
+    ``solver="mjx"`` uses MJX's own constraint solver instead of the exact one.
 
     Metrics: with a goal ``{'distance', 'success'}``; without ``{'x_velocity',
     'distance_from_start'}``.
@@ -304,7 +319,7 @@ class Maze(NSEnv):
         velocity_limit: float = 5.0,
         episode_length: int = 1024,
         max_geom_pairs: int | None = None,
-        merge: bool = True,
+        merge: bool = False,
         solver: str = "exact",
     ):
         if solver not in ("exact", "mjx"):

@@ -110,3 +110,15 @@ def test_scorer_is_a_plain_jitted_function(term):
     s_term, w, _ = term.score(term.init(jax.random.key(0)), tr, jnp.int32(50))
     np.testing.assert_allclose(s_term, s50, rtol=1e-5, atol=1e-6)
     assert float(w) == 0.5
+
+
+def test_per_env_training_takes_steps_env_by_env():
+    obs = _sequence(n=3)
+    tr = _transition(obs, jnp.zeros(obs.shape[:2]))
+    per_env = LSTMNovelty(LSTMConfig(ae_train_steps=4, ae_per_env=True, ae_lr=1e-2), obs_size=4)
+    state = per_env.init(jax.random.key(0))
+    new_state, m = jax.jit(per_env.update)(state, tr, jax.random.key(1))
+    assert float(m["lstm_steps"]) == 12.0  # 4 steps for each of 3 envs
+    before = float(per_env.loss(state.params, obs, episode_starts(tr.done)))
+    after = float(per_env.loss(new_state.params, obs, episode_starts(tr.done)))
+    assert after < before

@@ -10,8 +10,9 @@ must keep moving away from what it just did.
 Episodes that end inside a rollout are separate segments (``starts`` flags): no state of the
 next episode leaks into the code or the reconstruction of the one before it.
 
-Deviation from the thesis's loop: the Adam steps are taken on the mean loss over all envs'
-sequences at once (one batched step), not env by env; see docs/RESULTS.md.
+By default the Adam steps are taken on the mean loss over all envs' sequences at once (one
+batched step); ``ae_per_env`` trains env by env, up to ``ae_train_steps`` each, as the thesis's
+loop did (``n_envs`` times the sequential work); see docs/RESULTS.md.
 """
 
 from __future__ import annotations
@@ -112,6 +113,22 @@ class LSTMNovelty:
     ) -> tuple[LSTMState, dict[str, jax.Array]]:
         del key
         obs, starts = tr.obs, episode_starts(tr.done)
+        if not self.cfg.ae_per_env:
+            return self._fit(state, obs, starts)
+
+        def one_env(state, seq):
+            return self._fit(state, seq[0][:, None], seq[1][:, None])
+
+        state, metrics = jax.lax.scan(one_env, state, (jnp.swapaxes(obs, 0, 1), starts.T))
+        return state, {
+            "lstm_loss": metrics["lstm_loss"][-1],
+            "lstm_steps": metrics["lstm_steps"].sum(),
+        }
+
+    def _fit(
+        self, state: LSTMState, obs: jax.Array, starts: jax.Array
+    ) -> tuple[LSTMState, dict[str, jax.Array]]:
+        """Up to ``ae_train_steps`` Adam steps on ``obs [T, B, d]``, stopping below the loss."""
         grad_fn = jax.value_and_grad(self.loss)
         stop = self.cfg.ae_loss_stop
 
