@@ -19,12 +19,20 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 import jax  # noqa: E402
 
 import envs  # noqa: E402
-from nsjax.config import RunConfig, episode_length  # noqa: E402
+from nsjax.config import LSTMConfig, RunConfig, episode_length  # noqa: E402
 from nsjax.train import make_train  # noqa: E402
 
 
 def measure(env_name: str, novelty: str, seeds: int, iterations: int, repeats: int) -> dict:
-    cfg = RunConfig.for_env(env_name, novelty=novelty, seeds=seeds, iterations=iterations)
+    """``novelty`` is a mode, or ``lstm-batched`` for the LSTM with ``ae_per_env=False``."""
+    mode, batched = novelty.removesuffix("-batched"), novelty.endswith("-batched")
+    cfg = RunConfig.for_env(
+        env_name,
+        novelty=mode,
+        seeds=seeds,
+        iterations=iterations,
+        lstm=LSTMConfig(ae_per_env=not batched),
+    )
     env = envs.make(env_name, episode_length=episode_length(cfg))
     trainer = make_train(cfg, env)
     keys = jax.random.split(jax.random.key(0), seeds)
@@ -58,7 +66,7 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=3, help="iterations per timed call")
     p.add_argument("--repeats", type=int, default=2, help="timed calls (best is kept)")
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 5])
-    p.add_argument("--novelty", nargs="+", default=["none", "lstm"])
+    p.add_argument("--novelty", nargs="+", default=["none", "lstm", "lstm-batched"])
     a = p.parse_args()
     print(f"env {a.env}, jax {jax.__version__}, {jax.devices()[0]}, {os.cpu_count()} cpus")
     print(f"{'novelty':>8} {'seeds':>5} {'compile s':>10} {'s/iter':>8} {'steps/s':>10}")

@@ -9,8 +9,8 @@ as data: a list of rows with ``1`` wall, ``0`` free, ``"r"`` start and ``"g"`` g
 ``(i, j)`` is centred at ``x = j + 0.5 - W/2``, ``y = H/2 - (i + 0.5)``.
 
 Three things make it fast under MJX while keeping the reference's dynamics (``tests/test_envs.py``
-steps it beside Gymnasium-Robotics' PointMaze: a few 1e-4 m apart after 400 steps with many wall
-hits):
+steps it beside Gymnasium-Robotics' PointMaze: within 2e-4 m over 100 steps of random or bang-bang
+control, until float32 rounding meets a wall corner):
 
 * MJX's broad phase keeps only the ``max_geom_pairs`` sphere-box pairs that are closest by bounding
   sphere (``<custom><numeric name="max_geom_pairs">``, read by
@@ -29,9 +29,9 @@ massless sphere 0.004 larger with margin 0, which gives the same constraint rows
 
 Walls stay one box per wall cell by default, like the reference: a ball sliding along a wall over
 the seam between two cells gets a small sideways kick from the next box's edge there, and merging
-cells into rectangles (``merge=True``, greedy ``merge_walls``) removes that kick, which moves
-trajectories by up to about 0.4 m within 100 steps of bang-bang control. With the cap and the exact
-solve, one box per cell is also the faster choice (cap 3 against 4).
+cells into rectangles (``merge=True``, greedy ``merge_walls``) removes that kick, which moved one
+of 8 test trajectories by 0.4 m within 100 steps. With the cap and the exact solve, one box per
+cell is also the faster choice (cap 3 against 4; ``docs/BENCHMARKS.md``).
 """
 
 from __future__ import annotations
@@ -140,7 +140,9 @@ def merge_walls(walls: np.ndarray, max_len: int | None = None) -> list[tuple[int
             if not walls[i, j] or used[i, j]:
                 continue
             cols = 1
-            while cols < limit and j + cols < width and walls[i, j + cols] and not used[i, j + cols]:
+            while (
+                cols < limit and j + cols < width and walls[i, j + cols] and not used[i, j + cols]
+            ):
                 cols += 1
             rows = 1
             while (
@@ -174,8 +176,8 @@ def maze_xml(
         y = height / 2 - (i0 + rows / 2)
         walls.append(
             f'    <geom name="wall_{k}" type="box" pos="{x} {y} {WALL_HEIGHT / 2}" '
-            f'size="{cols / 2} {rows / 2} {WALL_HEIGHT / 2}" margin="0" contype="1" conaffinity="1" '
-            f'rgba="0.7 0.5 0.3 1.0"/>'
+            f'size="{cols / 2} {rows / 2} {WALL_HEIGHT / 2}" margin="0" contype="1" '
+            f'conaffinity="1" rgba="0.7 0.5 0.3 1.0"/>'
         )
     gx, gy = goal if goal is not None else (0.0, 0.0)
     target_rgba = "1 0 0 0.7" if goal is not None else "1 0 0 0"
@@ -245,10 +247,11 @@ def required_geom_pairs(
     """The smallest MJX ``max_geom_pairs`` that never drops a wall the ball could touch.
 
     MJX keeps the ``k`` sphere-box pairs with the smallest ``|c_ball - c_box| - (r_ball + r_box)``
-    (bounding spheres ``geom_rbound``). On a grid of ball positions (``resolution`` m; over the
-    map and one cell around it; positions penetrating a wall by more than ``max_penetration`` are
-    skipped: the soft contacts let a ball at 5 m/s about 0.05 m deep) this finds how many pairs must be kept so that every box that is in contact, or
-    within ``reach`` of it, is kept, counting ties against us. Returns 0 when there are no walls.
+    (bounding spheres ``geom_rbound``). On a grid of ball positions (``resolution`` m, over the
+    map and one cell around it) this finds how many pairs must be kept so that every box in
+    contact, or within ``reach`` of it, is kept, counting ties against us. Positions deeper than
+    ``max_penetration`` in a wall are skipped (the soft contacts let a ball at 5 m/s about
+    0.05 m deep). Returns 0 when there are no walls.
     """
     ball = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "particle_collision")
     ids = [g for g in range(mj_model.ngeom) if mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
@@ -280,7 +283,6 @@ def required_geom_pairs(
         rank = (est <= worst[:, None]).sum(axis=1)
         need = max(need, int(rank.max()))
     return need
-
 
 
 class Maze(NSEnv):
@@ -415,9 +417,7 @@ class Maze(NSEnv):
         """``action [2]`` in ``[-1, 1]`` -> the next State (one physics step)."""
         data = state.pipeline_state
         lim = self.velocity_limit
-        data = data.replace(
-            qvel=jnp.clip(data.qvel, -lim, lim), ctrl=jnp.clip(action, -1.0, 1.0)
-        )
+        data = data.replace(qvel=jnp.clip(data.qvel, -lim, lim), ctrl=jnp.clip(action, -1.0, 1.0))
         data = self._physics_step(self._mjx_model, data)
         qpos, qvel = data.qpos, data.qvel
         obs = jnp.concatenate([qpos, qvel]).astype(jnp.float32)

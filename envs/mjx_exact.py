@@ -13,12 +13,18 @@ CPU it costs more than the rest of the step. When a model has only a handful of 
 (joint limits, frictionless contacts) the minimiser can be found exactly instead: for each of the
 ``2^nefc`` active sets ``S`` the stationary point is ``a = a0 + M^-1 J_S' f_S`` with
 ``(D_S^-1 + J_S M^-1 J_S') f_S = aref_S - J_S a0``; the candidate of least true cost is the
-global minimiser (the cost is convex and one of the candidates is its minimiser). Everything else
-(kinematics, inertia, passive and fluid forces, actuation, the integrators) is MJX's own code, so
-the result matches ``mjx.step`` to its solver tolerance (see ``tests/test_envs.py``).
+global minimiser (the cost is convex and one of the candidates is its minimiser).
 
-This relies on MJX internals (``mujoco.mjx._src``) of mujoco-mjx 3.17; ``check_model`` says
-whether a model qualifies.
+For small dense models the inertia matrix is also factorised by an unrolled Cholesky written in
+plain XLA ops rather than LAPACK calls (``potrf``/``trsm``), which on a CPU cost more per call
+than the few flops of a 5 x 5 matrix; the factor is stored where and how MJX keeps it (``qLD``,
+upper triangle), so MJX code that reads it still works.
+
+Everything else (kinematics, inertia, passive and fluid forces, actuation, the integrators) is
+MJX's own code, called in the order of MJX's ``forward``/``step``, so the result matches native
+MuJoCo as closely as ``mjx.step`` does (``tests/test_envs.py`` checks both envs against their
+native references). This relies on MJX internals (``mujoco.mjx._src``) of mujoco-mjx 3.17;
+``check_model`` says whether a model qualifies.
 """
 
 from __future__ import annotations
@@ -30,14 +36,16 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
+from mujoco.mjx._src import collision_driver, constraint, scan, sensor, smooth, support
 from mujoco.mjx._src import forward as mjx_forward
-from mujoco.mjx._src import scan, sensor, smooth
-from mujoco.mjx._src.types import IntegratorType
+from mujoco.mjx._src.types import DisableBit, IntegratorType
 
 __all__ = ["MAX_ROWS", "check_model", "forward", "step"]
 
 #: most constraint rows the exact solve enumerates (2^MAX_ROWS active sets)
 MAX_ROWS = 6
+#: largest dense inertia matrix factorised by the unrolled Cholesky (else MJX's LAPACK path)
+MAX_UNROLLED_NV = 12
 
 
 def check_model(m: mujoco.MjModel, d: mjx.Data) -> None:
@@ -78,45 +86,118 @@ def _spd_solve(k: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.stack(x)
 
 
+def _chol_upper(mat: jax.Array) -> jax.Array:
+    """Upper Cholesky factor ``u`` of a small SPD ``mat [n, n]`` (``u' u = mat``), unrolled."""
+    n = mat.shape[-1]
+    low = [[None] * n for _ in range(n)]
+    for i in range(n):
+        for j in range(i + 1):
+            acc = mat[i, j] - sum(low[i][k] * low[j][k] for k in range(j))
+            low[i][j] = jnp.sqrt(acc) if i == j else acc / low[j][j]
+    zero = jnp.zeros_like(mat[0, 0])
+    rows = [jnp.stack([low[j][i] if i <= j else zero for j in range(n)]) for i in range(n)]
+    return jnp.stack(rows)
+
+
+def _cho_solve_upper(u: jax.Array, b: jax.Array) -> jax.Array:
+    """Solve ``u' u x = b`` for ``b [n]`` or ``[n, k]`` given the upper factor ``u [n, n]``."""
+    n = u.shape[-1]
+    y = [None] * n
+    for i in range(n):
+        y[i] = (b[i] - sum(u[k, i] * y[k] for k in range(i))) / u[i, i]
+    x = [None] * n
+    for i in reversed(range(n)):
+        x[i] = (y[i] - sum(u[i, k] * x[k] for k in range(i + 1, n))) / u[i, i]
+    return jnp.stack(x)
+
+
+def _unrolled(m: mjx.Model) -> bool:
+    return not support.is_sparse(m) and 0 < m.nv <= MAX_UNROLLED_NV
+
+
+def _factor_m(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    if not _unrolled(m):
+        return smooth.factor_m(m, d)
+    return d.tree_replace({"_impl.qLD": _chol_upper(d._impl.M)})
+
+
+def _solve_m(m: mjx.Model, d: mjx.Data, x: jax.Array) -> jax.Array:
+    if not _unrolled(m):
+        if x.ndim == 2:
+            return jax.vmap(lambda col: smooth.solve_m(m, d, col), in_axes=1, out_axes=1)(x)
+        return smooth.solve_m(m, d, x)
+    return _cho_solve_upper(d._impl.qLD, x)
+
+
 def _solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """The exact constraint solve (module docstring); fills ``qacc``, ``qfrc_constraint`` and
     ``efc_force``. Rows that MJX marks inactive have ``J = 0`` and ``aref = 0`` and get no force."""
-    jac, dinv, aref = d._impl.efc_J, d._impl.efc_D, d._impl.efc_aref
+    jac, efc_d, aref = d._impl.efc_J, d._impl.efc_D, d._impl.efc_aref
     n = jac.shape[0]
     a0 = d.qacc_smooth
-    w = jax.vmap(lambda col: smooth.solve_m(m, d, col), in_axes=1, out_axes=1)(jac.T)  # [nv, n]
+    w = _solve_m(m, d, jac.T)  # M^-1 J': [nv, n]
     a = jac @ w  # J M^-1 J'
     b = aref - jac @ a0
     masks = jnp.asarray(list(itertools.product([0.0, 1.0], repeat=n)), dtype=a.dtype)
 
     def candidate(mask):
-        k = mask[:, None] * mask[None, :] * a + jnp.diag(mask / dinv + (1.0 - mask))
+        k = mask[:, None] * mask[None, :] * a + jnp.diag(mask / efc_d + (1.0 - mask))
         f = _spd_solve(k, mask * b)
         jar = a @ f - b  # J a - aref at a = a0 + M^-1 J' f
-        cost = 0.5 * jnp.dot(f, a @ f) + 0.5 * jnp.sum(dinv * jnp.minimum(jar, 0.0) ** 2)
+        cost = 0.5 * jnp.dot(f, a @ f) + 0.5 * jnp.sum(efc_d * jnp.minimum(jar, 0.0) ** 2)
         return cost, f
 
     costs, forces = jax.vmap(candidate)(masks)
     f = forces[jnp.argmin(costs)]
     qacc = a0 + w @ f
-    force = -dinv * jnp.minimum(jac @ qacc - aref, 0.0)
+    force = -efc_d * jnp.minimum(jac @ qacc - aref, 0.0)
     return d.tree_replace(
         {"qacc": qacc, "qfrc_constraint": jac.T @ force, "_impl.efc_force": force}
     )
 
 
+def _fwd_position(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's ``fwd_position`` with ``_factor_m``."""
+    d = smooth.kinematics(m, d)
+    d = smooth.com_pos(m, d)
+    d = smooth.camlight(m, d)
+    d = smooth.tendon(m, d)
+    d = smooth.crb(m, d)
+    d = smooth.tendon_armature(m, d)
+    d = _factor_m(m, d)
+    d = collision_driver.collision(m, d)
+    d = constraint.make_constraint(m, d)
+    return smooth.transmission(m, d)
+
+
+def _fwd_acceleration(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's ``fwd_acceleration`` with ``_solve_m``."""
+    qfrc_applied = d.qfrc_applied + support.xfrc_accumulate(m, d)
+    qfrc_smooth = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + qfrc_applied
+    return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_solve_m(m, d, qfrc_smooth))
+
+
 def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """``mjx.forward`` with the exact constraint solve."""
-    d = mjx_forward.fwd_position(m, d)
+    d = _fwd_position(m, d)
     d = sensor.sensor_pos(m, d)
     d = mjx_forward.fwd_velocity(m, d)
     d = sensor.sensor_vel(m, d)
     d = mjx_forward.fwd_actuation(m, d)
-    d = mjx_forward.fwd_acceleration(m, d)
+    d = _fwd_acceleration(m, d)
     if d._impl.efc_J.size == 0:
         return d.replace(qacc=d.qacc_smooth)
     d = _solve(m, d)
     return sensor.sensor_acc(m, d)
+
+
+def _euler(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+    """MJX's ``euler`` (damping integrated implicitly) with the unrolled factorisation."""
+    if not _unrolled(m) or m.opt.disableflags & DisableBit.EULERDAMP:
+        return mjx_forward.euler(m, d)
+    u = _chol_upper(d._impl.M + jnp.diag(m.opt.timestep * m.dof_damping))
+    qacc = _cho_solve_upper(u, d.qfrc_smooth + d.qfrc_constraint)
+    return mjx_forward._advance(m, d, d.act_dot, qacc)
 
 
 def _rungekutta4(m: mjx.Model, d: mjx.Data) -> mjx.Data:
@@ -153,7 +234,7 @@ def step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """``mjx.step`` (Euler or RK4) with the exact constraint solve; one physics step."""
     d = forward(m, d)
     if m.opt.integrator == IntegratorType.EULER:
-        return mjx_forward.euler(m, d)
+        return _euler(m, d)
     if m.opt.integrator == IntegratorType.RK4:
         return _rungekutta4(m, d)
     raise NotImplementedError(f"integrator {m.opt.integrator} not supported")

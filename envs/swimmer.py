@@ -44,8 +44,8 @@ class Swimmer(NSEnv):
     The only constraints are the two +-100 degree hinge limits (no geom pair can collide, so
     contacts are disabled without changing anything). They are reached often, even under random
     actions, so they stay on. ``solver="exact"`` (default) solves the two limit rows exactly
-    (``envs.mjx_exact``), about twice as fast on a CPU as MJX's Newton solver (``solver="mjx"``)
-    and as close to native MuJoCo. ``limits=False`` drops the limits (faster still, but it changes
+    (``envs.mjx_exact``): about 5x faster on a CPU than MJX's Newton solver (``solver="mjx"``) and
+    closer to native MuJoCo. ``limits=False`` drops the limits (only 10% faster, and it changes
     the dynamics whenever a joint reaches +-100 degrees: not faithful).
 
     Metrics: ``{'x_position', 'x_velocity', 'reward_forward', 'reward_ctrl'}``.

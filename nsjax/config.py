@@ -54,9 +54,9 @@ class LSTMConfig:
     ae_train_steps: int = _f(10, "at most this many Adam steps per rollout")
     ae_loss_stop: float = _f(1e-3, "stop the LSTM-AE training once its loss is below this")
     ae_per_env: bool = _f(
-        False,
-        "train env by env (up to ae_train_steps each, as the thesis's loop) instead of one "
-        "batched step over all envs' sequences (n_envs times fewer sequential steps)",
+        True,
+        "train env by env, up to ae_train_steps each, as the thesis's loop (--no-ae-per-env: "
+        "one batched step over all envs' sequences, n_envs times fewer sequential steps)",
     )
     eps_decay: float = _f(0.01, "novelty scale eps = exp(-eps_decay * iteration)")
     novelty_weight: float = _f(0.5, "reward = (1 - w) r_task + w * eps * score")
