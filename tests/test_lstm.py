@@ -53,7 +53,7 @@ def _transition(obs, done):
 
 @pytest.fixture(scope="module")
 def term():
-    return LSTMNovelty(LSTMConfig(ae_train_steps=10, ae_lr=1e-2), obs_size=4)
+    return LSTMNovelty(LSTMConfig(ae_train_steps=10, ae_lr=1e-2, ae_per_env=False), obs_size=4)
 
 
 def test_lstm_ae_loss_falls_on_a_fixed_sequence(term):
