@@ -30,6 +30,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument("--out", default="", help="run directory (must not exist yet)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--pin",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="CPU",
+        help="run on these CPU cores only (like taskset -c); on small CPUs one core is faster "
+        "than XLA's threading (docs/BENCHMARKS.md)",
+    )
     config_lib.add_arguments(p)
     return p.parse_args(argv)
 
@@ -53,6 +62,12 @@ def build(ns: argparse.Namespace):
 
 def main(argv: list[str] | None = None) -> int:
     ns = parse_args(argv)
+    if ns.pin:
+        try:
+            os.sched_setaffinity(0, set(ns.pin))
+        except (OSError, ValueError) as e:
+            print(f"error: --pin {' '.join(map(str, ns.pin))}: {e}", file=sys.stderr)
+            return 2
     try:
         cfg, env = build(ns)
         from nsjax import rundir
