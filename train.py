@@ -114,9 +114,13 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
     run_s = 0.0
     it = 0
-    all_rows: list[dict] = []
+    metric_chunks: list[dict] = []
+    interactive = sys.stderr.isatty()
     bar = tqdm(
-        total=cfg.iterations, disable=not progress, unit="it", desc=f"{cfg.env}/{cfg.novelty}"
+        total=cfg.iterations,
+        disable=not (progress and interactive),
+        unit="it",
+        desc=f"{cfg.env}/{cfg.novelty}",
     )
     for n in sizes:
         t = time.perf_counter()
@@ -137,18 +141,23 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
             if it + j in snap_iters:
                 snapshots.append(jax.tree.map(lambda x, j=j: x[:, j], info.actor))
         rundir.append_metrics(run_path, rows)
-        all_rows += rows
+        metric_chunks.append(info.metrics)
         eval_xy.append(info.eval_xy)
         eval_len.append(info.eval_len)
         final_xy.append(info.rollout_final_xy)
         it += n
         m = info.metrics
-        bar.set_postfix(
-            eval=f"{np.mean(m['eval_return'][:, -1]):.1f}",
-            succ=f"{np.mean(m['success_rate'][:, -1]):.2f}",
-            sps=f"{sps:,.0f}",
-        )
+        status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
+        if env.has_success:
+            status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
+        bar.set_postfix(status)
         bar.update(n)
+        if progress and not interactive:  # a log file: one plain line per chunk
+            print(
+                f"iteration {it}/{cfg.iterations} "
+                + " ".join(f"{k}={v}" for k, v in status.items()),
+                flush=True,
+            )
     bar.close()
     writer.close()
 
@@ -168,9 +177,9 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     rundir.save_params(run_path, "snapshots", jax.tree.map(stack, *snapshots))
     final = jax.device_get(state.params)
     rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
-    run = rundir.Run(run_path, cfg, all_rows, {}, {})
+    metrics = {k: np.concatenate([m[k] for m in metric_chunks], axis=1) for k in metric_chunks[0]}
+    ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
     seeds = []
-    ev, ev_succ, tr_succ = (run.metric(k) for k in ("eval_return", "eval_success", "success_rate"))
     for s in range(cfg.seeds):
         first_tr = np.flatnonzero(tr_succ[s] > 0)
         first_ev = np.flatnonzero(ev_succ[s] > 0)
