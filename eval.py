@@ -172,6 +172,9 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
         agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
     if is_maze:
         agg["distinct_paths_mean"] = float(np.mean([r["distinct_paths"] for r in seeds]))
+        agg["distinct_paths_over_training_mean"] = float(
+            np.mean([r["distinct_paths_over_training"] for r in seeds])
+        )
     summary = {
         key: run.summary[key]
         for key in ("steps_per_second", "compile_seconds")
@@ -207,7 +210,7 @@ def print_table(result: dict[str, Any]) -> None:
         cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
     cols += [(f"uniq consec/{k}", 14), (f"uniq all/{k}", 11)]
     if is_maze:
-        cols += [("snapshot paths L/R", 18)]
+        cols += [("snapshot paths L/R", 18), ("all evals L/R", 13)]
     print(
         f"{result['env']} / {result['novelty']}: {result['run_dir']}  "
         f"(Frechet threshold {result['threshold']})"
@@ -224,7 +227,11 @@ def print_table(result: dict[str, Any]) -> None:
         vals += [str(r["unique_consecutive"]), str(r["unique_vs_all"])]
         if is_maze:
             p = r["snapshot_paths"]
-            vals += [f"{p.count('left')}/{p.count('right')} ({r['distinct_paths']} of 2)"]
+            e = r["eval_paths"]
+            vals += [
+                f"{p.count('left')}/{p.count('right')} ({r['distinct_paths']} of 2)",
+                f"{e['left']}/{e['right']} ({r['distinct_paths_over_training']} of 2)",
+            ]
         print("  ".join(f"{v:>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
     line = (
         f"mean over {result['seeds']} seeds: unique consecutive "
@@ -237,7 +244,11 @@ def print_table(result: dict[str, Any]) -> None:
             f"(evaluation: {agg['runs_solved_eval']})"
         )
     if is_maze:
-        line += f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2"
+        line += (
+            f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "
+            f"snapshots, {agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
+            "iterations' evaluation episodes"
+        )
     print(line)
     sm = result["summary"]
     if "steps_per_second" in sm:
