@@ -7,21 +7,13 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from test_metrics import through
 
 import eval as eval_cli
 from nsjax import config as config_lib
 from nsjax import rundir
 
 S, ITERS, N, T = 2, 6, 4, 600
-
-
-def through(*points, step=0.05):
-    out = [np.asarray(points[0], float)]
-    for a, b in zip(points[:-1], points[1:], strict=True):
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        n = max(1, int(np.ceil(np.linalg.norm(b - a) / step)))
-        out += [a + (b - a) * t for t in np.linspace(0, 1, n + 1)[1:]]
-    return np.stack(out).astype(np.float32)
 
 
 START, GOAL = (0.0, 2.0), (0.0, -4.0)
