@@ -218,9 +218,7 @@ def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
 
 def from_arguments(ns: argparse.Namespace, env: str, novelty: str, out: str = "") -> RunConfig:
     """Build the run config: Table 10 defaults for ``env``, then the flags that were given."""
-    run = _pick(ns, RunConfig)
-    run.pop("ppo", None)
-    run.pop("lstm", None)
+    run = _pick(ns, RunConfig)  # ppo and lstm have no flags of their own: never picked
     return RunConfig.for_env(
         env,
         novelty=novelty,

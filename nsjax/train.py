@@ -64,7 +64,6 @@ class Trainer(NamedTuple):
 
 def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
     """The novelty terms of ``cfg.novelty`` (``none`` -> no term)."""
-    config_lib.validate(cfg)
     if cfg.novelty == "lstm":
         return (LSTMNovelty(cfg.lstm, obs_size),)
     return ()

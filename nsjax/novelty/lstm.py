@@ -46,12 +46,18 @@ def epsilon(iteration: jax.Array, decay: float) -> jax.Array:
     return jnp.exp(-decay * jnp.asarray(iteration, jnp.float32))
 
 
+def reconstruct(
+    module: LSTMAutoencoder, params: Any, obs: jax.Array, starts: jax.Array
+) -> jax.Array:
+    """Each env's reconstruction: ``obs [T, N, d], starts [T, N] -> [T, N, d]``."""
+    return jax.vmap(module.apply, in_axes=(None, 1, 1), out_axes=1)(params, obs, starts)
+
+
 def reconstruction_errors(
     module: LSTMAutoencoder, params: Any, obs: jax.Array, starts: jax.Array
 ) -> jax.Array:
     """Per-step mean absolute reconstruction error: ``obs [T, N, d], starts [T, N] -> [T, N]``."""
-    recon = jax.vmap(module.apply, in_axes=(None, 1, 1), out_axes=1)(params, obs, starts)
-    return jnp.mean(jnp.abs(recon - obs), axis=-1)
+    return jnp.mean(jnp.abs(reconstruct(module, params, obs, starts) - obs), axis=-1)
 
 
 def lstm_novelty_score(
@@ -106,8 +112,7 @@ class LSTMNovelty:
 
     def loss(self, params: Any, obs: jax.Array, starts: jax.Array) -> jax.Array:
         """Mean-squared reconstruction error over ``obs [T, N, d]``."""
-        recon = jax.vmap(self.module.apply, in_axes=(None, 1, 1), out_axes=1)(params, obs, starts)
-        return jnp.mean((recon - obs) ** 2)
+        return jnp.mean((reconstruct(self.module, params, obs, starts) - obs) ** 2)
 
     def update(
         self, state: LSTMState, tr: Transition, key: jax.Array
