@@ -22,7 +22,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         description=__doc__.splitlines()[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--env", default="maze", help="maze, open-maze, swimmer")
+    p.add_argument("--env", default="maze", help="maze, open-maze, swimmer, walker")
     p.add_argument(
         "--novelty",
         default="lstm",
@@ -56,6 +56,8 @@ def build(ns: argparse.Namespace):
     cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
     config_lib.validate(cfg)
     overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    if envs.is_host(cfg.env):
+        overrides["workers"] = cfg.host_workers
     env = envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **overrides)
     return cfg, env
 

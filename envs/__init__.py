@@ -14,11 +14,17 @@ from collections.abc import Callable
 from envs.base import EpisodeWrapper, NSEnv
 
 _REGISTRY: dict[str, Callable[..., NSEnv]] = {}
+_HOST: set[str] = set()
 
 
 def register(name: str, constructor: Callable[..., NSEnv]) -> None:
     """Add ``name`` to the registry; ``constructor(**overrides)`` builds the unwrapped env."""
     _REGISTRY[name] = constructor
+
+
+def is_host(name: str) -> bool:
+    """Whether env ``name`` runs on the host (``envs.host``; takes a ``workers`` override)."""
+    return name in _HOST
 
 
 def names() -> list[str]:
@@ -40,6 +46,8 @@ def make(name: str, episode_length: int | None = None, **overrides) -> EpisodeWr
     length = env.episode_length if episode_length is None else int(episode_length)
     if length < 1:
         raise ValueError(f"episode_length must be at least 1, got {length}")
+    if hasattr(env, "set_time_limit"):  # a host env frees its simulator at the time limit
+        env.set_time_limit(length)
     return EpisodeWrapper(env, episode_length=length, action_repeat=1)
 
 
@@ -49,6 +57,14 @@ def _register_builtin() -> None:
     register("maze", maze.DeceptiveMaze)
     register("open-maze", maze.OpenMaze)
     register("swimmer", swimmer.Swimmer)
+    _register_host()
+
+
+def _register_host() -> None:
+    from envs import walker
+
+    register("walker", walker.Walker)
+    _HOST.add("walker")
 
 
 _register_builtin()

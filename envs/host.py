@@ -1,0 +1,482 @@
+"""Host-callback adapter: a Gymnasium env as an nsjax env (thesis section 4: the BipedalWalker
+and the UR5 arm live in their own simulators, Box2D and PyBullet).
+
+``HostEnv(spec)`` follows the contract of ``envs.base``: ``reset(key)`` and ``step(state,
+action)`` are jit- and vmap-able JAX functions; the simulator runs on the host. Every call
+crosses to the host through ONE ordered ``jax.experimental.io_callback`` per batched call:
+``jax.custom_batching.custom_vmap`` hides the callback from ``vmap`` (whose own rule for an
+unordered io_callback would loop over the lanes one by one, and refuses an ordered one), so any
+number of ``vmap`` axes (seeds x envs) reach the host as one ``[M, ...]`` batch of lanes.
+An ordered io_callback is never dropped, duplicated or reordered, as a stateful step needs
+(``jax.pure_callback`` may be).
+
+How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state``):
+
+* ``reset(key)`` touches no host env: it draws the host seed from the key's data
+  (``host_seed``) and returns the observation of a scratch env reset with that seed; the state
+  holds ``env = -1`` (not bound yet), ``t = 0``.
+* ``step`` binds a state with ``env = -1`` to a free host env (one is created when none is
+  free) and resets that env with the state's seed first, so a reset state can be used as
+  often as wanted (the rollout's auto-reset replaces every finished env by one reset state).
+  Gymnasium envs are deterministic given the seed; the bound env's reset observation is
+  checked against the state's.
+* every host env remembers which episode (seed) and step ``t`` it is at; a state that does
+  not match (stepped twice, or an old copy) is refused with a clear error, never stepped.
+* an episode that ends (terminated, truncated by the env, or reaching the time limit set by
+  ``envs.make``) frees its host env. Distinct lanes are distinct envs, so seeds never share
+  an env.
+
+Host envs may run in ``workers`` processes (each owns a share of the envs; a batched step is
+split between them), so that both cores of a small CPU step envs. A host env that raises, or a
+worker that dies, ends the call with ``HostEnvError`` naming the env and the cause (JAX raises
+it as an ``XlaRuntimeError`` carrying that message), never a hang.
+
+Actions arrive in ``[-1, 1]^A`` and are mapped linearly to the env's Box bounds.
+"""
+
+from __future__ import annotations
+
+import atexit
+import dataclasses
+import multiprocessing as mp
+import traceback
+from collections.abc import Callable
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax.experimental import io_callback
+
+from envs.base import NSEnv, State
+
+__all__ = ["GymSpec", "HostEnv", "HostEnvError", "HostHandle", "HostPool", "host_seed"]
+
+
+class HostEnvError(RuntimeError):
+    """A host env raised, a worker died, or a state did not match its host env."""
+
+
+@dataclasses.dataclass(frozen=True)
+class GymSpec:
+    """How to build one host env and read what nsjax needs from it (picklable for workers).
+
+    ``make``: a Gymnasium id (built with ``gymnasium.make(make, **kwargs)``, its ``TimeLimit``
+    removed: ``envs.make`` owns the time limit) or a top-level constructor ``make(**kwargs)``.
+    ``behavior(env) -> [2]``: the planar behaviour of the env's current state (top-level
+    function of the unwrapped env). ``success(info) -> bool``: whether a step's info says the
+    goal was reached (``None``: the env has no goal).
+    """
+
+    make: str | Callable[..., Any]
+    behavior: Callable[[Any], Any]
+    kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
+    success: Callable[[dict], bool] | None = None
+
+    def build(self):
+        import gymnasium as gym
+
+        if isinstance(self.make, str):
+            env = gym.make(self.make, **self.kwargs)
+            while isinstance(env, gym.wrappers.TimeLimit):  # gym.make puts it outermost
+                env = env.env
+            return env
+        return self.make(**self.kwargs)
+
+
+def host_seed(key_data: np.ndarray) -> int:
+    """The host env seed of a JAX key's data (``uint32 [k]``): the words as one integer."""
+    seed = 0
+    for word in np.asarray(key_data, np.uint32).reshape(-1):
+        seed = (seed << 32) | int(word)
+    return seed
+
+
+def _key_data(key: jax.Array) -> jax.Array:
+    if jnp.issubdtype(key.dtype, jax.dtypes.prng_key):
+        return jax.random.key_data(key)
+    return key
+
+
+# ------------------------------------------------------------------ host side (NumPy only) --
+
+
+class _Envs:
+    """Host envs of one process: ``reset_step(jobs)`` runs a list of (index, seed | None,
+    action) jobs, creating envs up to the largest index."""
+
+    def __init__(self, spec: GymSpec):
+        self.spec = spec
+        self.envs: list[Any] = []
+
+    def _get(self, i: int):
+        while len(self.envs) <= i:
+            env = self.spec.build()
+            self.envs.append(env)
+        return self.envs[i]
+
+    def reset(self, i: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        env = self._get(i)
+        obs, _ = env.reset(seed=seed)
+        return np.asarray(obs, np.float32), np.asarray(self.spec.behavior(env.unwrapped))
+
+    def run(self, jobs: list[tuple[int, int | None, np.ndarray]]) -> list[tuple]:
+        out = []
+        for i, seed, action in jobs:
+            env = self._get(i)
+            reset_obs = None
+            if seed is not None:
+                reset_obs, _ = env.reset(seed=seed)
+                reset_obs = np.asarray(reset_obs, np.float32)
+            obs, reward, term, trunc, info = env.step(action)
+            success = bool(self.spec.success(info)) if self.spec.success else False
+            xy = np.asarray(self.spec.behavior(env.unwrapped), np.float32)
+            out.append(
+                (np.asarray(obs, np.float32), float(reward), bool(term), bool(trunc), xy, success)
+                + (reset_obs,)
+            )
+        return out
+
+    def close(self):
+        for env in self.envs:
+            env.close()
+        self.envs = []
+
+
+def _worker_main(conn, spec: GymSpec) -> None:
+    """A worker process: answer ``("run", jobs)`` / ``("close",)`` messages until closed."""
+    envs = _Envs(spec)
+    while True:
+        try:
+            msg = conn.recv()
+        except (EOFError, OSError):  # the parent is gone
+            break
+        if msg[0] == "close":
+            break
+        try:
+            result = ("ok", envs.run(msg[1]))
+        except BaseException as e:  # report, keep serving: the parent decides to stop
+            result = ("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}")
+        try:
+            conn.send(result)
+        except (BrokenPipeError, OSError):
+            break
+    envs.close()
+
+
+class _Worker:
+    def __init__(self, spec: GymSpec, index: int, poll_s: float):
+        ctx = mp.get_context("spawn")
+        self.conn, child = ctx.Pipe()
+        self.proc = ctx.Process(
+            target=_worker_main, args=(child, spec), daemon=True, name=f"nsjax-host-{index}"
+        )
+        self.proc.start()
+        child.close()
+        self.index, self.poll_s = index, poll_s
+
+    def send(self, jobs) -> None:
+        try:
+            self.conn.send(("run", jobs))
+        except (BrokenPipeError, OSError) as e:
+            raise HostEnvError(self._dead(f"could not send to it ({e})")) from e
+
+    def recv(self) -> list[tuple]:
+        while not self.conn.poll(self.poll_s):
+            if not self.proc.is_alive():
+                raise HostEnvError(self._dead("it exited while stepping"))
+        try:
+            status, payload = self.conn.recv()
+        except (EOFError, OSError) as e:
+            raise HostEnvError(self._dead("its pipe closed")) from e
+        if status == "error":
+            raise HostEnvError(f"a host env in worker {self.index} raised: {payload}")
+        return payload
+
+    def _dead(self, how: str) -> str:
+        code = self.proc.exitcode
+        return (
+            f"host env worker {self.index} (pid {self.proc.pid}) died: {how}, exit code {code}; "
+            "the run cannot go on (rerun, or use workers=0 to step the envs in this process)"
+        )
+
+    def close(self) -> None:
+        try:
+            self.conn.send(("close",))
+        except (BrokenPipeError, OSError):
+            pass
+        self.proc.join(timeout=5)
+        if self.proc.is_alive():
+            self.proc.kill()
+        self.conn.close()
+
+
+class HostPool:
+    """The host envs behind one ``HostEnv``: binds lanes to envs and steps them.
+
+    ``workers = 0`` steps the envs in this process; ``workers = n`` in n processes (spawned on
+    the first step), new envs going to the worker with the fewest.
+    """
+
+    def __init__(self, spec: GymSpec, workers: int = 0, poll_s: float = 0.5):
+        if workers < 0:
+            raise ValueError(f"workers must be 0 or more, got {workers}")
+        self.spec, self.n_workers, self.poll_s = spec, workers, poll_s
+        self.scratch = _Envs(spec)  # resets for reset(key) and the spaces
+        self.local = _Envs(spec) if workers == 0 else None
+        self.workers: list[_Worker] = []
+        self.where: list[tuple[int, int]] = []  # env handle -> (worker, index there)
+        self.per_worker = [0] * max(workers, 1)
+        self.owner: list[tuple[int, int] | None] = []  # env handle -> (seed, t) or free
+        self.free: list[int] = []
+        self.time_limit: int | None = None
+        self.closed = False
+        atexit.register(self.close)
+
+    # spaces of a scratch env
+    def spaces(self):
+        env = self.scratch._get(0)
+        return env.observation_space, env.action_space
+
+    def reset(self, key_data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``key_data [M, k]`` -> observations ``[M, obs_dim]`` and behaviours ``[M, 2]`` of
+        envs reset with the seeds of the keys (no env is bound)."""
+        obs, xy = zip(*(self.scratch.reset(0, host_seed(k)) for k in key_data), strict=True)
+        return np.stack(obs), np.stack(xy).astype(np.float32)
+
+    def _bind(self) -> int:
+        if self.free:
+            return self.free.pop()
+        h = len(self.owner)
+        w = int(np.argmin(self.per_worker))
+        self.where.append((w, self.per_worker[w]))
+        self.per_worker[w] += 1
+        self.owner.append(None)
+        return h
+
+    def _start_workers(self) -> None:
+        if self.closed:
+            raise HostEnvError("this host env pool is closed")
+        if self.n_workers and not self.workers:
+            self.workers = [_Worker(self.spec, i, self.poll_s) for i in range(self.n_workers)]
+
+    def step(self, key_data, env, t, obs, action):
+        """One step of M lanes: ``key_data [M, k]`` (the episode's reset key), ``env [M]``
+        (bound handle or -1), ``t [M]`` (steps taken in the episode), ``obs [M, obs_dim]`` (the
+        state's observation, checked on binding), ``action [M, act_dim]`` (already in the env's
+        bounds). Returns ``(obs, reward, done, xy, success, env, t)`` arrays of M lanes."""
+        self._start_workers()
+        m = len(env)
+        seeds = [host_seed(k) for k in key_data]
+        handles, resets = [], []
+        for i in range(m):
+            h, ti = int(env[i]), int(t[i])
+            if h < 0:
+                if ti != 0:
+                    raise HostEnvError(f"lane {i}: an unbound host env state must have t = 0")
+                h = self._bind()
+                resets.append(seeds[i])
+            else:
+                if h >= len(self.owner) or self.owner[h] != (seeds[i], ti):
+                    raise HostEnvError(
+                        f"lane {i}: the state of host env {h} (episode seed {seeds[i]}, step {ti})"
+                        " does not match the env: a host env state can be stepped once, and not"
+                        " after its episode ended (reset it; the rollout does)"
+                    )
+                resets.append(None)
+            handles.append(h)
+            self.owner[h] = (seeds[i], -1)  # busy until stepped
+        if len(set(handles)) != m:
+            raise HostEnvError("two lanes of one call hold the same host env state")
+
+        jobs: dict[int, list] = {}
+        for i, h in enumerate(handles):
+            w, j = self.where[h]
+            jobs.setdefault(w, []).append((i, (j, resets[i], action[i])))
+        results: list[Any] = [None] * m
+        if self.local is not None:
+            try:
+                done_jobs = self.local.run([job for _, job in jobs.get(0, [])])
+            except Exception as e:
+                raise HostEnvError(
+                    f"a host env raised: {type(e).__name__}: {e}\n{traceback.format_exc()}"
+                ) from e
+            for (i, _), r in zip(jobs.get(0, []), done_jobs, strict=True):
+                results[i] = r
+        else:
+            for w, lanes in jobs.items():
+                self.workers[w].send([job for _, job in lanes])
+            for w, lanes in jobs.items():
+                for (i, _), r in zip(lanes, self.workers[w].recv(), strict=True):
+                    results[i] = r
+
+        out_obs = np.stack([r[0] for r in results])
+        reward = np.asarray([r[1] for r in results], np.float32)
+        done = np.asarray([r[2] or r[3] for r in results], np.float32)
+        xy = np.stack([r[4] for r in results]).astype(np.float32)
+        success = np.asarray([r[5] for r in results], np.float32)
+        t_new = np.asarray(t, np.int32) + 1
+        for i, h in enumerate(handles):
+            if resets[i] is not None and not np.array_equal(results[i][6], obs[i]):
+                raise HostEnvError(
+                    f"host env reset(seed={seeds[i]}) gave another observation than the first "
+                    "reset with that seed: the adapter needs envs whose reset depends on the "
+                    "seed alone"
+                )
+            ends = done[i] > 0 or (self.time_limit is not None and t_new[i] >= self.time_limit)
+            if ends:
+                self.owner[h] = None
+                self.free.append(h)
+            else:
+                self.owner[h] = (seeds[i], int(t_new[i]))
+        return out_obs, reward, done, xy, success, np.asarray(handles, np.int32), t_new
+
+    def n_envs(self) -> int:
+        """Host envs created so far (bound or free)."""
+        return len(self.owner)
+
+    def close(self) -> None:
+        if self.closed:
+            return
+        self.closed = True
+        for w in self.workers:
+            w.close()
+        self.workers = []
+        for e in (self.local, self.scratch):
+            if e is not None:
+                e.close()
+
+
+# ---------------------------------------------------------------------- JAX side ------------
+
+
+@flax.struct.dataclass
+class HostHandle:
+    """A host env state's name for its host env (``State.pipeline_state``)."""
+
+    key: jax.Array  # [k] uint32 data of the reset key (the episode's host seed)
+    env: jax.Array  # [] int32 bound host env, -1 before the first step
+    t: jax.Array  # [] int32 steps taken in this episode
+    xy: jax.Array  # [2] float32 behaviour after the last step (or the reset)
+
+
+def _batched_callback(fn: Callable, lane_in: tuple[int, ...], lane_out: tuple) -> Callable:
+    """A JAX function of per-lane arrays (``lane_in[i]`` = trailing dims of arg i) that, under
+    any number of ``vmap`` axes, calls ``fn`` ONCE with all lanes flattened to ``[M, ...]``
+    through an ordered io_callback. ``lane_out``: per-lane ``ShapeDtypeStruct`` of each output."""
+
+    def host(*args):
+        lead = args[0].shape[: args[0].ndim - lane_in[0]]
+        m = int(np.prod(lead, dtype=np.int64))
+        flat = [np.asarray(a).reshape((m,) + a.shape[a.ndim - n :]) for a, n in zip(args, lane_in)]
+        outs = fn(*flat)
+        return tuple(
+            np.asarray(o, s.dtype).reshape(lead + s.shape)
+            for o, s in zip(outs, lane_out, strict=True)
+        )
+
+    @jax.custom_batching.custom_vmap
+    def call(*args):
+        lead = args[0].shape[: args[0].ndim - lane_in[0]]
+        shapes = tuple(jax.ShapeDtypeStruct(lead + s.shape, s.dtype) for s in lane_out)
+        return io_callback(host, shapes, *args, ordered=True)
+
+    @call.def_vmap
+    def _rule(axis_size, in_batched, *args):
+        args = [
+            a if b else jnp.broadcast_to(a, (axis_size,) + a.shape)
+            for a, b in zip(args, in_batched, strict=True)
+        ]
+        return call(*args), tuple(True for _ in lane_out)
+
+    return call
+
+
+class HostEnv(NSEnv):
+    """A Gymnasium env (``GymSpec``) as an nsjax env; see the module docstring.
+
+    Observation ``[obs_dim]`` float32 (the env's, cast), action ``[act_dim]`` in ``[-1, 1]``.
+    ``workers``: processes stepping the host envs (0: this process). Metrics: ``{'success'}``
+    when ``has_success``.
+    """
+
+    def __init__(self, spec: GymSpec, workers: int = 0):
+        self.spec = spec
+        self.pool = HostPool(spec, workers)
+        obs_space, act_space = self.pool.spaces()
+        self._obs_size = int(np.prod(obs_space.shape))
+        self._act_size = int(np.prod(act_space.shape))
+        self._low = np.asarray(act_space.low, np.float32).reshape(-1)
+        self._high = np.asarray(act_space.high, np.float32).reshape(-1)
+        self._unit = bool(np.all(self._low == -1.0) and np.all(self._high == 1.0))
+        k = np.asarray(jax.random.key_data(jax.random.key(0))).shape[-1]
+        f32, i32 = jnp.float32, jnp.int32
+        obs = jax.ShapeDtypeStruct((self._obs_size,), f32)
+        scalar = lambda d: jax.ShapeDtypeStruct((), d)
+        two = jax.ShapeDtypeStruct((2,), f32)
+        self._reset_call = _batched_callback(self.pool.reset, (1,), (obs, two))
+        self._step_call = _batched_callback(
+            self._host_step,
+            (1, 0, 0, 1, 1),
+            (obs, scalar(f32), scalar(f32), two, scalar(f32), scalar(i32), scalar(i32)),
+        )
+        self._key_words = k
+
+    def _host_step(self, key, env, t, obs, action):
+        if not self._unit:
+            action = self._low + (action + 1.0) * 0.5 * (self._high - self._low)
+        return self.pool.step(key, env, t, obs, action)
+
+    def set_time_limit(self, steps: int) -> None:
+        """Free a host env once its episode reaches ``steps`` (``envs.make`` calls this with
+        the EpisodeWrapper's limit, which truncates the episode on the JAX side)."""
+        self.pool.time_limit = int(steps)
+
+    @property
+    def observation_size(self) -> int:
+        return self._obs_size
+
+    @property
+    def action_size(self) -> int:
+        return self._act_size
+
+    @property
+    def backend(self) -> str:
+        return "host"
+
+    def _metrics(self, success: jax.Array) -> dict[str, jax.Array]:
+        return {"success": success} if self.has_success else {}
+
+    def reset(self, rng: jax.Array) -> State:
+        key = _key_data(rng).astype(jnp.uint32)
+        obs, xy = self._reset_call(key)
+        zero = jnp.zeros((), jnp.float32)
+        handle = HostHandle(key=key, env=jnp.int32(-1), t=jnp.int32(0), xy=xy)
+        return State(
+            pipeline_state=handle,
+            obs=obs,
+            reward=zero,
+            done=zero,
+            metrics=self._metrics(zero),
+        )
+
+    def step(self, state: State, action: jax.Array) -> State:
+        h = state.pipeline_state
+        obs, reward, done, xy, success, env, t = self._step_call(
+            h.key, h.env, h.t, state.obs, action.astype(jnp.float32)
+        )
+        return state.replace(
+            pipeline_state=HostHandle(key=h.key, env=env, t=t, xy=xy),
+            obs=obs,
+            reward=reward,
+            done=done,
+            metrics=self._metrics(success),
+        )
+
+    def behavior(self, state: State) -> jax.Array:
+        return state.pipeline_state.xy
+
+    def close(self) -> None:
+        """Stop the workers and close the host envs."""
+        self.pool.close()
