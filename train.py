@@ -22,7 +22,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         description=__doc__.splitlines()[0],
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("--env", default="maze", help="maze, open-maze, swimmer, walker")
+    p.add_argument("--env", default="maze", help="maze, open-maze, swimmer, walker, ur5")
     p.add_argument(
         "--novelty",
         default="lstm",

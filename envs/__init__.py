@@ -61,10 +61,11 @@ def _register_builtin() -> None:
 
 
 def _register_host() -> None:
-    from envs import walker
+    from envs import ur5, walker
 
     register("walker", walker.Walker)
-    _HOST.add("walker")
+    register("ur5", ur5.UR5)
+    _HOST.update({"walker", "ur5"})
 
 
 _register_builtin()

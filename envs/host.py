@@ -369,7 +369,10 @@ def _batched_callback(fn: Callable, lane_in: tuple[int, ...], lane_out: tuple) -
     def host(*args):
         lead = args[0].shape[: args[0].ndim - lane_in[0]]
         m = int(np.prod(lead, dtype=np.int64))
-        flat = [np.asarray(a).reshape((m,) + a.shape[a.ndim - n :]) for a, n in zip(args, lane_in)]
+        flat = [
+            np.asarray(a).reshape((m,) + a.shape[a.ndim - n :])
+            for a, n in zip(args, lane_in, strict=True)
+        ]
         outs = fn(*flat)
         return tuple(
             np.asarray(o, s.dtype).reshape(lead + s.shape)

@@ -93,7 +93,7 @@ class RunConfig:
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
     host_workers: int = _f(
-        0, "host envs (walker): worker processes stepping them; 0 steps them in this process"
+        0, "host envs (walker, ur5): worker processes stepping them; 0 steps them in this process"
     )
     n_snapshots: int = _f(10, "intermediate policies saved at even intervals")
     chunk: int = _f(5, "iterations scanned inside one jit call between progress reports")

@@ -49,8 +49,8 @@ def _rollout_fn(env):
 
 
 def _actions(steps, shape, act_dim, seed=0):
-    return np.random.default_rng(seed).uniform(-1, 1, (steps,) + shape + (act_dim,)).astype(
-        np.float32
+    return (
+        np.random.default_rng(seed).uniform(-1, 1, (steps,) + shape + (act_dim,)).astype(np.float32)
     )
 
 

@@ -1,0 +1,185 @@
+"""The UR5 reach task (thesis section 4.5) on PyBullet, through the host-callback adapter.
+
+A UR5 arm (``ur_description`` of the ``example-robot-data`` package: its URDF and meshes are read
+from the installed package, not copied) with a fixed base under position control. An action in
+``[-1, 1]^6`` times 0.1 rad is added to the current joint angles and sent as targets
+(``setJointMotorControlArray``, ``POSITION_CONTROL``, forces = the URDF's joint efforts); the
+physics steps 5 times at 1/500 s per env step. Every reset puts the arm in the neutral pose
+``[0, -pi/2, 0, -pi/2, 0, 0]``. The end effector (EE) is the flange, ``tool0``; the target is
+the position ``[0.6, 0.0, 0.5]`` with orientation Euler ``(-90, 0, -90)`` degrees (the tool
+pointing along +x).
+
+Observation ``[12]``: EE position (3), EE Euler angles (3), joint angles (6). Reward (thesis
+eq. 13) ``exp(-d) - 1.0 * o + 5 (d_prev - d)``, ``d`` the distance to the target position and
+``o = 2 arccos |q . q_target|`` the angle between the EE and target orientations; success when
+``d < 0.05`` and ``o < 0.2617`` rad: a bonus of 2000 and the episode ends. 512 steps per episode.
+Behaviour: the EE's (x, y). No ground plane (nothing to collide with; resets are exact).
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import os
+
+import gymnasium as gym
+import numpy as np
+
+from envs.host import GymSpec, HostEnv
+
+__all__ = ["UR5", "UR5Reach", "ur5_urdf_path", "ee_xy", "NEUTRAL", "TARGET_POS"]
+
+NEUTRAL = np.array([0.0, -np.pi / 2, 0.0, -np.pi / 2, 0.0, 0.0])
+TARGET_POS = np.array([0.6, 0.0, 0.5])
+TARGET_EULER_DEG = np.array([-90.0, 0.0, -90.0])
+JOINTS = (
+    "shoulder_pan_joint",
+    "shoulder_lift_joint",
+    "elbow_joint",
+    "wrist_1_joint",
+    "wrist_2_joint",
+    "wrist_3_joint",
+)
+EE_LINK = "tool0"
+
+
+def ur5_urdf_path() -> tuple[str, str]:
+    """(the UR5 URDF, the folder its ``package://`` mesh paths are relative to), from the
+    installed ``example-robot-data`` package."""
+    try:
+        dist = importlib.metadata.distribution("example-robot-data")
+    except importlib.metadata.PackageNotFoundError as e:
+        raise ImportError(
+            "the UR5 model needs the example-robot-data package: pip install example-robot-data"
+        ) from e
+    rel = "cmeel.prefix/share/example-robot-data/robots/ur_description/urdf/ur5_robot.urdf"
+    for f in dist.files or []:
+        if str(f).replace(os.sep, "/").endswith(rel):
+            path = str(dist.locate_file(f))
+            share = path[: path.index("example-robot-data" + os.sep + "robots")]
+            return path, share
+    raise FileNotFoundError(f"{rel} is not in the installed example-robot-data package")
+
+
+def orientation_angle(qa: np.ndarray, qb: np.ndarray) -> float:
+    """The angle between two orientations (unit quaternions): ``2 arccos |qa . qb|``."""
+    return float(2.0 * np.arccos(np.clip(abs(float(np.dot(qa, qb))), 0.0, 1.0)))
+
+
+class UR5Reach(gym.Env):
+    """The UR5 reach task as a Gymnasium env (module docstring); one PyBullet DIRECT client."""
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        target_pos=tuple(TARGET_POS),
+        target_euler_deg=tuple(TARGET_EULER_DEG),
+        action_scale: float = 0.1,
+        substeps: int = 5,
+        timestep: float = 1.0 / 500.0,
+        success_distance: float = 0.05,
+        success_angle: float = 0.2617,
+        success_bonus: float = 2000.0,
+        orientation_weight: float = 1.0,
+        progress_weight: float = 5.0,
+    ):
+        import pybullet
+        from pybullet_utils import bullet_client
+
+        self.p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        urdf, share = ur5_urdf_path()
+        self.p.setAdditionalSearchPath(share)
+        self.p.setTimeStep(timestep)
+        self.p.setGravity(0, 0, -9.81)
+        # DIRECT mode draws nothing (10x faster load without the visual meshes); the URDF's
+        # inertia tensors, not ones recomputed from the collision meshes
+        flags = self.p.URDF_IGNORE_VISUAL_SHAPES | self.p.URDF_USE_INERTIA_FROM_FILE
+        self.robot = self.p.loadURDF(urdf, useFixedBase=True, flags=flags)
+        names = {}
+        for j in range(self.p.getNumJoints(self.robot)):
+            info = self.p.getJointInfo(self.robot, j)
+            names[info[1].decode()] = j
+            names[info[12].decode()] = j  # child link name -> its joint index (= link index)
+        self.joints = [names[n] for n in JOINTS]
+        self.ee = names[EE_LINK]
+        self.forces = [self.p.getJointInfo(self.robot, j)[10] for j in self.joints]
+        self.target_pos = np.asarray(target_pos, np.float64)
+        self.target_quat = np.asarray(
+            self.p.getQuaternionFromEuler(np.deg2rad(np.asarray(target_euler_deg)))
+        )
+        self.action_scale, self.substeps = action_scale, substeps
+        self.success_distance, self.success_angle = success_distance, success_angle
+        self.success_bonus = success_bonus
+        self.orientation_weight, self.progress_weight = orientation_weight, progress_weight
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self.d_prev = 0.0
+
+    def joint_angles(self) -> np.ndarray:
+        return np.asarray([s[0] for s in self.p.getJointStates(self.robot, self.joints)])
+
+    def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
+        """The flange's world position ``[3]`` and quaternion ``[4]`` (x, y, z, w)."""
+        s = self.p.getLinkState(self.robot, self.ee, computeForwardKinematics=True)
+        return np.asarray(s[4]), np.asarray(s[5])
+
+    def _obs(self, pos, quat) -> np.ndarray:
+        euler = self.p.getEulerFromQuaternion(quat)
+        return np.concatenate([pos, euler, self.joint_angles()]).astype(np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        for j, q in zip(self.joints, NEUTRAL, strict=True):
+            self.p.resetJointState(self.robot, j, q, 0.0)
+        self.p.setJointMotorControlArray(
+            self.robot, self.joints, self.p.POSITION_CONTROL, list(NEUTRAL), forces=self.forces
+        )
+        pos, quat = self.ee_pose()
+        self.d_prev = float(np.linalg.norm(pos - self.target_pos))
+        return self._obs(pos, quat), {}
+
+    def step(self, action):
+        a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
+        target = self.joint_angles() + self.action_scale * a
+        self.p.setJointMotorControlArray(
+            self.robot, self.joints, self.p.POSITION_CONTROL, list(target), forces=self.forces
+        )
+        for _ in range(self.substeps):
+            self.p.stepSimulation()
+        pos, quat = self.ee_pose()
+        d = float(np.linalg.norm(pos - self.target_pos))
+        o = orientation_angle(quat, self.target_quat)
+        reward = np.exp(-d) - self.orientation_weight * o + self.progress_weight * (self.d_prev - d)
+        self.d_prev = d
+        success = d < self.success_distance and o < self.success_angle
+        if success:
+            reward += self.success_bonus
+        info = {"success": success, "distance": d, "orientation_error": o}
+        return self._obs(pos, quat), float(reward), success, False, info
+
+    def close(self):
+        if self.p is not None:
+            self.p.disconnect()
+            self.p = None
+
+
+def ee_xy(env: UR5Reach) -> np.ndarray:
+    """The EE's (x, y) of an unwrapped ``UR5Reach``: ``[2]``."""
+    pos, _ = env.ee_pose()
+    return pos[:2].astype(np.float32)
+
+
+def reach_success(info: dict) -> bool:
+    return bool(info.get("success", False))
+
+
+class UR5(HostEnv):
+    """The UR5 reach task as an nsjax env; ``workers`` processes step it (0: this process).
+    Metrics: ``{'success'}``. ``overrides`` go to ``UR5Reach``."""
+
+    episode_length = 512
+    has_success = True
+
+    def __init__(self, workers: int = 0, **overrides):
+        spec = GymSpec(make=UR5Reach, behavior=ee_xy, kwargs=overrides, success=reach_success)
+        super().__init__(spec, workers)

@@ -1,0 +1,131 @@
+"""Tests of the UR5 kinematics (envs/ur5_kinematics.py) and the UR5 reach task (envs/ur5.py).
+
+Forward kinematics is held against PyBullet's own link pose of the example-robot-data URDF; the
+8 closed-form IK solutions against forward kinematics; the task through the host adapter
+against the same Gymnasium env stepped by hand.
+"""
+
+from __future__ import annotations
+
+import jax
+import numpy as np
+import pytest
+
+import envs
+from envs import ur5_kinematics as kin
+from envs.host import host_seed
+from envs.ur5 import NEUTRAL, UR5Reach
+from nsjax.rollout import _where_done
+
+
+@pytest.fixture(scope="module")
+def arm():
+    env = UR5Reach()
+    yield env
+    env.close()
+
+
+def _set(arm, q):
+    for j, qi in zip(arm.joints, q, strict=True):
+        arm.p.resetJointState(arm.robot, j, qi, 0.0)
+
+
+def _target_pose(arm):
+    pose = np.eye(4)
+    pose[:3, 3] = arm.target_pos
+    pose[:3, :3] = np.asarray(arm.p.getMatrixFromQuaternion(arm.target_quat)).reshape(3, 3)
+    return pose
+
+
+def test_forward_kinematics_equals_pybullet(arm):
+    rng = np.random.default_rng(0)
+    for q in rng.uniform(-np.pi, np.pi, (20, 6)):
+        _set(arm, q)
+        pos, quat = arm.ee_pose()
+        rot = np.asarray(arm.p.getMatrixFromQuaternion(quat)).reshape(3, 3)
+        pose = kin.forward_kinematics(q)
+        np.testing.assert_allclose(pose[:3, 3], pos, atol=1e-6)
+        np.testing.assert_allclose(pose[:3, :3], rot, atol=1e-6)
+
+
+def test_all_eight_ik_solutions_reach_the_target_and_are_named(arm):
+    pose = _target_pose(arm)
+    sols = kin.inverse_kinematics(pose)
+    assert sols.shape == (8, 6) and np.all(np.isfinite(sols))
+    assert len({tuple(np.round(s, 6)) for s in sols}) == 8  # 8 distinct configurations
+    for k, q in enumerate(sols):
+        np.testing.assert_allclose(kin.forward_kinematics(q), pose, atol=1e-9)
+        assert kin.ik_configuration(q) == k
+        _set(arm, q)  # PyBullet agrees that the flange is on the target
+        pos, quat = arm.ee_pose()
+        np.testing.assert_allclose(pos, arm.target_pos, atol=1e-6)
+        assert orientation_error(quat, arm.target_quat) < 1e-3
+
+
+def orientation_error(qa, qb):
+    return 2 * np.arccos(min(1.0, abs(float(np.dot(qa, qb)))))
+
+
+def test_ik_of_random_configurations_contains_them():
+    rng = np.random.default_rng(1)
+    for q in rng.uniform(-np.pi, np.pi, (200, 6)):
+        sols = kin.inverse_kinematics(kin.forward_kinematics(q))
+        k = kin.ik_configuration(q)
+        np.testing.assert_allclose(kin.wrap_angle(sols[k] - q), 0.0, atol=1e-7)
+        ok = np.isfinite(sols).all(axis=1)
+        assert [kin.ik_configuration(s) for s in sols[ok]] == list(np.flatnonzero(ok))
+
+
+def test_unreachable_pose_is_nan():
+    pose = np.eye(4)
+    pose[:3, 3] = [2.0, 0.0, 0.5]  # beyond the UR5's 0.85 m reach
+    assert np.all(np.isnan(kin.inverse_kinematics(pose)))
+
+
+def test_reset_is_the_neutral_pose_and_reaching_the_target_pays_the_bonus(arm):
+    obs, _ = arm.reset(seed=0)
+    np.testing.assert_allclose(obs[6:], NEUTRAL, atol=1e-6)
+    q = kin.inverse_kinematics(_target_pose(arm))[0]
+    _set(arm, q)
+    arm.p.setJointMotorControlArray(
+        arm.robot, arm.joints, arm.p.POSITION_CONTROL, list(q), forces=arm.forces
+    )
+    obs, reward, terminated, truncated, info = arm.step(np.zeros(6))
+    assert info["success"] and terminated and not truncated
+    assert 2000.0 < reward < 2000.0 + 1.0 + 5 * 2.0
+    assert info["distance"] < 0.01
+
+
+def test_ur5_through_the_adapter_equals_by_hand():
+    env = envs.make("ur5", episode_length=20)
+    assert env.observation_size == 12 and env.action_size == 6 and env.has_success
+    keys = jax.random.split(jax.random.key(0), 2)
+    acts = np.random.default_rng(2).uniform(-1, 1, (25, 2, 6)).astype(np.float32)
+
+    @jax.jit
+    def run(keys, acts):
+        first = jax.vmap(env.reset)(keys)
+
+        def body(s, a):
+            s = jax.vmap(env.step)(s, a)
+            out = (s.obs, s.reward, s.done, s.info["truncation"], s.metrics["success"])
+            return _where_done(s.done, first, s), out
+
+        return first, jax.lax.scan(body, first, acts)[1]
+
+    first, (obs, rew, done, trunc, succ) = jax.device_get(run(keys, acts))
+    np.testing.assert_array_equal(done, trunc)  # no success under random actions: time limit
+    assert done[19].all() and not done[:19].any()
+    for b in range(2):
+        ref = UR5Reach()
+        seed = host_seed(np.asarray(jax.random.key_data(keys[b])))
+        o, _ = ref.reset(seed=seed)
+        np.testing.assert_array_equal(first.obs[b], o)
+        for t in range(25):
+            o, r, *_ = ref.step(acts[t, b])
+            np.testing.assert_array_equal(obs[t, b], o)
+            assert np.float32(r) == rew[t, b]
+            if t == 19:
+                ref.reset(seed=seed)
+        ref.close()
+    env.close()
