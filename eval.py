@@ -11,6 +11,9 @@ writes ``eval.json`` and PNG figures into the run directory (or ``--out``):
   13), threshold 2.5 by default;
 * Deceptive Maze: which corridor (left / right) each successful snapshot took, and how many of
   the two paths the run found (Table 12).
+* UR5: the IK configuration (one of 8, ``envs.ur5_kinematics.ik_configuration``) of each snapshot
+  whose deterministic episode reached the target, and how many distinct ones each run found
+  (Table 11).
 
 Figures: ``learning_curves.png``, ``trajectories.png`` (snapshots over the walls, a panel per
 seed), ``final_positions.png`` (where the training episodes ended), ``frechet.png`` (distance
@@ -125,6 +128,8 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
     first_tr = metrics.first_success(tr_succ)
     rate = metrics.success_rate(ev_succ)
 
+    is_ur5 = cfg.env == "ur5"
+    ik_configs = ur5_ik_configurations(run) if is_ur5 else None
     seeds = []
     for s in range(s_count):
         cons = metrics.unique_consecutive_mask(dist[s], threshold)
@@ -159,6 +164,11 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
                 eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
                 distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
             )
+        if is_ur5:
+            row.update(
+                ik_configurations=ik_configs[s],
+                distinct_ik_configurations=len({c for c in ik_configs[s] if c is not None}),
+            )
         seeds.append(row)
 
     agg: dict[str, Any] = {
@@ -174,6 +184,10 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
         agg["distinct_paths_mean"] = float(np.mean([r["distinct_paths"] for r in seeds]))
         agg["distinct_paths_over_training_mean"] = float(
             np.mean([r["distinct_paths_over_training"] for r in seeds])
+        )
+    if is_ur5:
+        agg["distinct_ik_configurations_mean"] = float(
+            np.mean([r["distinct_ik_configurations"] for r in seeds])
         )
     summary = {
         key: run.summary[key]
@@ -191,6 +205,52 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
         "aggregate": agg,
         "summary": summary,
     }
+
+
+def ur5_ik_configurations(run) -> list[list[int | None]]:
+    """UR5: ``[seeds][snapshots]`` IK configuration (0..7) of the joint angles on the step each
+    snapshot's deterministic episode reached the target; None where it did not. The UR5's
+    reset is deterministic, so one episode per snapshot is the snapshot's reach."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from envs.base import ACTION_HIGH, ACTION_LOW
+    from envs.ur5_kinematics import ik_configuration
+    from nsjax import config as config_lib
+    from nsjax import ppo, rundir
+    from nsjax.rollout import _where_done
+
+    cfg = run.config
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    actors = rundir.load_params(run.path, "snapshots")  # leaves [seeds, snapshots, ...]
+    length = config_lib.episode_length(cfg)
+
+    def episode(actor):
+        first = env.reset(jax.random.key(cfg.seed))
+
+        def body(state, _):
+            mean, _ = nets.actor.apply(actor, state.obs)
+            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
+            out = (nstate.obs, nstate.metrics["success"], nstate.done)
+            return _where_done(nstate.done, first, nstate), out
+
+        return jax.lax.scan(body, first, None, length=length)[1]
+
+    try:
+        obs, success, done = jax.device_get(jax.jit(jax.vmap(jax.vmap(episode)))(actors))
+    finally:
+        env.close()
+    out = []
+    for s in range(obs.shape[0]):
+        row = []
+        for k in range(obs.shape[1]):
+            end = int(np.argmax(done[s, k] > 0))  # the first episode's last step
+            ok = success[s, k, end] > 0
+            row.append(int(ik_configuration(obs[s, k, end, 6:12])) if ok else None)
+        out.append(row)
+    return out
 
 
 def _fmt(v: Any, spec: str = ".2f") -> str:
@@ -243,6 +303,14 @@ def print_table(result: dict[str, Any]) -> None:
             f"; goal reached in {agg['runs_solved_train']} of {result['seeds']} runs "
             f"(evaluation: {agg['runs_solved_eval']})"
         )
+    if "distinct_ik_configurations_mean" in agg:
+        for r in seeds:
+            cfgs = ["-" if c is None else str(c) for c in r["ik_configurations"]]
+            print(
+                f"seed {r['seed']}: snapshots' IK configurations {' '.join(cfgs)} "
+                f"({r['distinct_ik_configurations']} distinct of 8)"
+            )
+        line += f"; distinct IK configurations {agg['distinct_ik_configurations_mean']:.1f} of 8"
     if is_maze:
         line += (
             f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "

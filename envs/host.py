@@ -26,10 +26,11 @@ How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state
   ``envs.make``) frees its host env. Distinct lanes are distinct envs, so seeds never share
   an env.
 
-Host envs may run in ``workers`` processes (each owns a share of the envs; a batched step is
-split between them), so that both cores of a small CPU step envs. A host env that raises, or a
-worker that dies, ends the call with ``HostEnvError`` naming the env and the cause (JAX raises
-it as an ``XlaRuntimeError`` carrying that message), never a hang.
+Host envs may run in ``workers`` processes (forked from multiprocessing's fork server; each owns
+a share of the envs; a batched step is split between them), so that both cores of a small CPU
+step envs. A host env that raises, or a worker that dies, ends the call with ``HostEnvError``
+naming the env and the cause (JAX raises it as an ``XlaRuntimeError`` carrying that message),
+never a hang.
 
 Actions arrive in ``[-1, 1]^A`` and are mapped linearly to the env's Box bounds.
 """
@@ -165,9 +166,18 @@ def _worker_main(conn, spec: GymSpec) -> None:
     envs.close()
 
 
+def _context():
+    """Workers fork from multiprocessing's fork server (a fresh process that has imported this
+    module once, with no JAX runtime started): safe where forking this multithreaded process is
+    not, and without the seconds of import a spawned worker pays."""
+    ctx = mp.get_context("forkserver")
+    ctx.set_forkserver_preload([__name__])
+    return ctx
+
+
 class _Worker:
     def __init__(self, spec: GymSpec, index: int, poll_s: float):
-        ctx = mp.get_context("spawn")
+        ctx = _context()
         self.conn, child = ctx.Pipe()
         self.proc = ctx.Process(
             target=_worker_main, args=(child, spec), daemon=True, name=f"nsjax-host-{index}"
