@@ -387,6 +387,8 @@ def _make_env(cfg):
     from nsjax import config as config_lib
 
     overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    if getattr(cfg, "backend", "mjx") != "mjx":
+        overrides["backend"] = cfg.backend
     return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **overrides)
 
 

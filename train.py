@@ -56,9 +56,10 @@ def build(ns: argparse.Namespace):
     cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
     config_lib.validate(cfg)
     overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
-    if envs.is_host(cfg.env):
+    if envs.is_host(cfg.env, cfg.backend):
         overrides["workers"] = cfg.host_workers
-    env = envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **overrides)
+    backend = {"backend": cfg.backend} if cfg.backend != "mjx" else {}
+    env = envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **backend, **overrides)
     return cfg, env
 
 

@@ -15,6 +15,7 @@ from envs.base import EpisodeWrapper, NSEnv
 
 _REGISTRY: dict[str, Callable[..., NSEnv]] = {}
 _HOST: set[str] = set()
+_NATIVE: dict[str, Callable[..., NSEnv]] = {}
 
 
 def register(name: str, constructor: Callable[..., NSEnv]) -> None:
@@ -22,9 +23,10 @@ def register(name: str, constructor: Callable[..., NSEnv]) -> None:
     _REGISTRY[name] = constructor
 
 
-def is_host(name: str) -> bool:
-    """Whether env ``name`` runs on the host (``envs.host``; takes a ``workers`` override)."""
-    return name in _HOST
+def is_host(name: str, backend: str = "mjx") -> bool:
+    """Whether env ``name`` on ``backend`` runs on the host (``envs.host``; takes a ``workers``
+    override)."""
+    return name in _HOST or (backend == "native" and name in _NATIVE)
 
 
 def names() -> list[str]:
@@ -32,17 +34,30 @@ def names() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def make(name: str, episode_length: int | None = None, **overrides) -> EpisodeWrapper:
+def make(
+    name: str, episode_length: int | None = None, backend: str = "mjx", **overrides
+) -> EpisodeWrapper:
     """Build env ``name`` with its constructor's ``overrides``, wrapped with its time limit.
 
-    Raises ``ValueError`` with the known names for an unknown ``name``, and for an
-    ``episode_length`` below 1.
+    ``backend="native"`` builds the Gymnasium reference of an MJX env on the host adapter
+    (``envs.native``: ``maze``, ``swimmer``); host-only envs (``walker``, ``ur5``) take the
+    default. Raises ``ValueError`` with the known names for an unknown ``name`` or backend, and
+    for an ``episode_length`` below 1.
     """
     if name not in _REGISTRY:
         close = difflib.get_close_matches(name, _REGISTRY, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
         raise ValueError(f"unknown env {name!r}{hint}; known envs: {', '.join(names())}")
-    env = _REGISTRY[name](**overrides)
+    if backend not in ("mjx", "native"):
+        raise ValueError(f"unknown backend {backend!r}; use mjx or native")
+    constructor = _REGISTRY[name]
+    if backend == "native":
+        if name not in _NATIVE:
+            raise ValueError(
+                f"--backend native exists for {', '.join(sorted(_NATIVE))}, not {name!r}"
+            )
+        constructor = _NATIVE[name]
+    env = constructor(**overrides)
     length = env.episode_length if episode_length is None else int(episode_length)
     if length < 1:
         raise ValueError(f"episode_length must be at least 1, got {length}")
@@ -61,11 +76,12 @@ def _register_builtin() -> None:
 
 
 def _register_host() -> None:
-    from envs import ur5, walker
+    from envs import native, ur5, walker
 
     register("walker", walker.Walker)
     register("ur5", ur5.UR5)
     _HOST.update({"walker", "ur5"})
+    _NATIVE.update(maze=native.NativeMaze, swimmer=native.NativeSwimmer)
 
 
 _register_builtin()

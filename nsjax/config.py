@@ -92,8 +92,13 @@ class RunConfig:
     n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
+    backend: str = _f(
+        "mjx",
+        "maze, swimmer: mjx, or native (the Gymnasium reference on the host adapter); walker "
+        "and ur5 always run on the host",
+    )
     host_workers: int = _f(
-        0, "host envs (walker, ur5): worker processes stepping them; 0 steps them in this process"
+        0, "host envs (walker, ur5, native): worker processes stepping them; 0: this process"
     )
     n_snapshots: int = _f(10, "intermediate policies saved at even intervals")
     chunk: int = _f(5, "iterations scanned inside one jit call between progress reports")
@@ -142,6 +147,7 @@ def validate(cfg: RunConfig) -> None:
         (cfg.episode_length >= 0, "--episode-length must be 0 (= n_steps) or positive"),
         (cfg.chunk >= 1, f"--chunk must be at least 1, got {cfg.chunk}"),
         (cfg.host_workers >= 0, f"--host-workers must be 0 or more, got {cfg.host_workers}"),
+        (cfg.backend in ("mjx", "native"), f"--backend must be mjx or native, not {cfg.backend}"),
         (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
         (cfg.ppo.minibatch_size >= 1, "--minibatch-size must be at least 1"),
         (
