@@ -24,7 +24,10 @@ How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state
   not match (stepped twice, or an old copy) is refused with a clear error, never stepped.
 * an episode that ends (terminated, truncated by the env, or reaching the time limit set by
   ``envs.make``) frees its host env. Distinct lanes are distinct envs, so seeds never share
-  an env.
+  an env. A state dropped in mid-episode keeps its env bound (the pool cannot know it is
+  gone): the trainer drops none while training when ``episode_length == n_steps`` (the
+  default); with shorter evaluation episodes each rollout leaves its evaluation envs' second
+  episodes bound, so the pool grows by ``n_eval_episodes`` envs per iteration and seed.
 
 Host envs may run in ``workers`` processes (forked from multiprocessing's fork server; each owns
 a share of the envs; a batched step is split between them), so that both cores of a small CPU

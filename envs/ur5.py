@@ -18,8 +18,10 @@ Behaviour: the EE's (x, y). No ground plane (nothing to collide with; resets are
 
 from __future__ import annotations
 
+import contextlib
 import importlib.metadata
 import os
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -60,6 +62,21 @@ def ur5_urdf_path() -> tuple[str, str]:
     raise FileNotFoundError(f"{rel} is not in the installed example-robot-data package")
 
 
+@contextlib.contextmanager
+def _quiet_stdout():
+    """PyBullet's C code prints a line on every connect; keep it off stdout (file descriptor
+    1, process-wide, only while a client starts)."""
+    sys.stdout.flush()
+    saved = os.dup(1)
+    try:
+        with open(os.devnull, "wb") as null:
+            os.dup2(null.fileno(), 1)
+        yield
+    finally:
+        os.dup2(saved, 1)
+        os.close(saved)
+
+
 def orientation_angle(qa: np.ndarray, qb: np.ndarray) -> float:
     """The angle between two orientations (unit quaternions): ``2 arccos |qa . qb|``."""
     return float(2.0 * np.arccos(np.clip(abs(float(np.dot(qa, qb))), 0.0, 1.0)))
@@ -83,10 +100,11 @@ class UR5Reach(gym.Env):
         orientation_weight: float = 1.0,
         progress_weight: float = 5.0,
     ):
-        import pybullet
-        from pybullet_utils import bullet_client
+        with _quiet_stdout():
+            import pybullet
+            from pybullet_utils import bullet_client
 
-        self.p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+            self.p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
         urdf, share = ur5_urdf_path()
         self.p.setAdditionalSearchPath(share)
         self.p.setTimeStep(timestep)

@@ -73,3 +73,13 @@ def test_native_backend_only_where_there_is_one():
         envs.make("walker", backend="native")
     with pytest.raises(ValueError, match="unknown backend"):
         envs.make("maze", backend="cuda")
+
+
+def test_cli_refuses_native_walker_in_one_line(tmp_path, capsys):
+    import train
+
+    out = tmp_path / "never"
+    assert train.main(["--env", "walker", "--backend", "native", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --backend native exists for") and err.count("\n") == 1
+    assert not out.exists()
