@@ -4,12 +4,16 @@ the same Gymnasium envs in a ``gymnasium.vector.SyncVectorEnv`` stepped from Pyt
 Both sides step the same batch of envs with the same precomputed uniform random actions and
 reset finished episodes (the adapter as the rollout does, from one reset state per env; the
 vector env with its own auto-reset). The adapter runs ``jit(scan(vmap(step)))``, compile time
-(first call) apart from the timed calls (best of ``--repeats``); ``--workers`` adds adapter runs
-whose host envs live in that many worker processes. All in one process, one after the other, so
-the ratios come from one run.
+(first call) apart from the timed calls (best of ``--repeats``, the cases interleaved so that
+the load of a shared machine hits them alike); ``--workers`` adds adapter runs whose host envs
+live in that many worker processes. All in one process, so the ratios come from one run.
 
     python benchmarks/bench_host.py                           # walker, batch 8 and 16
     python benchmarks/bench_host.py --envs walker ur5 --batch-sizes 8 --workers 2
+    python benchmarks/bench_host.py --envs maze swimmer --batch-sizes 8 40   # native vs MJX
+
+For maze and swimmer the adapter runs ``--backend native`` and a last row (workers ``mjx``) the
+MJX env in the same harness.
 """
 
 from __future__ import annotations
@@ -24,7 +28,9 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 def _parse(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    p.add_argument("--envs", nargs="+", default=["walker"], choices=["walker", "ur5"])
+    p.add_argument(
+        "--envs", nargs="+", default=["walker"], choices=["walker", "ur5", "maze", "swimmer"]
+    )
     p.add_argument("--batch-sizes", nargs="+", type=int, default=[8, 16])
     p.add_argument("--steps", type=int, default=500, help="env steps per call (default 500)")
     p.add_argument("--repeats", type=int, default=3, help="timed calls per case (default 3)")
@@ -40,31 +46,46 @@ def _gym_env(name):
 
     if name == "walker":
         return lambda: gym.make("BipedalWalker-v3", max_episode_steps=1536)
+    if name == "swimmer":
+        return lambda: gym.make("Swimmer-v5", max_episode_steps=1024)
+    if name == "maze":
+        from envs.native import make_point_maze
+
+        return lambda: gym.wrappers.TimeLimit(make_point_maze(), max_episode_steps=1024)
     return lambda: gym.wrappers.TimeLimit(UR5Reach(), max_episode_steps=512)
 
 
-def bench_gym(name, batch, actions, repeats):
+def gym_runner(name, batch, actions):
+    """A timed call stepping a SyncVectorEnv through ``actions``; returns steps/s."""
     import gymnasium as gym
 
     venv = gym.vector.SyncVectorEnv([_gym_env(name)] * batch)
     venv.reset(seed=0)
-    best = float("inf")
-    for _ in range(repeats):
+
+    def call(_):
         t = time.perf_counter()
         for a in actions:
             venv.step(a)
-        best = min(best, time.perf_counter() - t)
-    venv.close()
-    return len(actions) * batch / best
+        return len(actions) * batch / (time.perf_counter() - t)
+
+    return call, venv.close
 
 
-def bench_adapter(name, batch, actions, repeats, workers):
+def adapter_runner(name, batch, actions, workers):
+    """A timed call of the compiled rollout (compiled here) of the host adapter (``workers``
+    processes; maze and swimmer with ``--backend native``) or, with ``workers = "mjx"``, of the
+    MJX env; returns steps/s."""
     import jax
 
     import envs
     from nsjax.rollout import _where_done
 
-    env = envs.make(name, workers=workers)
+    if workers == "mjx":
+        env = envs.make(name)
+    elif name in ("maze", "swimmer"):
+        env = envs.make(name, backend="native", workers=workers)
+    else:
+        env = envs.make(name, workers=workers)
 
     @jax.jit
     def run(key, acts):
@@ -79,13 +100,13 @@ def bench_adapter(name, batch, actions, repeats, workers):
     t = time.perf_counter()
     jax.block_until_ready(run(jax.random.key(0), actions))
     compile_s = time.perf_counter() - t
-    best = float("inf")
-    for r in range(repeats):
+
+    def call(r):
         t = time.perf_counter()
         jax.block_until_ready(run(jax.random.key(r + 1), actions))
-        best = min(best, time.perf_counter() - t)
-    env.close()
-    return len(actions) * batch / best, compile_s
+        return len(actions) * batch / (time.perf_counter() - t)
+
+    return call, getattr(env, "close", lambda: None), compile_s
 
 
 def main(argv=None):
@@ -98,21 +119,32 @@ def main(argv=None):
     print(
         f"jax {jax.__version__}, {os.cpu_count()} CPUs, affinity {sorted(os.sched_getaffinity(0))}"
     )
-    print(f"{'env':>7} {'batch':>5} {'gym vector':>11} {'adapter':>9} {'overhead':>9}  workers")
+    print(f"{'env':>7} {'batch':>5} {'gym vector':>11} {'nsjax':>9} {'overhead':>9}  host workers")
     for name in ns.envs:
-        act_dim = 4 if name == "walker" else 6
+        act_dim = {"walker": 4, "ur5": 6, "maze": 2, "swimmer": 2}[name]
         for b in ns.batch_sizes:
             acts = np.random.default_rng(0).uniform(-1, 1, (ns.steps, b, act_dim))
             acts = acts.astype(np.float32)
-            ref = bench_gym(name, b, acts, ns.repeats)
-            ada, comp = bench_adapter(name, b, acts, ns.repeats, 0)
-            print(
-                f"{name:>7} {b:>5} {ref:>11,.0f} {ada:>9,.0f} {ref / ada - 1:>+9.0%}  0 "
-                f"(compile {comp:.1f} s)"
-            )
-            for w in ns.workers:
-                ada, comp = bench_adapter(name, b, acts, ns.repeats, w)
-                print(f"{name:>7} {b:>5} {'':>11} {ada:>9,.0f} {ref / ada - 1:>+9.0%}  {w}")
+            runners = {"gym": gym_runner(name, b, acts)}
+            compile_s = {}
+            mjx = ["mjx"] if name in ("maze", "swimmer") else []
+            for w in [0] + list(ns.workers) + mjx:
+                call, close, compile_s[w] = adapter_runner(name, b, acts, w)
+                runners[w] = (call, close)
+            best = {k: 0.0 for k in runners}
+            for r in range(ns.repeats):  # interleaved, so load drifts hit every case alike
+                for k, (call, _) in runners.items():
+                    best[k] = max(best[k], call(r))
+            for _, close in runners.values():
+                close()
+            ref = best.pop("gym")
+            for w, sps in best.items():
+                gym_col = f"{ref:>11,.0f}" if w == 0 else f"{'':>11}"
+                print(
+                    f"{name:>7} {b:>5} {gym_col} {sps:>9,.0f} {ref / sps - 1:>+9.0%}  {w} "
+                    f"(compile {compile_s[w]:.1f} s)",
+                    flush=True,
+                )
     return 0
 
 

@@ -241,7 +241,7 @@ class HostPool:
         self.workers: list[_Worker] = []
         self.where: list[tuple[int, int]] = []  # env handle -> (worker, index there)
         self.per_worker = [0] * max(workers, 1)
-        self.owner: list[tuple[int, int] | None] = []  # env handle -> (seed, t) or free
+        self.owner: list[tuple[bytes, int] | None] = []  # env handle -> (key, t) or free
         self.free: list[int] = []
         self.time_limit: int | None = None
         self.closed = False
@@ -281,7 +281,8 @@ class HostPool:
         bounds). Returns ``(obs, reward, done, xy, success, env, t)`` arrays of M lanes."""
         self._start_workers()
         m = len(env)
-        seeds = [host_seed(k) for k in key_data]
+        key_data = np.ascontiguousarray(key_data)
+        ids = [k.tobytes() for k in key_data]  # the episode's name (its reset key)
         handles, resets = [], []
         for i in range(m):
             h, ti = int(env[i]), int(t[i])
@@ -289,17 +290,18 @@ class HostPool:
                 if ti != 0:
                     raise HostEnvError(f"lane {i}: an unbound host env state must have t = 0")
                 h = self._bind()
-                resets.append(seeds[i])
+                resets.append(host_seed(key_data[i]))
             else:
-                if h >= len(self.owner) or self.owner[h] != (seeds[i], ti):
+                if h >= len(self.owner) or self.owner[h] != (ids[i], ti):
                     raise HostEnvError(
-                        f"lane {i}: the state of host env {h} (episode seed {seeds[i]}, step {ti})"
+                        f"lane {i}: the state of host env {h} (episode seed "
+                        f"{host_seed(key_data[i])}, step {ti})"
                         " does not match the env: a host env state can be stepped once, and not"
                         " after its episode ended (reset it; the rollout does)"
                     )
                 resets.append(None)
             handles.append(h)
-            self.owner[h] = (seeds[i], -1)  # busy until stepped
+            self.owner[h] = (ids[i], -1)  # busy until stepped
         if len(set(handles)) != m:
             raise HostEnvError("two lanes of one call hold the same host env state")
 
@@ -333,7 +335,7 @@ class HostPool:
         for i, h in enumerate(handles):
             if resets[i] is not None and not np.array_equal(results[i][6], obs[i]):
                 raise HostEnvError(
-                    f"host env reset(seed={seeds[i]}) gave another observation than the first "
+                    f"host env reset(seed={resets[i]}) gave another observation than the first "
                     "reset with that seed: the adapter needs envs whose reset depends on the "
                     "seed alone"
                 )
@@ -342,7 +344,7 @@ class HostPool:
                 self.owner[h] = None
                 self.free.append(h)
             else:
-                self.owner[h] = (seeds[i], int(t_new[i]))
+                self.owner[h] = (ids[i], int(t_new[i]))
         return out_obs, reward, done, xy, success, np.asarray(handles, np.int32), t_new
 
     def n_envs(self) -> int:
