@@ -419,6 +419,48 @@ def write_gifs(run, out: Path) -> list[str]:
     return written
 
 
+def write_gaits(run, out: Path) -> list[str]:
+    """Walker: one deterministic episode of each seed's final policy, its hull height and joint
+    angles over time (``gait.png``)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from envs.base import ACTION_HIGH, ACTION_LOW
+    from nsjax import config as config_lib
+    from nsjax import plots, ppo, rundir
+    from nsjax.rollout import _where_done
+
+    cfg = run.config
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    actors = rundir.load_params(run.path, "final")["actor"]  # leaves [seeds, ...]
+    length = config_lib.episode_length(cfg)
+
+    def episode(actor, key):
+        first = env.reset(key)
+
+        def body(state, _):
+            mean, _ = nets.actor.apply(actor, state.obs)
+            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
+            out = (nstate.obs, env.behavior(nstate), nstate.done)
+            return _where_done(nstate.done, first, nstate), out  # a host env ends with its episode
+
+        return jax.lax.scan(body, first, None, length=length)[1]
+
+    keys = jax.vmap(lambda s: jax.random.key(cfg.seed + s))(np.arange(cfg.seeds))
+    try:
+        obs, xy, done = jax.device_get(jax.jit(jax.vmap(episode))(actors, keys))
+    finally:
+        env.close()
+    ends = np.where(done.any(axis=1), np.argmax(done > 0, axis=1) + 1, length)
+    titles = [
+        f"seed {s}: {int(ends[s])} steps, x {xy[s, ends[s] - 1, 0]:.1f}" for s in range(len(ends))
+    ]
+    plots.plot_gait(xy[..., 1], obs, ends, titles, out / "gait.png")
+    return ["gait.png"]
+
+
 def write_json(result: dict[str, Any], out: Path) -> Path:
     """Write ``eval.json`` (NaN as null) into ``out``."""
     path = out / EVAL_JSON
@@ -438,6 +480,8 @@ def main(argv: list[str] | None = None) -> int:
         result = evaluate(run, ns.threshold)
         print_table(result)
         result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
+        if run.config.env == "walker" and not ns.no_plots:
+            result["figures"] += write_gaits(run, out)
         write_json(result, out)
         if ns.gif:
             result["figures"] += write_gifs(run, out)

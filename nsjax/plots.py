@@ -367,3 +367,34 @@ def render_gif(
     path = Path(path)
     imageio.mimsave(path, frames, duration=1000.0 / fps * every, loop=0)
     return path
+
+
+#: BipedalWalker-v3 observation indices of the hip and knee angles (knees offset by +1 rad)
+WALKER_JOINTS = {"hip 1": 4, "knee 1": 6, "hip 2": 9, "knee 2": 11}
+
+
+def plot_gait(
+    hull_y: np.ndarray,
+    obs: np.ndarray,
+    lengths: np.ndarray,
+    titles: Sequence[str] | None = None,
+    path: str | Path | None = None,
+) -> plt.Figure:
+    """BipedalWalker gaits (thesis section 4.3): for each of P policies one column, the hull
+    height ``hull_y [P, T]`` above and the hip and knee angles from ``obs [P, T, 24]`` below,
+    each over its episode's first ``lengths [P]`` steps."""
+    n = hull_y.shape[0]
+    fig, axes = plt.subplots(2, n, figsize=(5 * n, 5), squeeze=False, sharex="col")
+    for p in range(n):
+        t = int(lengths[p])
+        steps = np.arange(t)
+        axes[0, p].plot(steps, hull_y[p, :t], color="k")
+        axes[0, p].set_title(titles[p] if titles else f"policy {p}")
+        axes[0, p].set_ylabel("hull height")
+        for name, i in WALKER_JOINTS.items():
+            axes[1, p].plot(steps, obs[p, :t, i], label=name, lw=0.8)
+        axes[1, p].set_xlabel("step")
+        axes[1, p].set_ylabel("joint angle (rad)")
+    axes[1, 0].legend(loc="upper right", fontsize=7)
+    fig.tight_layout()
+    return _finish(fig, path)

@@ -190,3 +190,16 @@ def test_a_dying_worker_is_an_error_not_a_hang():
     with pytest.raises(Exception, match="host env worker 0 .* died"):
         _within(_run_steps(env, 10))
     env.close()
+
+
+def test_gait_figure(tmp_path):
+    from nsjax.plots import plot_gait
+
+    obs = np.random.default_rng(0).normal(size=(2, 50, 24))
+    hull_y = np.linspace(5.0, 4.0, 100).reshape(2, 50)
+    fig = plot_gait(hull_y, obs, np.array([50, 20]), ["a", "b"])
+    lines = fig.axes[2].get_lines()  # policy 0's joint panel (axes in row order)
+    assert len(lines) == 4 and np.array_equal(lines[0].get_ydata(), obs[0, :, 4])
+    assert len(fig.axes[3].get_lines()[0].get_ydata()) == 20  # policy 1 stops at its end
+    plot_gait(hull_y, obs, np.array([50, 20]), path=tmp_path / "g.png")
+    assert (tmp_path / "g.png").stat().st_size > 1000

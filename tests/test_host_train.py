@@ -36,9 +36,11 @@ def ur5_run(tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_train_walker_lstm(tmp_path):
+def test_train_walker_lstm_and_its_gait_figure(tmp_path):
     run = _run(tmp_path / "walker", "walker", "lstm")
     assert np.all(np.isfinite(run.metric("lstm_loss")))
+    assert eval_cli.main([str(run.path), "--out", str(tmp_path / "ev")]) == 0
+    assert (tmp_path / "ev" / "gait.png").exists()
 
 
 def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
