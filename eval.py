@@ -66,6 +66,13 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--gif", action="store_true", help="render each seed's final policy (MuJoCo)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument(
+        "--ik-sampled",
+        type=int,
+        default=0,
+        help="ur5: also count the IK configurations of this many sampled-action episodes per "
+        "snapshot",
+    )
+    p.add_argument(
         "--out", default="", help="where eval.json and the figures go (default: the run directory)"
     )
     return p.parse_args(argv)
@@ -104,8 +111,10 @@ def snapshot_distances(xy, lengths):
     return np.asarray(jax.jit(jax.vmap(frechet.pairwise))(xy, lengths), dtype=np.float64)
 
 
-def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
-    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``."""
+def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]:
+    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
+    ``ik_sampled``: UR5 only, sampled-action episodes per snapshot besides the deterministic
+    one whose IK configurations are counted too."""
     import numpy as np
 
     from nsjax import metrics
@@ -129,7 +138,7 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
     rate = metrics.success_rate(ev_succ)
 
     is_ur5 = cfg.env == "ur5"
-    ik_configs = ur5_ik_configurations(run) if is_ur5 else None
+    ik_configs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else None
     seeds = []
     for s in range(s_count):
         cons = metrics.unique_consecutive_mask(dist[s], threshold)
@@ -165,10 +174,17 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
                 distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
             )
         if is_ur5:
+            det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
             row.update(
-                ik_configurations=ik_configs[s],
-                distinct_ik_configurations=len({c for c in ik_configs[s] if c is not None}),
+                ik_configurations=det,
+                distinct_ik_configurations=len({c for c in det if c is not None}),
             )
+            if ik_sampled:
+                found = sorted({int(c) for c in ik_configs[s, :, 1:].ravel() if c >= 0})
+                row.update(
+                    ik_configurations_sampled=found,
+                    distinct_ik_configurations_sampled=len(found),
+                )
         seeds.append(row)
 
     agg: dict[str, Any] = {
@@ -189,6 +205,10 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
         agg["distinct_ik_configurations_mean"] = float(
             np.mean([r["distinct_ik_configurations"] for r in seeds])
         )
+        if ik_sampled:
+            agg["distinct_ik_configurations_sampled_mean"] = float(
+                np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
+            )
     summary = {
         key: run.summary[key]
         for key in ("steps_per_second", "compile_seconds")
@@ -207,10 +227,11 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
     }
 
 
-def ur5_ik_configurations(run) -> list[list[int | None]]:
-    """UR5: ``[seeds][snapshots]`` IK configuration (0..7) of the joint angles on the step each
-    snapshot's deterministic episode reached the target; None where it did not. The UR5's
-    reset is deterministic, so one episode per snapshot is the snapshot's reach."""
+def ur5_ik_configurations(run, sampled: int = 0) -> Any:
+    """UR5: ``[seeds, snapshots, 1 + sampled]`` IK configurations (0..7; -1 where the episode
+    did not reach the target) of the joint angles on the step each snapshot's episode reached
+    the target: episode 0 with the mean action (the UR5's reset is deterministic, so this is
+    the snapshot's reach), episodes 1.. with sampled actions."""
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -226,30 +247,35 @@ def ur5_ik_configurations(run) -> list[list[int | None]]:
     nets = ppo.make_networks(cfg.ppo, env.action_size)
     actors = rundir.load_params(run.path, "snapshots")  # leaves [seeds, snapshots, ...]
     length = config_lib.episode_length(cfg)
+    scale = jnp.arange(1 + sampled) > 0  # [E]: episode 0 deterministic
 
-    def episode(actor):
-        first = env.reset(jax.random.key(cfg.seed))
+    def episode(actor, key, noisy):
+        key_reset, key_noise = jax.random.split(key)
+        first = env.reset(key_reset)
 
-        def body(state, _):
-            mean, _ = nets.actor.apply(actor, state.obs)
-            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
+        def body(state, key_t):
+            mean, log_std = nets.actor.apply(actor, state.obs)
+            noise = jax.random.normal(key_t, mean.shape) * noisy
+            action = mean + jnp.exp(log_std) * noise
+            nstate = env.step(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
             out = (nstate.obs, nstate.metrics["success"], nstate.done)
             return _where_done(nstate.done, first, nstate), out
 
-        return jax.lax.scan(body, first, None, length=length)[1]
+        return jax.lax.scan(body, first, jax.random.split(key_noise, length))[1]
+
+    def episodes(actor):
+        keys = jax.random.split(jax.random.key(cfg.seed), 1 + sampled)
+        return jax.vmap(episode, (None, 0, 0))(actor, keys, scale)
 
     try:
-        obs, success, done = jax.device_get(jax.jit(jax.vmap(jax.vmap(episode)))(actors))
+        obs, success, done = jax.device_get(jax.jit(jax.vmap(jax.vmap(episodes)))(actors))
     finally:
         env.close()
-    out = []
-    for s in range(obs.shape[0]):
-        row = []
-        for k in range(obs.shape[1]):
-            end = int(np.argmax(done[s, k] > 0))  # the first episode's last step
-            ok = success[s, k, end] > 0
-            row.append(int(ik_configuration(obs[s, k, end, 6:12])) if ok else None)
-        out.append(row)
+    out = np.full(obs.shape[:3], -1, np.int32)
+    for idx in np.ndindex(*obs.shape[:3]):
+        end = int(np.argmax(done[idx] > 0))  # the first episode's last step
+        if success[idx][end] > 0:
+            out[idx] = ik_configuration(obs[idx][end, 6:12])
     return out
 
 
@@ -306,10 +332,16 @@ def print_table(result: dict[str, Any]) -> None:
     if "distinct_ik_configurations_mean" in agg:
         for r in seeds:
             cfgs = ["-" if c is None else str(c) for c in r["ik_configurations"]]
-            print(
+            line_s = (
                 f"seed {r['seed']}: snapshots' IK configurations {' '.join(cfgs)} "
                 f"({r['distinct_ik_configurations']} distinct of 8)"
             )
+            if "ik_configurations_sampled" in r:
+                line_s += (
+                    f"; with sampled actions {r['ik_configurations_sampled']} "
+                    f"({r['distinct_ik_configurations_sampled']} of 8)"
+                )
+            print(line_s)
         line += f"; distinct IK configurations {agg['distinct_ik_configurations_mean']:.1f} of 8"
     if is_maze:
         line += (
@@ -477,7 +509,7 @@ def main(argv: list[str] | None = None) -> int:
         run = rundir.load(ns.run_dir)
         out = Path(ns.out) if ns.out else run.path
         out.mkdir(parents=True, exist_ok=True)
-        result = evaluate(run, ns.threshold)
+        result = evaluate(run, ns.threshold, ns.ik_sampled)
         print_table(result)
         result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
         if run.config.env == "walker" and not ns.no_plots:

@@ -107,8 +107,8 @@ def _key_data(key: jax.Array) -> jax.Array:
 
 
 class _Envs:
-    """Host envs of one process: ``reset_step(jobs)`` runs a list of (index, seed | None,
-    action) jobs, creating envs up to the largest index."""
+    """Host envs of one process: ``run(jobs)`` steps a list of (index, seed | None,
+    action) jobs (resetting with the seed first where one is given), creating envs on demand."""
 
     def __init__(self, spec: GymSpec):
         self.spec = spec

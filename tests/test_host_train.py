@@ -44,11 +44,12 @@ def test_train_walker_lstm_and_its_gait_figure(tmp_path):
 
 
 def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
-    result = eval_cli.evaluate(ur5_run)
+    result = eval_cli.evaluate(ur5_run, ik_sampled=2)
     for row in result["per_seed"]:
         cfgs = row["ik_configurations"]
         assert len(cfgs) == 2 and all(c is None or 0 <= c < 8 for c in cfgs)
         assert row["distinct_ik_configurations"] == len({c for c in cfgs if c is not None})
+        assert all(0 <= c < 8 for c in row["ik_configurations_sampled"])
     assert "distinct_ik_configurations_mean" in result["aggregate"]
     eval_cli.print_table(result)
     assert "IK configurations" in capsys.readouterr().out
