@@ -49,21 +49,19 @@ EVAL_JSON = "eval.json"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    p = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
-    )
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("run_dir", help="a finished train.py run directory")
     p.add_argument(
         "--threshold",
         type=float,
         default=2.5,
-        help="Frechet distance above which two trajectories differ (unique trajectories)",
+        help="Frechet distance above which two trajectories differ (unique trajectories; "
+        "default 2.5)",
     )
     p.add_argument("--gif", action="store_true", help="render each seed's final policy (MuJoCo)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument(
-        "--out", default="", help="where eval.json and the figures go (default: the run directory)"
+        "--out", default="", help="where eval.json and the figures go (default the run directory)"
     )
     return p.parse_args(argv)
 

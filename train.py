@@ -16,19 +16,24 @@ from pathlib import Path
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    import envs
     from nsjax import config as config_lib
 
-    p = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    # every help text states its own default, once (the config fields' come from config.py)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--env", default="maze", help=f"environment: {', '.join(envs.names())} (default maze)"
     )
-    p.add_argument("--env", default="maze", help="maze, open-maze, swimmer")
     p.add_argument(
         "--novelty",
         default="lstm",
-        help=f"novelty mode: {', '.join(config_lib.NOVELTY_MODES)}",
+        help=f"novelty mode: {', '.join(config_lib.NOVELTY_MODES)} (default lstm)",
     )
-    p.add_argument("--out", default="", help="run directory (must not exist yet)")
+    p.add_argument(
+        "--out",
+        default="",
+        help="run directory, which must not exist yet (default runs/<env>-<novelty>-<time>)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--pin",
@@ -38,6 +43,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="CPU",
         help="run on these CPU cores only (like taskset -c); on small CPUs one core is faster "
         "than XLA's threading (docs/BENCHMARKS.md)",
+    )
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=1800.0,
+        metavar="SECONDS",
+        help="end the run with every thread's stack (written to <run>/hang.txt) when the "
+        "compile or a chunk takes longer than this; 0 turns it off (default 1800)",
     )
     config_lib.add_arguments(p)
     return p.parse_args(argv)
@@ -76,13 +89,21 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    result = train(cfg, env, run_path, progress=not ns.quiet)
+    result = train(cfg, env, run_path, progress=not ns.quiet, watchdog_s=ns.watchdog)
     print_summary(result, run_path)
     return 0
 
 
-def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
-    """Train ``cfg.seeds`` seeds in one vmapped program and fill ``run_path``."""
+def train(cfg, env, run_path: Path, progress: bool = True, watchdog_s: float = 0.0) -> dict:
+    """Train ``cfg.seeds`` seeds in one vmapped program and fill ``run_path``; a compile or
+    chunk that takes longer than ``watchdog_s`` ends the process (``nsjax.watchdog``)."""
+    from nsjax.watchdog import Watchdog
+
+    with Watchdog(watchdog_s, run_path) as dog:
+        return _train(cfg, env, run_path, progress, dog)
+
+
+def _train(cfg, env, run_path: Path, progress: bool, dog) -> dict:
     import jax
     import numpy as np
     from tensorboardX import SummaryWriter
@@ -106,6 +127,7 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     t0 = time.perf_counter()
     compiled = {n: chunk_fn.lower(state, run_keys, n).compile() for n in sorted(set(sizes))}
     compile_s = time.perf_counter() - t0
+    dog.kick()
 
     snap_iters = config_lib.snapshot_iterations(cfg)
     snapshots: list = []
@@ -126,6 +148,7 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
         t = time.perf_counter()
         state, info = compiled[n](state, run_keys)
         info = jax.device_get(info)
+        dog.kick()
         dt = time.perf_counter() - t
         run_s += dt
         sps = n * steps_per_iter / dt

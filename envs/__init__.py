@@ -8,10 +8,37 @@ Every env returned by ``make`` is wrapped in Brax's ``EpisodeWrapper`` with its 
 
 from __future__ import annotations
 
+import contextlib
 import difflib
+import io
+import re
+import sys
 from collections.abc import Callable
 
-from envs.base import EpisodeWrapper, NSEnv
+#: what ``mujoco.mjx`` prints on import when the optional NVIDIA Warp backend is not installed
+_WARP_ABSENT = re.compile(
+    r"^Failed to import (warp|mujoco_warp): No module named '(warp|mujoco_warp)'$"
+)
+
+
+def _import_mjx_quietly() -> None:
+    """Import ``mujoco.mjx`` without its two "Failed to import warp" lines (Warp is an optional
+    GPU backend nsjax does not use). Any other line it prints, and any error, still shows."""
+    if "mujoco.mjx" in sys.modules:
+        return
+    out = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(out):
+            import mujoco.mjx  # noqa: F401
+    finally:
+        for line in out.getvalue().splitlines():
+            if not _WARP_ABSENT.match(line):
+                print(line)
+
+
+_import_mjx_quietly()
+
+from envs.base import EpisodeWrapper, NSEnv  # noqa: E402
 
 _REGISTRY: dict[str, Callable[..., NSEnv]] = {}
 

@@ -2,7 +2,7 @@
 
 * ``Actor``: MLP of tanh layers (default [64, 64]) to the Gaussian mean, plus a
   state-independent ``log_std`` parameter; orthogonal init with gain sqrt(2), 0.01 on the head
-  (Stable-Baselines3's ``ortho_init``).
+  (Stable-Baselines3's ``ortho_init``), computed without LAPACK (``orthogonal``).
 * ``Critic``: the same MLP, separate weights, to one value; head gain 1.
 * ``LSTMAutoencoder``: encoder = one LSTM layer (hidden 8) whose output at the end of each
   episode segment is the code; decoder = that code repeated over the segment into one LSTM
@@ -21,10 +21,59 @@ import jax
 import jax.numpy as jnp
 
 
+def _householder_q(a: jax.Array) -> jax.Array:
+    """The orthonormal factor ``Q [m, k]`` of ``a [m, k]`` (m >= k) whose ``R`` has a positive
+    diagonal, by Householder reflections in plain XLA ops (no LAPACK call).
+
+    It is the matrix ``jax.random.orthogonal`` returns (LAPACK's ``geqrf``/``orgqr``, then the
+    sign of ``diag(R)`` folded in), up to float rounding.
+    """
+    m, k = a.shape
+    rows = jnp.arange(m)
+
+    def reflect(j, carry):
+        r, vs = carry
+        x = jnp.where(rows >= j, r[:, j], 0.0)
+        norm = jnp.sqrt(jnp.sum(x * x))
+        sign = jnp.where(x[j] >= 0, 1.0, -1.0)
+        v = x.at[j].add(sign * norm)  # reflect x onto -sign * norm * e_j
+        v = v / jnp.maximum(jnp.sqrt(jnp.sum(v * v)), 1e-30)
+        r = r - 2.0 * jnp.outer(v, v @ r)
+        return r, vs.at[j].set(v)
+
+    r, vs = jax.lax.fori_loop(0, k, reflect, (a, jnp.zeros((k, m), a.dtype)))
+
+    def apply(i, q):  # Q = H_0 H_1 ... H_{k-1} I[:, :k], applied from the last reflection
+        v = vs[k - 1 - i]
+        return q - 2.0 * jnp.outer(v, v @ q)
+
+    q = jax.lax.fori_loop(0, k, apply, jnp.eye(m, k, dtype=a.dtype))
+    return q * jnp.sign(jnp.diagonal(r))[None, :]
+
+
+def orthogonal(scale: float = 1.0):
+    """Flax initializer: a uniformly distributed orthogonal ``[fan_in, fan_out]`` kernel times
+    ``scale``, the same values as ``nn.initializers.orthogonal(scale)`` for the same key (up to
+    float rounding), computed without LAPACK.
+
+    Why: under ``jax.vmap`` over seeds, the LAPACK QR of ``nn.initializers.orthogonal`` is a
+    batched kernel that splits its batch over XLA's CPU thread pool and waits for the parts;
+    two of them running at once (the actor's and the critic's) can take every pool thread and
+    wait on each other forever (issue 13, docs/BENCHMARKS.md "Initialisation without LAPACK").
+    """
+
+    def init(key: jax.Array, shape: Sequence[int], dtype=jnp.float32) -> jax.Array:
+        n_rows, n_cols = math.prod(shape) // shape[-1], shape[-1]
+        z = jax.random.normal(key, (max(n_rows, n_cols), min(n_rows, n_cols)), dtype)
+        q = _householder_q(z)
+        q = q.T if n_rows < n_cols else q
+        return jnp.asarray(scale, dtype) * q.reshape(shape)
+
+    return init
+
+
 def _dense(features: int, gain: float) -> nn.Dense:
-    return nn.Dense(
-        features, kernel_init=nn.initializers.orthogonal(gain), bias_init=nn.initializers.zeros
-    )
+    return nn.Dense(features, kernel_init=orthogonal(gain), bias_init=nn.initializers.zeros)
 
 
 class MLP(nn.Module):

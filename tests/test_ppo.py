@@ -47,7 +47,9 @@ def test_gae_matches_python_loop_with_truncation_and_termination():
         0.99,
         0.95,
     )
-    assert adv_term[7, 1] == pytest.approx(adv[7, 1] - 0.99 * next_value[7, 1], abs=1e-5)
+    assert float(adv_term[7, 1]) == pytest.approx(
+        float(adv[7, 1]) - 0.99 * float(next_value[7, 1]), abs=1e-5
+    )
 
 
 def test_clipped_surrogate_by_hand():
