@@ -15,7 +15,14 @@ writes ``eval.json`` and PNG figures into the run directory (or ``--out``):
 Figures: ``learning_curves.png``, ``trajectories.png`` (snapshots over the walls, a panel per
 seed), ``final_positions.png`` (where the training episodes ended), ``frechet.png`` (distance
 matrices), ``coupling.png`` (seed 0's first against last snapshot, thesis figure 8). ``--gif``
-renders each seed's final policy for MuJoCo envs (``final_seed<s>.gif``).
+renders each seed's final and best policy for MuJoCo envs (``final_seed<s>.gif``,
+``best_seed<s>.gif``).
+
+The best policy of each seed (the actor with the best deterministic evaluation return, kept by
+the training step) is reported beside the final one: its iteration, return, success and, in the
+Deceptive Maze, the path it takes; ``best_vs_final.png`` draws both trajectories. ``--rerun``
+loads the saved best and last-evaluated actors from the checkpoints, re-runs their evaluation
+episodes from the same starts, and prints the returns next to the recorded ones.
 """
 
 from __future__ import annotations
@@ -58,7 +65,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="Frechet distance above which two trajectories differ (unique trajectories; "
         "default 2.5)",
     )
-    p.add_argument("--gif", action="store_true", help="render each seed's final policy (MuJoCo)")
+    p.add_argument(
+        "--gif", action="store_true", help="render each seed's final and best policy (MuJoCo)"
+    )
+    p.add_argument(
+        "--rerun",
+        action="store_true",
+        help="re-run the saved best and last-evaluated actors' evaluation episodes and print "
+        "their returns next to the recorded ones",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
     p.add_argument(
         "--out", default="", help="where eval.json and the figures go (default the run directory)"
@@ -147,6 +162,7 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
                 first_success_eval=int(first_ev[s]) if first_ev[s] >= 0 else None,
                 first_success_train=int(first_tr[s]) if first_tr[s] >= 0 else None,
             )
+        row["best"] = _best_row(run, s, ret, ev_succ if has_success else None, is_maze)
         if is_maze:
             paths = metrics.maze_paths(snap_xy[s], snap_len[s])
             eval_paths = metrics.maze_paths(tr["eval_xy"][s], tr["eval_len"][s])
@@ -189,6 +205,115 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
         "aggregate": agg,
         "summary": summary,
     }
+
+
+def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None:
+    """Seed ``s``'s best policy beside its final one (None for runs without a best policy)."""
+    from nsjax import metrics
+
+    seeds = run.summary.get("seeds", [])
+    if s >= len(seeds) or "best_iteration" not in seeds[s]:
+        return None
+    it, last = int(seeds[s]["best_iteration"]), run.config.iterations - 1
+    tr = run.trajectories
+    row: dict[str, Any] = {
+        "iteration": it,
+        "eval_return": float(seeds[s]["best_eval_return"]),
+        "final_eval_return": float(ret[s, last]),
+    }
+    if ev_succ is not None:
+        row.update(eval_success=float(ev_succ[s, it]), final_eval_success=float(ev_succ[s, last]))
+    if is_maze:
+        row.update(
+            path=metrics.maze_path(tr["eval_xy"][s, it], int(tr["eval_len"][s, it])),
+            final_path=metrics.maze_path(tr["eval_xy"][s, last], int(tr["eval_len"][s, last])),
+        )
+    return row
+
+
+def print_best(result: dict[str, Any]) -> None:
+    """The best policy of each seed beside the final one."""
+    rows = [(r["seed"], r["best"]) for r in result["per_seed"]]
+    if any(b is None for _, b in rows):
+        print("no best policies in this run directory (written by an older nsjax)")
+        return
+    succ = "eval_success" in rows[0][1]
+    maze = "path" in rows[0][1]
+    head = f"{'seed':>4}  {'best it':>7}  {'best ret':>9}  {'final ret':>9}"
+    head += f"  {'best/final at goal':>18}" if succ else ""
+    head += f"  {'best/final path':>15}" if maze else ""
+    print(head)
+    yn = lambda v: "yes" if v > 0 else "no"
+    for s, b in rows:
+        line = (
+            f"{s:>4}  {b['iteration']:>7}  {b['eval_return']:>9.2f}  {b['final_eval_return']:>9.2f}"
+        )
+        if succ:
+            line += f"  {yn(b['eval_success']) + '/' + yn(b['final_eval_success']):>18}"
+        if maze:
+            line += f"  {b['path'] + '/' + b['final_path']:>15}"
+        print(line)
+    if succ:
+        n = len(rows)
+        best_ok = sum(b["eval_success"] > 0 for _, b in rows)
+        final_ok = sum(b["final_eval_success"] > 0 for _, b in rows)
+        print(
+            f"the best policy reaches the goal in {best_ok} of {n} seeds, "
+            f"the final one in {final_ok}"
+        )
+
+
+def rerun(run) -> list[dict[str, Any]]:
+    """Re-run the evaluation episodes of each seed's saved best actor and of its last-evaluated
+    actor (the last snapshot) from the starts training drew, beside the recorded returns."""
+    import jax
+
+    from nsjax import config as config_lib
+    from nsjax import policy, ppo, rollout
+    from nsjax.train import iteration_key, seed_keys, step_keys
+
+    cfg = run.config
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    n, length = cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
+    evaluate = jax.jit(
+        lambda actor, key: rollout.evaluate(env, nets, ppo.Params(actor, None), key, n, length)
+    )
+    _, run_keys = seed_keys(cfg.seed, cfg.seeds)
+    last = cfg.iterations - 1
+    ret = run.metric("eval_return")
+    actors = {
+        "best": policy.load_actors(run.path, "best"),
+        "last": policy.load_actors(run.path, last),
+    }
+    out = []
+    for s in range(cfg.seeds):
+        best_it = int(run.summary["seeds"][s]["best_iteration"])
+        for which, it in (("best", best_it), ("last", last)):
+            key = step_keys(iteration_key(run_keys[s], it)).eval
+            actor = jax.tree.map(lambda x, s=s: x[s], actors[which])
+            ev = evaluate(actor, key)
+            out.append(
+                {
+                    "seed": s,
+                    "which": which,
+                    "iteration": it,
+                    "recorded_return": float(ret[s, it]),
+                    "rerun_return": float(ev.ret.mean()),
+                    "rerun_success": float(ev.success.mean()),
+                }
+            )
+    return out
+
+
+def print_rerun(rows: list[dict[str, Any]]) -> None:
+    print(f"{'seed':>4}  {'policy':>6}  {'iter':>5}  {'recorded':>10}  {'re-run':>10}  {'diff':>9}")
+    for r in rows:
+        d = r["rerun_return"] - r["recorded_return"]
+        print(
+            f"{r['seed']:>4}  {r['which']:>6}  {r['iteration']:>5}  {r['recorded_return']:>10.2f}"
+            f"  {r['rerun_return']:>10.2f}  {d:>9.2g}"
+        )
 
 
 def _fmt(v: Any, spec: str = ".2f") -> str:
@@ -299,6 +424,21 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
         labels=[str(i) for i in snap_iters],
         threshold=result["threshold"],
     )
+    if all(r["best"] is not None for r in per_seed):
+        last = cfg.iterations - 1
+        its = np.array([[last, r["best"]["iteration"]] for r in per_seed])
+        rows = np.arange(len(per_seed))[:, None]
+        save(
+            "best_vs_final.png",
+            plots.plot_trajectories,
+            tr["eval_xy"][rows, its],
+            tr["eval_len"][rows, its],
+            labels=["final", "best"],
+            maze_map=maze_map,
+            titles=[
+                f"seed {r['seed']}: best at iteration {r['best']['iteration']}" for r in per_seed
+            ],
+        )
     xy, ln = tr["snapshot_xy"][0], tr["snapshot_len"][0]
     last = len(snap_iters) - 1
     ca = frechet.coupling_matrix(xy[0], xy[last], ln[0], ln[last])
@@ -321,10 +461,11 @@ def _make_env(cfg):
 
 
 def write_gifs(run, out: Path) -> list[str]:
-    """Render one deterministic episode of each seed's final policy (``final_seed<s>.gif``)."""
+    """Render one deterministic episode of each seed's final policy (``final_seed<s>.gif``) and
+    of its best one (``best_seed<s>.gif``, when the run kept one)."""
     import jax
 
-    from nsjax import plots, ppo, rollout, rundir
+    from nsjax import plots, policy, ppo, rollout, rundir
 
     cfg = run.config
     env = _make_env(cfg)
@@ -344,6 +485,14 @@ def write_gifs(run, out: Path) -> list[str]:
         name = f"final_seed{s}.gif"
         plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
         written.append(name)
+    if (run.path / rundir.CHECKPOINTS / "best").exists():
+        best = policy.load_actors(run.path, "best")
+        for s in range(cfg.seeds):
+            params = ppo.Params(actor=jax.tree.map(lambda x, s=s: x[s], best), critic=None)
+            qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
+            name = f"best_seed{s}.gif"
+            plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
+            written.append(name)
     return written
 
 
@@ -365,6 +514,10 @@ def main(argv: list[str] | None = None) -> int:
         out.mkdir(parents=True, exist_ok=True)
         result = evaluate(run, ns.threshold)
         print_table(result)
+        print_best(result)
+        if ns.rerun:
+            result["rerun"] = rerun(run)
+            print_rerun(result["rerun"])
         result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
         write_json(result, out)
         if ns.gif:

@@ -111,13 +111,11 @@ def _train(cfg, env, run_path: Path, progress: bool, dog) -> dict:
 
     from nsjax import config as config_lib
     from nsjax import rundir
-    from nsjax.train import make_train
+    from nsjax.train import make_train, seed_keys
 
     rundir.write_config(run_path, cfg)
     trainer = make_train(cfg, env)
-    base_key = jax.random.key(cfg.seed)
-    seed_keys = jax.vmap(lambda s: jax.random.fold_in(base_key, s))(np.arange(cfg.seeds))
-    init_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(seed_keys)
+    init_keys, run_keys = seed_keys(cfg.seed, cfg.seeds)
     state = jax.jit(jax.vmap(trainer.init))(init_keys)
 
     chunk_fn = jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, 0, None)), static_argnums=2)
@@ -200,17 +198,23 @@ def _train(cfg, env, run_path: Path, progress: bool, dog) -> dict:
     rundir.save_params(run_path, "snapshots", jax.tree.map(stack, *snapshots))
     final = jax.device_get(state.params)
     rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
+    best = jax.device_get(state.best)
+    rundir.save_params(run_path, "best", best.actor)
     metrics = {k: np.concatenate([m[k] for m in metric_chunks], axis=1) for k in metric_chunks[0]}
     ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
     seeds = []
     for s in range(cfg.seeds):
         first_tr = np.flatnonzero(tr_succ[s] > 0)
         first_ev = np.flatnonzero(ev_succ[s] > 0)
+        best_it = int(best.iteration[s])
         seeds.append(
             {
                 "seed": s,
                 "final_eval_return": float(ev[s, -1]),
-                "best_eval_return": float(np.nanmax(ev[s])),
+                "final_eval_success": float(ev_succ[s, -1]),
+                "best_eval_return": float(best.eval_return[s]),
+                "best_iteration": best_it,
+                "best_eval_success": float(ev_succ[s, best_it]),
                 "first_success_iteration": int(first_tr[0]) if first_tr.size else None,
                 "first_eval_success_iteration": int(first_ev[0]) if first_ev.size else None,
             }
@@ -238,22 +242,32 @@ def print_summary(summary: dict, run_path: Path) -> None:
         f"{summary['steps_per_second']:,.0f} steps/s (compile {summary['compile_seconds']:.1f} s, "
         "excluded)"
     )
-    head = f"{'seed':>4}  {'final eval':>11}  {'best eval':>10}"
-    if summary["has_success"]:
-        head += f"  {'first success (train / eval)':>29}"
+    succ = summary["has_success"]
+    head = f"{'seed':>4}  {'final eval':>11}  {'best eval':>10}  {'at iter':>7}"
+    if succ:
+        head += f"  {'best at goal':>12}  {'first success (train / eval)':>29}"
     print(head)
+    dash = lambda v: "-" if v is None else str(v)
     for s in summary["seeds"]:
-        line = f"{s['seed']:>4}  {s['final_eval_return']:>11.2f}  {s['best_eval_return']:>10.2f}"
-        if summary["has_success"]:
-            a = s["first_success_iteration"]
-            b = s["first_eval_success_iteration"]
-            line += (
-                f"  {str(a if a is not None else '-'):>14} / {str(b if b is not None else '-'):<12}"
-            )
+        line = (
+            f"{s['seed']:>4}  {s['final_eval_return']:>11.2f}  {s['best_eval_return']:>10.2f}"
+            f"  {s['best_iteration']:>7}"
+        )
+        if succ:
+            at_goal = "yes" if s["best_eval_success"] > 0 else "no"
+            a, b = dash(s["first_success_iteration"]), dash(s["first_eval_success_iteration"])
+            line += f"  {at_goal:>12}  {a:>14} / {b:<12}"
         print(line)
-    if summary["has_success"]:
+    if succ:
+        n = len(summary["seeds"])
         solved = sum(s["first_success_iteration"] is not None for s in summary["seeds"])
-        print(f"goal reached in {solved} of {len(summary['seeds'])} seeds")
+        best_ok = sum(s["best_eval_success"] > 0 for s in summary["seeds"])
+        final_ok = sum(s["final_eval_success"] > 0 for s in summary["seeds"])
+        print(f"goal reached during training in {solved} of {n} seeds")
+        print(
+            f"the best policy reaches the goal in {best_ok} of {n} seeds "
+            f"(the final one in {final_ok})"
+        )
 
 
 if __name__ == "__main__":

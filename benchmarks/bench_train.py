@@ -92,7 +92,7 @@ def main() -> None:
     for r in rows:
         print(
             f"{r['novelty']} x{r['seeds']}: {r['steps_per_second'] / sb3:.1f} x the ~3,000 steps/s "
-            "of Stable-Baselines3 PPO on this machine (SPEC.md)"
+            "of Stable-Baselines3 PPO on this machine (docs/BENCHMARKS.md)"
         )
 
 

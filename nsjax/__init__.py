@@ -9,7 +9,9 @@ plain functions to call on your own arrays:
 * ``frechet_matrix(trajs [K, T, d], lengths [K] | None)`` -> ``[K, K]``;
 * ``frechet_coupling(p [n, d], q [m, d])`` -> ``[n, m]`` (the heatmap of figure 8).
 
-Training: ``make_train(cfg, env)`` (``nsjax.train``), configs in ``nsjax.config``.
+Training: ``make_train(cfg, env)`` (``nsjax.train``), configs in ``nsjax.config``. A trained
+policy: ``load_policy(run_dir, seed=0, which="best")`` (``nsjax.policy``) gives its ``params``
+and a jitted deterministic ``act(obs) -> action``.
 """
 
 import jax
@@ -17,6 +19,7 @@ import jax
 from nsjax import frechet as _frechet
 from nsjax.config import LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty.lstm import lstm_novelty_score as _lstm_novelty_score
+from nsjax.policy import Policy, load_policy
 from nsjax.train import TrainState, make_train
 
 lstm_novelty_score = jax.jit(_lstm_novelty_score, static_argnames=("enc_hidden", "dec_hidden"))
@@ -28,7 +31,9 @@ __all__ = [
     "LSTMConfig",
     "PPOConfig",
     "RunConfig",
+    "Policy",
     "TrainState",
+    "load_policy",
     "make_train",
     "lstm_novelty_score",
     "frechet_distance",

@@ -1,6 +1,6 @@
 """Typed configuration: one frozen dataclass per concern, each field documented.
 
-The defaults are the thesis's (SPEC.md "Numbers"; Stable-Baselines3 PPO defaults as the thesis
+The defaults are the thesis's (docs/THESIS.md; Stable-Baselines3 PPO defaults as the thesis
 used them, Table 10 for iterations and steps per env). The command line of ``train.py`` is
 generated from these dataclasses (``add_arguments`` / ``from_arguments``), so a field added here
 is a flag there. Values derived from a config come from functions (``batch_size``,
@@ -26,7 +26,7 @@ def _f(default: Any, help: str, **kw) -> Any:
 
 @dataclass(frozen=True)
 class PPOConfig:
-    """PPO with Stable-Baselines3 semantics (thesis section 3.2, SPEC "PPO")."""
+    """PPO with Stable-Baselines3 semantics (thesis section 3.2, docs/THESIS.md "PPO")."""
 
     lr: float = _f(3e-4, "Adam learning rate (policy and value)")
     gamma: float = _f(0.99, "discount factor")
@@ -45,7 +45,7 @@ class PPOConfig:
 
 @dataclass(frozen=True)
 class LSTMConfig:
-    """On-policy LSTM-AE novelty (thesis section 7, SPEC "LSTM-AE" and "LSTM novelty")."""
+    """On-policy LSTM-AE novelty (thesis section 7, docs/THESIS.md "LSTM novelty")."""
 
     enc_hidden: int = _f(8, "LSTM encoder width; its last output is the code")
     dec_hidden: int = _f(16, "LSTM decoder width (followed by a linear layer to obs_dim)")

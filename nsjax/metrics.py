@@ -1,7 +1,7 @@
 """The thesis's evaluation metrics: unique trajectories, maze paths, success (sections 6.4, 7.2).
 
-Unique trajectories (SPEC.md "How unique trajectories are counted", thesis Tables 13 and 14),
-with the Frechet distance of ``nsjax.frechet`` and a threshold of 2.5 m:
+Unique trajectories (thesis Tables 13 and 14; docs/THESIS.md "Frechet distance and the counts of
+the tables"), with the Frechet distance of ``nsjax.frechet`` and a threshold of 2.5 m:
 
 * ``unique_vs_all`` (between-policy novelty, Table 13): a trajectory counts when its distance
   to *every other* trajectory of the run is above the threshold.
@@ -13,7 +13,7 @@ with the Frechet distance of ``nsjax.frechet`` and a threshold of 2.5 m:
   reading under which its scale is reachable. Both rules use a strict ``>``.
 
 Deceptive Maze paths (thesis section 6.4, Table 12 "unique successful paths", of 2): the map
-(SPEC.md) is mirror-symmetric about x = 0. The start room (x, y near (0, 2)) and the dead end
+(thesis fig. 6) is mirror-symmetric about x = 0. The start room (x, y near (0, 2)) and the dead end
 below it (down to y = -1, the local optimum above the goal) are cut off from the bottom corridor
 (y < -2.5, where the goal (0, -4) is) by the wall row 7, y in [-2.5, -1.5], which has only two
 gaps: cell (7, 1) at x = -6 and cell (7, 13) at x = +6. A successful trajectory therefore leaves
@@ -34,9 +34,9 @@ import numpy as np
 
 from nsjax import frechet as frechet_lib
 
-#: SPEC.md: a trajectory is unique when its Frechet distance is above 2.5 (metres)
+#: thesis Tables 13-15: a trajectory is unique when its Frechet distance is above 2.5 (metres)
 DEFAULT_THRESHOLD = 2.5
-#: Deceptive Maze goal (SPEC.md) and the distance at which the episode ends
+#: Deceptive Maze goal (thesis section 4.4) and the distance at which the episode ends
 MAZE_GOAL = (0.0, -4.0)
 MAZE_GOAL_RADIUS = 0.45
 #: one env step moves the ball at most 5 m/s * 0.01 s; a recorded trajectory may stop one step

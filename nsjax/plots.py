@@ -12,7 +12,7 @@
 Matplotlib runs on the Agg backend (no display needed). Every ``plot_*`` returns the figure and,
 given ``path``, saves it there as PNG and closes it. A maze map is a list of rows of 1 (wall),
 0 (free), "r" (start) and "g" (goal), cell (i, j) centred at ``x = j + 0.5 - W / 2``,
-``y = H / 2 - (i + 0.5)`` (SPEC.md); ``None`` is the open maze (no walls).
+``y = H / 2 - (i + 0.5)`` (docs/THESIS.md "Environments"); ``None`` is the open maze (no walls).
 """
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""PPO with Stable-Baselines3 semantics (thesis section 3.2; SPEC.md "PPO").
+"""PPO with Stable-Baselines3 semantics (thesis section 3.2; docs/THESIS.md "PPO").
 
 Pure functions, shapes in the docstrings:
 

@@ -14,6 +14,9 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
                          snapshot_len       [S, K]
     checkpoints/final      orbax: the final policy and value parameters, seeds stacked [S, ...]
     checkpoints/snapshots  orbax: the K intermediate policies, stacked [S, K, ...]
+    checkpoints/best       orbax: each seed's best-evaluated actor, stacked [S, ...]; its
+                           iteration and return are in summary.json (best_iteration,
+                           best_eval_return)
     summary.json       written last: per-seed results, steps per second, compile time
 
 ``summary.json`` is written last, so a directory without it is an unfinished run. S = seeds,

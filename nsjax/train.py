@@ -9,7 +9,11 @@
   the same rollout; the deterministic evaluation episodes of the policy that collected the
   rollout share the rollout's scan (thesis sections 3.2, 6.2, 7);
 * ``run_chunk(state, seed_key, n) -> (state, StepInfo [n])``: ``n`` steps under ``lax.scan``,
-  the key of iteration i being ``fold_in(seed_key, i)``.
+  the key of iteration i being ``iteration_key(seed_key, i)``.
+
+The state carries the best-evaluated actor so far (``BestPolicy``, updated inside the step), so
+a run hands back the policy that solved the task even when the last one fell back.
+``seed_keys(base_seed, seeds)`` gives each seed of a sweep its own keys.
 
 Seeds are a ``vmap`` axis: ``jax.jit(jax.vmap(run_chunk, (0, 0, None)), static_argnums=2)``
 trains many seeds in one program (``train.py`` does this; nothing here is jitted).
@@ -31,6 +35,33 @@ from nsjax.rollout import Transition, evaluate, rollout, rollout_and_evaluate
 
 
 @flax.struct.dataclass
+class BestPolicy:
+    """The actor with the best deterministic evaluation return so far (Stable-Baselines3's
+    ``EvalCallback`` keeps a ``best_model`` for the same reason: a policy that escaped a
+    deceptive optimum may fall back into it later, thesis figure 32)."""
+
+    actor: Any  # actor parameters, as ``TrainState.params.actor``
+    eval_return: jax.Array  # [] float32, its mean evaluation return (-inf before the first)
+    iteration: jax.Array  # [] int32, the iteration whose rollout it collected (-1 before)
+
+
+def no_best(actor: Any) -> BestPolicy:
+    """The ``BestPolicy`` before any evaluation: any first return improves on it."""
+    return BestPolicy(actor=actor, eval_return=jnp.float32(-jnp.inf), iteration=jnp.int32(-1))
+
+
+def update_best(best: BestPolicy, actor: Any, eval_return: jax.Array, iteration) -> BestPolicy:
+    """``best`` with ``actor`` in its place when ``eval_return`` is strictly higher, else as is."""
+    better = eval_return > best.eval_return
+    pick = lambda new, old: jnp.where(better, new, old)
+    return BestPolicy(
+        actor=jax.tree.map(pick, actor, best.actor),
+        eval_return=pick(eval_return, best.eval_return),
+        iteration=pick(jnp.asarray(iteration, jnp.int32), best.iteration),
+    )
+
+
+@flax.struct.dataclass
 class TrainState:
     """Everything one seed carries from one iteration to the next."""
 
@@ -40,6 +71,7 @@ class TrainState:
     episode_return: jax.Array  # [n_envs] task return of each env's running episode
     novelty: dict[str, Any]  # each novelty term's own state, by name
     iteration: jax.Array  # [] int32, iterations done
+    best: BestPolicy  # the best-evaluated actor so far
 
 
 class StepInfo(NamedTuple):
@@ -60,6 +92,37 @@ class Trainer(NamedTuple):
     init: Any
     step: Any
     run_chunk: Any
+
+
+class StepKeys(NamedTuple):
+    """The keys one iteration uses (``step_keys(iteration_key(run_key, iteration))``)."""
+
+    reset: jax.Array  # fresh starts for the training envs whose episode ends
+    rollout: jax.Array  # action noise
+    update: jax.Array  # minibatch permutations
+    terms: jax.Array  # the novelty terms' training
+    eval: jax.Array  # the evaluation episodes' starts (``evaluate``'s key)
+
+
+def iteration_key(run_key: jax.Array, iteration) -> jax.Array:
+    """The key of ``iteration`` for a seed whose run key is ``run_key``."""
+    return jax.random.fold_in(run_key, iteration)
+
+
+def step_keys(key: jax.Array) -> StepKeys:
+    """The named keys an iteration splits from its ``iteration_key``."""
+    return StepKeys(*jax.random.split(key, 5))
+
+
+def seed_keys(base_seed: int, seeds: int) -> tuple[jax.Array, jax.Array]:
+    """``(init_keys [S], run_keys [S])``: seed s of a sweep with ``--seed base_seed`` uses
+    ``fold_in(key(base_seed), s)``, so its keys do not depend on how many seeds run beside it."""
+    import numpy as np
+
+    base = jax.random.key(base_seed)
+    keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(np.arange(seeds))
+    init_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
+    return init_keys, run_keys
 
 
 def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
@@ -99,10 +162,11 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             episode_return=jnp.zeros((cfg.n_envs,), jnp.float32),
             novelty={t.name: t.init(k) for t, k in zip(terms, term_keys, strict=False)},
             iteration=jnp.int32(0),
+            best=no_best(params.actor),
         )
 
     def step(state: TrainState, key: jax.Array) -> tuple[TrainState, StepInfo]:
-        key_reset, key_roll, key_update, key_terms, key_eval = jax.random.split(key, 5)
+        key_reset, key_roll, key_update, key_terms, key_eval = step_keys(key)
 
         # 1. rollout (env state carried over; episodes that end restart from a fresh state),
         # and the deterministic evaluation of the same policy (the fitness of thesis 6.2,
@@ -186,6 +250,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             episode_return=episode_return,
             novelty=novelty,
             iteration=state.iteration + 1,
+            best=update_best(state.best, state.params.actor, ev.ret.mean(), state.iteration),
         )
         out = StepInfo(
             metrics=metrics,
@@ -198,7 +263,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
 
     def run_chunk(state: TrainState, seed_key: jax.Array, n: int) -> tuple[TrainState, StepInfo]:
         def body(s, _):
-            return step(s, jax.random.fold_in(seed_key, s.iteration))
+            return step(s, iteration_key(seed_key, s.iteration))
 
         return jax.lax.scan(body, state, None, length=n)
 

@@ -127,7 +127,7 @@ def test_ppo_learns_probe_task(probe_env):
 
 def test_novelty_changes_what_the_update_sees(probe_env):
     """The same rollout (same key, same params) with the LSTM term on gives other rewards and so
-    another PPO update (the SB3 pitfall in SPEC.md: rewards rewritten after GAE do nothing)."""
+    another PPO update (the SB3 pitfall: rewards rewritten after GAE do nothing)."""
     outs = {}
     for nov in ("none", "lstm"):
         tr = make_train(_probe_cfg(nov, iterations=1), probe_env)

@@ -93,3 +93,39 @@ def test_snapshot_iterations_even_and_last_included():
 def test_config_json_round_trips(tiny_run):
     d = json.loads((tiny_run / rundir.CONFIG).read_text())
     assert d["lstm"]["ae_train_steps"] == 2 and d["ppo"]["n_eval_episodes"] == 2
+
+
+def test_best_policy_is_kept_saved_and_reproduces_its_return(tiny_run, capsys):
+    import shutil
+
+    import eval as eval_cli
+    from nsjax import load_policy
+
+    run = rundir.load(tiny_run)
+    ev = run.metric("eval_return")
+    for s, row in enumerate(run.summary["seeds"]):
+        # strictly better only: the first iteration that reached the maximum
+        assert row["best_iteration"] == int(np.argmax(ev[s]))
+        assert row["best_eval_return"] == pytest.approx(float(ev[s].max()), rel=1e-6)
+    pol = load_policy(tiny_run, seed=1, which="best")
+    action = np.asarray(pol.act(np.zeros(4, np.float32)))
+    assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
+    # the saved actors, re-run from the starts training drew, give the recorded returns
+    rows = eval_cli.rerun(run)
+    assert {(r["seed"], r["which"]) for r in rows} == {(0, "best"), (0, "last"), (1, "best"),
+                                                        (1, "last")}  # fmt: skip
+    for r in rows:
+        assert r["rerun_return"] == pytest.approx(r["recorded_return"], rel=1e-4, abs=1e-4)
+    assert eval_cli.main([str(tiny_run), "--no-plots", "--rerun"]) == 0
+    out = capsys.readouterr().out
+    assert "best it" in out and "re-run" in out
+    # a snapshot that was never saved, and a run directory without a best policy
+    with pytest.raises(rundir.RunDirError, match="no snapshot after iteration 2"):
+        load_policy(tiny_run, which=2)
+    old = tiny_run.parent / "old-format"
+    shutil.copytree(tiny_run, old)
+    shutil.rmtree(old / rundir.CHECKPOINTS / "best")
+    with pytest.raises(rundir.RunDirError, match="has no best policy"):
+        load_policy(old)
+    assert eval_cli.main([str(old), "--no-plots", "--rerun"]) == 2
+    assert "has no best policy" in capsys.readouterr().err

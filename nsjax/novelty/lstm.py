@@ -1,4 +1,4 @@
-"""On-policy novelty with an LSTM autoencoder (thesis section 7; SPEC.md "LSTM novelty").
+"""On-policy novelty with an LSTM autoencoder (thesis section 7; docs/THESIS.md "LSTM novelty").
 
 After each rollout every env's state sequence is reconstructed by the LSTM-AE; the per-step
 mean absolute error e_t, normalised by the rollout's largest error (all envs), is the score

@@ -1,0 +1,86 @@
+"""A trained policy as a library object: ``load_policy(run_dir, seed, which)``.
+
+The actor of thesis section 3.2 (``nsjax.networks.Actor``) read back from a run directory's orbax
+checkpoints (``nsjax.rundir``): the best-evaluated one (``which="best"``), the one training ended
+with (``"final"``), or the intermediate policy saved after a given iteration (an ``int``, one of
+``snapshot_iterations``). ``Policy.act(obs [..., obs_dim]) -> action [..., act_dim]`` is the
+deterministic action the evaluation episodes take: the Gaussian mean, clipped to the action
+bounds.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from envs.base import ACTION_HIGH, ACTION_LOW
+from nsjax import rundir
+from nsjax.networks import Actor
+
+
+class Policy(NamedTuple):
+    """One seed's saved actor and its jitted deterministic action."""
+
+    params: Any  # the actor's Flax parameters
+    act: Any  # jitted obs [..., obs_dim] -> action [..., act_dim]
+    seed: int
+    which: str | int
+
+
+def actor_module(cfg, params: Any) -> Actor:
+    """The ``Actor`` of run config ``cfg`` whose parameters are ``params`` (its action size is
+    read off the parameters' ``log_std``)."""
+    act_dim = int(np.shape(params["params"]["log_std"])[-1])
+    return Actor(act_dim, tuple(cfg.ppo.hidden), cfg.ppo.log_std_init)
+
+
+def deterministic_act(module: Actor, params: Any):
+    """``obs [..., obs_dim] -> action [..., act_dim]``: the mean action, clipped (not jitted)."""
+
+    def act(obs: jax.Array) -> jax.Array:
+        mean, _ = module.apply(params, obs)
+        return jnp.clip(mean, ACTION_LOW, ACTION_HIGH)
+
+    return act
+
+
+def load_actors(run_dir: str | Path, which: str | int = "best") -> Any:
+    """Every seed's actor parameters of ``which``, stacked ``[S, ...]``."""
+    path = Path(run_dir)
+    if which == "best":
+        if not (path / rundir.CHECKPOINTS / "best").exists():
+            raise rundir.RunDirError(
+                f"{path} has no best policy (checkpoints/best): it was written by an older "
+                "nsjax; use which='final' or a snapshot iteration, or train it again"
+            )
+        return rundir.load_params(path, "best")
+    if which == "final":
+        return rundir.load_params(path, "final")["actor"]
+    if isinstance(which, int | np.integer) and not isinstance(which, bool):
+        run = rundir.load(path)
+        iters = [int(i) for i in run.trajectories["snapshot_iterations"]]
+        if int(which) not in iters:
+            raise rundir.RunDirError(
+                f"no snapshot after iteration {which} in {path}; saved: {iters}"
+            )
+        snaps = rundir.load_params(path, "snapshots")
+        k = iters.index(int(which))
+        return jax.tree.map(lambda x: x[:, k], snaps)
+    raise ValueError(f"which must be 'best', 'final' or a snapshot iteration, got {which!r}")
+
+
+def load_policy(run_dir: str | Path, seed: int = 0, which: str | int = "best") -> Policy:
+    """Seed ``seed``'s actor of ``which`` from a finished run directory, with a jitted
+    deterministic ``act``. Raises ``nsjax.rundir.RunDirError`` with a fix for a missing or
+    broken run and ``ValueError`` for a bad ``seed`` or ``which``."""
+    run = rundir.load(run_dir)
+    if not 0 <= seed < run.config.seeds:
+        raise ValueError(f"seed must be in 0..{run.config.seeds - 1}, got {seed}")
+    actors = load_actors(run_dir, which)
+    params = jax.tree.map(lambda x: jnp.asarray(x[seed]), actors)
+    act = jax.jit(deterministic_act(actor_module(run.config, params), params))
+    return Policy(params=params, act=act, seed=seed, which=which)
