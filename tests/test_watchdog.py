@@ -4,7 +4,8 @@
   one-line hint; a loop that keeps kicking it is never stopped.
 * No LAPACK kernel in the compiled initialisation or training step of the default envs: the
   batched QR of the old orthogonal initialiser is what deadlocked XLA's CPU pool.
-* (slow) The train.py start-up sequence in many fresh unpinned 3-seed processes: none hangs.
+* (slow) The train.py start-up sequence in many fresh unpinned 3-seed processes
+  (``benchmarks/stress_startup.py``): none hangs.
 """
 
 from __future__ import annotations
@@ -127,15 +128,9 @@ def test_no_lapack_kernel_in_the_vmapped_init_and_step(env_name):
 def test_startup_never_hangs_in_fresh_unpinned_processes():
     """The train.py start-up of 3 seeds in many fresh processes (NSJAX_STRESS_RUNS, default 40),
     each free to use every core; before the fix most of them hung forever."""
+    sys.path.insert(0, os.path.join(ROOT, "benchmarks"))
+    import stress_startup
+
     runs = int(os.environ.get("NSJAX_STRESS_RUNS", "40"))
-    hung = []
-    for i in range(runs):
-        try:
-            r = subprocess.run(
-                [sys.executable, os.path.join(ROOT, "tests", "stress_init.py"), "3"],
-                capture_output=True, text=True, timeout=600, cwd=ROOT,
-            )  # fmt: skip
-            assert r.returncode == 0 and "ok" in r.stdout, r.stderr
-        except subprocess.TimeoutExpired:
-            hung.append(i)
-    assert hung == [], f"{len(hung)} of {runs} start-ups hung: {hung}"
+    r = stress_startup.stress(runs, timeout=600, lapack=False)
+    assert r["hung"] == 0 and r["failed"] == 0 and r["ok"] == runs, r
