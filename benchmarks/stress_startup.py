@@ -8,6 +8,9 @@ back, to show the hazard the default no longer has. The initialisation's own cos
 is printed by ``--time-init`` (one process, pinned to one core so the LAPACK variant cannot
 deadlock).
 
+A run counts as hung when its process is alive but uses no CPU time for ``--stall`` seconds (a
+deadlock sits at 0% CPU; a slow, busy machine does not), and as slow past ``--timeout``.
+
     python benchmarks/stress_startup.py --runs 40             # the fix: expect 0 hung
     python benchmarks/stress_startup.py --runs 10 --lapack    # before the fix
     python benchmarks/stress_startup.py --time-init
@@ -60,25 +63,49 @@ def child(seeds: int) -> None:
     print("ok", flush=True)
 
 
-def stress(runs: int, timeout: float, lapack: bool, seeds: int = 3) -> dict:
-    """Run ``runs`` fresh child processes (unpinned); count ok, hung (past ``timeout``), failed."""
-    counts = {"ok": 0, "hung": 0, "failed": 0}
+def _wait(proc: subprocess.Popen, timeout: float, stall_s: float) -> str:
+    """``ok``, ``failed``, ``hung`` (alive, but no CPU time used for ``stall_s`` seconds: a
+    deadlock, not a slow machine) or ``slow`` (still working after ``timeout``)."""
+    import psutil
+
+    ps = psutil.Process(proc.pid)
+    start = last_move = time.monotonic()
+    last_cpu = 0.0
+    while proc.poll() is None:
+        time.sleep(2.0)
+        now = time.monotonic()
+        try:
+            t = ps.cpu_times()
+            cpu = t.user + t.system
+        except psutil.NoSuchProcess:
+            break
+        if cpu > last_cpu + 0.2:
+            last_cpu, last_move = cpu, now
+        if now - last_move > stall_s or now - start > timeout:
+            proc.kill()
+            proc.wait()
+            return "hung" if now - last_move > stall_s else "slow"
+    out = proc.stdout.read() if proc.stdout else ""
+    return "ok" if proc.returncode == 0 and "ok" in out else "failed"
+
+
+def stress(runs: int, timeout: float, lapack: bool, seeds: int = 3, stall_s: float = 60.0) -> dict:
+    """Run ``runs`` fresh child processes (unpinned) one after another and count how each
+    ended: ok, failed, hung (no CPU time for ``stall_s`` s) or slow (past ``timeout``)."""
+    counts = {"ok": 0, "hung": 0, "slow": 0, "failed": 0}
     seconds = []
     cmd = [sys.executable, os.path.abspath(__file__), "--child", "--seeds", str(seeds)]
     cmd += ["--lapack"] if lapack else []
     for _ in range(runs):
         t = time.perf_counter()
-        try:
-            r = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, cwd=ROOT)
-            ok = r.returncode == 0 and "ok" in r.stdout
-            counts["ok" if ok else "failed"] += 1
-            if ok:
-                seconds.append(time.perf_counter() - t)
-            else:
-                sys.stderr.write(r.stderr[-2000:])
-        except subprocess.TimeoutExpired:
-            counts["hung"] += 1
-    counts["median_ok_seconds"] = sorted(seconds)[len(seconds) // 2] if seconds else None
+        proc = subprocess.Popen(
+            cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True
+        )
+        how = _wait(proc, timeout, stall_s)
+        counts[how] += 1
+        if how == "ok":
+            seconds.append(time.perf_counter() - t)
+    counts["median_ok_seconds"] = round(sorted(seconds)[len(seconds) // 2], 1) if seconds else None
     return counts
 
 
@@ -119,7 +146,10 @@ def time_init(seeds: int, repeats: int) -> None:
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--runs", type=int, default=40, help="fresh processes (default 40)")
-    p.add_argument("--timeout", type=float, default=300, help="seconds before a run counts hung")
+    p.add_argument("--timeout", type=float, default=900, help="seconds before a run counts slow")
+    p.add_argument(
+        "--stall", type=float, default=60, help="seconds without CPU time before a run counts hung"
+    )
     p.add_argument("--seeds", type=int, default=3, help="vmapped seeds (default 3)")
     p.add_argument("--lapack", action="store_true", help="Flax's LAPACK initialiser (before)")
     p.add_argument("--time-init", action="store_true", help="time the initialisation both ways")
@@ -133,11 +163,12 @@ def main() -> None:
     elif ns.time_init:
         time_init(ns.seeds, ns.repeats)
     else:
-        r = stress(ns.runs, ns.timeout, ns.lapack, ns.seeds)
+        r = stress(ns.runs, ns.timeout, ns.lapack, ns.seeds, ns.stall)
         init = "lapack (before)" if ns.lapack else "householder (default)"
         print(
             f"{init}: {ns.runs} fresh {ns.seeds}-seed start-ups: {r['ok']} ok, {r['hung']} hung "
-            f"(> {ns.timeout:.0f} s), {r['failed']} failed; median ok {r['median_ok_seconds']}"
+            f"(no CPU time for {ns.stall:.0f} s), {r['slow']} slow (> {ns.timeout:.0f} s), "
+            f"{r['failed']} failed; median ok {r['median_ok_seconds']} s"
         )
 
 

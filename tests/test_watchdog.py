@@ -132,5 +132,5 @@ def test_startup_never_hangs_in_fresh_unpinned_processes():
     import stress_startup
 
     runs = int(os.environ.get("NSJAX_STRESS_RUNS", "40"))
-    r = stress_startup.stress(runs, timeout=600, lapack=False)
-    assert r["hung"] == 0 and r["failed"] == 0 and r["ok"] == runs, r
+    r = stress_startup.stress(runs, timeout=900, lapack=False)
+    assert r["ok"] == runs, r
