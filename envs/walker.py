@@ -14,16 +14,13 @@ import numpy as np
 
 from envs.host import GymSpec, HostEnv
 
-__all__ = ["Walker", "hull_xy", "WALKER_SPEC"]
+__all__ = ["Walker", "hull_xy"]
 
 
 def hull_xy(env) -> np.ndarray:
     """The hull's position (x, y) of an unwrapped ``BipedalWalker``: ``[2]``."""
     p = env.hull.position
     return np.asarray([p[0], p[1]], np.float32)
-
-
-WALKER_SPEC = GymSpec(make="BipedalWalker-v3", behavior=hull_xy)
 
 
 class Walker(HostEnv):
