@@ -503,6 +503,14 @@ def write_json(result: dict[str, Any], out: Path) -> Path:
     return path
 
 
+def _checkpoints_read(path: Path, ns: argparse.Namespace) -> list[str]:
+    """The checkpoints ``--gif`` and ``--rerun`` will restore (``best`` where the run has one)."""
+    from nsjax import rundir
+
+    best = ["best"] if (path / rundir.CHECKPOINTS / "best").exists() else []
+    return (["final"] + best if ns.gif else []) + (best + ["snapshots"] if ns.rerun else [])
+
+
 def main(argv: list[str] | None = None) -> int:
     ns = parse_args(argv)
     from nsjax import rundir
@@ -510,6 +518,8 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         run = rundir.load(ns.run_dir)
+        for name in _checkpoints_read(run.path, ns):  # refused before anything is written
+            rundir.load_params(run.path, name)
         out = Path(ns.out) if ns.out else run.path
         out.mkdir(parents=True, exist_ok=True)
         result = evaluate(run, ns.threshold)

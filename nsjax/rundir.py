@@ -97,11 +97,13 @@ def load_params(path: Path, name: str, like: Any | None = None) -> Any:
     target = (Path(path) / CHECKPOINTS / name).absolute()
     if not target.exists():
         raise RunDirError(f"{target} is missing: the run did not finish; train it again")
+    if not target.is_dir():
+        raise _damaged(target, "not an orbax checkpoint directory")
     try:
         with ocp.StandardCheckpointer() as ckptr:
             return ckptr.restore(target, like) if like is not None else ckptr.restore(target)
     except Exception as e:  # orbax raises many kinds for a damaged directory
-        raise RunDirError(f"checkpoint {target} is unreadable ({type(e).__name__}): {e}") from e
+        raise _damaged(target, f"an unreadable orbax checkpoint: {type(e).__name__}: {e}") from e
 
 
 def write_summary(path: Path, summary: dict[str, Any]) -> None:
@@ -128,8 +130,105 @@ class Run:
         return out
 
 
+MEND = "restore it from a copy, or train the run again"
+
+
+def _damaged(path: Path, what: str, mend: str = MEND) -> RunDirError:
+    """The one-line refusal of a damaged file: which file, what is wrong, how to mend it."""
+    what = " ".join(str(what).split())  # one line, whatever the reader's message was
+    return RunDirError(f"{path} is damaged ({what[:200]}): {mend}")
+
+
+def _read_json(path: Path) -> Any:
+    try:
+        return json.loads(path.read_bytes())
+    except json.JSONDecodeError as e:
+        raise _damaged(path, f"not valid JSON: {e.msg} at line {e.lineno} column {e.colno}") from e
+    except UnicodeDecodeError as e:
+        raise _damaged(path, f"not UTF-8 text at byte {e.start}") from e
+
+
+def read_config(path: Path) -> config_lib.RunConfig:
+    """``config.json`` as a ``RunConfig``; ``RunDirError`` when it is not valid JSON or not a
+    RunConfig."""
+    p = path / CONFIG
+    d = _read_json(p)
+    try:
+        if not isinstance(d, dict):
+            raise TypeError(f"a JSON {type(d).__name__}, not an object")
+        return config_lib.from_dict(d)
+    except (TypeError, ValueError) as e:
+        raise _damaged(
+            p,
+            f"not a RunConfig: {e}",
+            "it was written by another nsjax version or edited by hand; restore it from a copy, "
+            "or train the run again",
+        ) from e
+
+
+def read_metrics(path: Path, seeds: int, iterations: int) -> list[dict[str, Any]]:
+    """The rows of ``metrics.jsonl``; ``RunDirError`` naming the first bad line (a last line cut
+    short by a killed write gets its own fix)."""
+    p = path / METRICS
+    raw = p.read_bytes()
+    lines = raw.split(b"\n")
+    rows = []
+    for n, line in enumerate(lines, start=1):
+        if not line.strip():
+            continue
+        try:
+            row = json.loads(line)
+            if not isinstance(row, dict):
+                raise ValueError(f"a JSON {type(row).__name__}, not an object")
+            it, seed = row["iteration"], row["seed"]
+            if not (isinstance(it, int) and 0 <= it < iterations):
+                raise ValueError(f"iteration {it!r} is not in 0..{iterations - 1}")
+            if not (isinstance(seed, int) and 0 <= seed < seeds):
+                raise ValueError(f"seed {seed!r} is not in 0..{seeds - 1}")
+        except (ValueError, KeyError) as e:  # JSONDecodeError and UnicodeDecodeError included
+            why = f"missing key {e}" if isinstance(e, KeyError) else str(e)
+            if n == len(lines) and not raw.endswith(b"\n"):
+                raise _damaged(
+                    p,
+                    f"its last line, line {n}, is cut short: {why}",
+                    f"a write was interrupted; delete that line (sed -i '$d' {p}) and evaluate "
+                    "again, or train the run again",
+                ) from e
+            raise _damaged(
+                p, f"line {n} is not a metrics row: {why}", f"remove or repair line {n}, or {MEND}"
+            ) from e
+        rows.append(row)
+    return rows
+
+
+def read_trajectories(path: Path) -> dict[str, np.ndarray]:
+    """The arrays of ``trajectories.npz`` (all of ``TRAJECTORY_KEYS``); ``RunDirError`` when the
+    archive is truncated, corrupt or incomplete."""
+    p = path / TRAJECTORIES
+    try:
+        with np.load(p, allow_pickle=False) as z:
+            traj = {k: z[k] for k in z.files}
+    except OSError:
+        raise
+    except Exception as e:  # zipfile, zlib, numpy's header parser: each fails its own way
+        raise _damaged(p, f"not a readable .npz archive: {type(e).__name__}: {e}") from e
+    missing = set(TRAJECTORY_KEYS) - set(traj)
+    if missing:
+        raise _damaged(p, f"it lacks {sorted(missing)}")
+    return traj
+
+
+def read_summary(path: Path) -> dict[str, Any]:
+    p = path / SUMMARY
+    summary = _read_json(p)
+    if not isinstance(summary, dict):
+        raise _damaged(p, f"a JSON {type(summary).__name__}, not an object")
+    return summary
+
+
 def load(path: str | Path) -> Run:
-    """Read a finished run directory; ``RunDirError`` with a fix when it is missing or broken."""
+    """Read a finished run directory (reading only: nothing in it is changed); ``RunDirError``
+    with one line saying what is wrong and how to mend it when it is missing or broken."""
     p = Path(path)
     if not p.is_dir():
         raise RunDirError(f"run directory {p} does not exist; pass the --out of a train.py run")
@@ -139,14 +238,10 @@ def load(path: str | Path) -> Run:
                 f"{p} has no {name}: it is not a finished train.py run (train it again)"
             )
     try:
-        cfg = config_lib.from_dict(json.loads((p / CONFIG).read_text()))
-        metrics = [json.loads(line) for line in (p / METRICS).read_text().splitlines() if line]
-        with np.load(p / TRAJECTORIES) as z:
-            traj = {k: z[k] for k in z.files}
-        summary = json.loads((p / SUMMARY).read_text())
-    except (ValueError, TypeError, OSError, KeyError) as e:
-        raise RunDirError(f"{p} is corrupt ({type(e).__name__}: {e}); train it again") from e
-    missing = set(TRAJECTORY_KEYS) - set(traj)
-    if missing:
-        raise RunDirError(f"{p / TRAJECTORIES} lacks {sorted(missing)}; train it again")
+        cfg = read_config(p)
+        metrics = read_metrics(p, cfg.seeds, cfg.iterations)
+        traj = read_trajectories(p)
+        summary = read_summary(p)
+    except OSError as e:
+        raise RunDirError(f"{p} cannot be read ({e}); check its permissions") from e
     return Run(path=p, config=cfg, metrics=metrics, trajectories=traj, summary=summary)
