@@ -8,9 +8,12 @@ writes ``eval.json`` and PNG figures into the run directory (or ``--out``):
   over iterations) and the first iteration with a success (training envs / evaluation episodes);
 * the intermediate policies' (snapshots') trajectories: Frechet distance matrix, unique ones by
   the consecutive rule (thesis Table 14; policy 1 counts by convention) and against all (Table
-  13), threshold 2.5 by default;
-* Deceptive Maze: which corridor (left / right) each successful snapshot took, and how many of
-  the two paths the run found (Table 12).
+  13), threshold 2.5 by default; for a run of several policies (``--policies N``, thesis
+  section 6) the same for the final trajectory of each policy instead (``compared:
+  policies``; Tables 13 and 15 count ``unique_vs_all`` of N);
+* Deceptive Maze: which corridor (left / right) each successful snapshot (or policy) took, and
+  how many of the two paths the run found (Table 12: distinct successful paths among a run's
+  policies).
 
 Figures: ``learning_curves.png``, ``trajectories.png`` (snapshots over the walls, a panel per
 seed), ``final_positions.png`` (where the training episodes ended), ``frechet.png`` (distance
@@ -105,7 +108,7 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
     """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``."""
     import numpy as np
 
-    from nsjax import metrics
+    from nsjax import metrics, rundir
 
     cfg, tr = run.config, run.trajectories
     s_count = cfg.seeds
@@ -115,9 +118,13 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
     tr_succ = run.metric("success_rate")
     # train.py records whether the env has a goal; older or hand-made runs: whatever is there
     has_success = bool(run.summary.get("has_success", _has(ev_succ) or _has(tr_succ)))
-    snap_iters = np.asarray(tr["snapshot_iterations"], dtype=int)
-    snap_xy = np.asarray(tr["snapshot_xy"], dtype=np.float32)
-    snap_len = np.asarray(tr["snapshot_len"], dtype=np.int32)
+    compared = "policies" if cfg.policies > 1 else "snapshots"
+    prefix = "policy" if cfg.policies > 1 else "snapshot"
+    if f"{prefix}_xy" not in tr:
+        raise rundir.RunDirError(f"{run.path} has no {prefix}_xy: train it again")
+    snap_iters = np.asarray(tr[f"{prefix}_iterations"], dtype=int)
+    snap_xy = np.asarray(tr[f"{prefix}_xy"], dtype=np.float32)
+    snap_len = np.asarray(tr[f"{prefix}_len"], dtype=np.int32)
     k = snap_xy.shape[1]
     dist = snapshot_distances(snap_xy, snap_len)
     snap_ret = metrics.at_iterations(ret, snap_iters)
@@ -163,6 +170,7 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
 
     agg: dict[str, Any] = {
         "snapshots": k,
+        "compared": compared,
         "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
         "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
         "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
@@ -186,6 +194,7 @@ def evaluate(run, threshold: float = 2.5) -> dict[str, Any]:
         "novelty": cfg.novelty,
         "seeds": s_count,
         "iterations": cfg.iterations,
+        "policies": cfg.policies,
         "threshold": threshold,
         "per_seed": seeds,
         "aggregate": agg,
@@ -203,6 +212,7 @@ def print_table(result: dict[str, Any]) -> None:
     """One line per seed, then the means over seeds."""
     seeds, agg = result["per_seed"], result["aggregate"]
     k = agg["snapshots"]
+    what = "policy" if agg.get("compared") == "policies" else "snapshot"
     has_success = "runs_solved_train" in agg
     is_maze = "distinct_paths_mean" in agg
     cols = [("seed", 4), ("ret final", 10), ("ret best", 10)]
@@ -210,7 +220,7 @@ def print_table(result: dict[str, Any]) -> None:
         cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
     cols += [(f"uniq consec/{k}", 14), (f"uniq all/{k}", 11)]
     if is_maze:
-        cols += [("snapshot paths L/R", 18), ("all evals L/R", 13)]
+        cols += [(f"{what} paths L/R", 18), ("all evals L/R", 13)]
     print(
         f"{result['env']} / {result['novelty']}: {result['run_dir']}  "
         f"(Frechet threshold {result['threshold']})"
@@ -246,7 +256,7 @@ def print_table(result: dict[str, Any]) -> None:
     if is_maze:
         line += (
             f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "
-            f"snapshots, {agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
+            f"{what}s, {agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
             "iterations' evaluation episodes"
         )
     print(line)
@@ -266,11 +276,16 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
 
     cfg, tr = run.config, run.trajectories
     maze_map = plots.DECEPTIVE_MAZE if cfg.env == "maze" else None
-    snap_iters = [int(i) for i in tr["snapshot_iterations"]]
-    labels = [f"{n + 1}: it {i}" for n, i in enumerate(snap_iters)]
+    prefix = "policy" if cfg.policies > 1 else "snapshot"
+    snap_iters = [int(i) for i in tr[f"{prefix}_iterations"]]
+    if cfg.policies > 1:
+        labels = [f"policy {n}" for n in range(len(snap_iters))]
+    else:
+        labels = [f"{n + 1}: it {i}" for n, i in enumerate(snap_iters)]
     per_seed = result["per_seed"]
+    rule = "unique_vs_all" if cfg.policies > 1 else "unique_consecutive"
     titles = [
-        f"seed {r['seed']}: {r['unique_consecutive']}/{len(snap_iters)} unique (consecutive)"
+        f"seed {r['seed']}: {r[rule]}/{len(snap_iters)} unique ({rule.split('_', 1)[1]})"
         for r in per_seed
     ]
     written = []
@@ -284,8 +299,8 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
     save(
         "trajectories.png",
         plots.plot_trajectories,
-        tr["snapshot_xy"],
-        tr["snapshot_len"],
+        tr[f"{prefix}_xy"],
+        tr[f"{prefix}_len"],
         labels=labels,
         maze_map=maze_map,
         titles=titles,
@@ -301,14 +316,14 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
         labels=[str(i) for i in snap_iters],
         threshold=result["threshold"],
     )
-    xy, ln = tr["snapshot_xy"][0], tr["snapshot_len"][0]
+    xy, ln = tr[f"{prefix}_xy"][0], tr[f"{prefix}_len"][0]
     last = len(snap_iters) - 1
     ca = frechet.coupling_matrix(xy[0], xy[last], ln[0], ln[last])
     save(
         "coupling.png",
         plots.plot_coupling,
         ca,
-        title=f"seed 0: snapshot {snap_iters[0]} vs {snap_iters[last]}",
+        title=f"seed 0: {prefix} at iteration {snap_iters[0]} vs {snap_iters[last]}",
         labels=(f"iteration {snap_iters[0]}", f"iteration {snap_iters[last]}"),
     )
     return written

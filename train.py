@@ -84,6 +84,7 @@ def main(argv: list[str] | None = None) -> int:
 def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     """Train ``cfg.seeds`` seeds in one vmapped program and fill ``run_path``."""
     import jax
+    import jax.numpy as jnp
     import numpy as np
     from tensorboardX import SummaryWriter
     from tqdm import tqdm
@@ -106,9 +107,22 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     t0 = time.perf_counter()
     compiled = {n: chunk_fn.lower(state, run_keys, n).compile() for n in sorted(set(sizes))}
     compile_s = time.perf_counter() - t0
+    n_pol = cfg.policies
+    fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
+    n_actors = config_lib.archive_actors(cfg)
+    if n_pol > 1:  # the between-policy functions, compiled once for the whole run
+        t0 = time.perf_counter()
+        actors = jax.tree.map(lambda x: jnp.repeat(x[:, None], n_actors, 1), state.params.actor)
+        start_fn = jax.jit(jax.vmap(trainer.start_policy)).lower(state, init_keys).compile()
+        end_fn = jax.jit(jax.vmap(trainer.end_policy)).lower(state, actors, run_keys).compile()
+        compile_s += time.perf_counter() - t0
 
-    snap_iters = config_lib.snapshot_iterations(cfg)
+    snap_iters = [
+        p * cfg.iterations + i for p in range(n_pol) for i in config_lib.snapshot_iterations(cfg)
+    ]
     snapshots: list = []
+    policy_params: list = []
+    policy_info: list[dict] = []
     eval_xy, eval_len, final_xy = [], [], []
     writer = SummaryWriter(str(run_path / "tb"))
     steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
@@ -116,54 +130,83 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     it = 0
     metric_chunks: list[dict] = []
     interactive = sys.stderr.isatty()
+    total = config_lib.total_iterations(cfg)
     bar = tqdm(
-        total=cfg.iterations,
+        total=total,
         disable=not (progress and interactive),
         unit="it",
         desc=f"{cfg.env}/{cfg.novelty}",
     )
-    for n in sizes:
-        t = time.perf_counter()
-        state, info = compiled[n](state, run_keys)
-        info = jax.device_get(info)
-        dt = time.perf_counter() - t
-        run_s += dt
-        sps = n * steps_per_iter / dt
-        rows = []
-        for j in range(n):
-            for s in range(cfg.seeds):
-                row = {"iteration": it + j, "seed": s, "steps_per_second": sps}
-                row.update({k: float(v[s, j]) for k, v in info.metrics.items()})
-                rows.append(row)
-                for k, v in row.items():
-                    if k not in ("iteration", "seed") and np.isfinite(v):
-                        writer.add_scalar(f"seed{s}/{k}", v, it + j)
-            if it + j in snap_iters:
-                snapshots.append(jax.tree.map(lambda x, j=j: x[:, j], info.actor))
-        rundir.append_metrics(run_path, rows)
-        metric_chunks.append(info.metrics)
-        eval_xy.append(info.eval_xy)
-        eval_len.append(info.eval_len)
-        final_xy.append(info.rollout_final_xy)
-        it += n
-        m = info.metrics
-        status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
-        if env.has_success:
-            status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
-        bar.set_postfix(status)
-        bar.update(n)
-        if progress and not interactive:  # a log file: one plain line per chunk
-            print(
-                f"iteration {it}/{cfg.iterations} "
-                + " ".join(f"{k}={v}" for k, v in status.items()),
-                flush=True,
+    for p in range(n_pol):
+        keys_p = run_keys
+        if p > 0:  # the next policy: fresh PPO and envs, the archive kept (Algorithm 3)
+            t = time.perf_counter()
+            state = start_fn(state, fold(init_keys, p))
+            keys_p = fold(run_keys, p)
+            run_s += time.perf_counter() - t
+        recent = None  # the policy's last n_actors actors, [S, A, ...]
+        for n in sizes:
+            t = time.perf_counter()
+            state, info = compiled[n](state, keys_p)
+            info = jax.device_get(info)
+            dt = time.perf_counter() - t
+            run_s += dt
+            sps = n * steps_per_iter / dt
+            rows = []
+            for j in range(n):
+                for s in range(cfg.seeds):
+                    row = {"iteration": it + j, "seed": s, "policy": p, "steps_per_second": sps}
+                    row.update({k: float(v[s, j]) for k, v in info.metrics.items()})
+                    rows.append(row)
+                    for k, v in row.items():
+                        if k not in ("iteration", "seed") and np.isfinite(v):
+                            writer.add_scalar(f"seed{s}/{k}", v, it + j)
+                if it + j in snap_iters:
+                    snapshots.append(jax.tree.map(lambda x, j=j: x[:, j], info.actor))
+            recent = info.actor if recent is None else jax.tree.map(_cat, recent, info.actor)
+            recent = jax.tree.map(lambda x: x[:, -n_actors:], recent)
+            rundir.append_metrics(run_path, rows)
+            metric_chunks.append(info.metrics)
+            eval_xy.append(info.eval_xy)
+            eval_len.append(info.eval_len)
+            final_xy.append(info.rollout_final_xy)
+            it += n
+            m = info.metrics
+            status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
+            if n_pol > 1:
+                status["policy"] = f"{p + 1}/{n_pol}"
+                status["alpha"] = f"{np.mean(m['alpha'][:, -1]):.2f}"
+            if env.has_success:
+                status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
+            bar.set_postfix(status)
+            bar.update(n)
+            if progress and not interactive:  # a log file: one plain line per chunk
+                print(
+                    f"iteration {it}/{total} " + " ".join(f"{k}={v}" for k, v in status.items()),
+                    flush=True,
+                )
+        final = jax.device_get(state.params)
+        policy_params.append({"actor": final.actor, "critic": final.critic})
+        entry: dict = {"policy": p, "last_iteration": it - 1}
+        if p < n_pol - 1:  # the AE of this policy joins the archive (the last one is not needed)
+            t = time.perf_counter()
+            state, em = end_fn(state, recent, fold(run_keys, 10_000 + p))
+            em = jax.device_get(em)
+            entry["archive_seconds"] = time.perf_counter() - t
+            run_s += entry["archive_seconds"]
+            entry.update(
+                ae_loss_first=em["ae_loss_first"].tolist(),
+                ae_loss_last=em["ae_loss_last"].tolist(),
+                ae_windows_valid=em["ae_windows_valid"].tolist(),
             )
+        policy_info.append(entry)
     bar.close()
     writer.close()
 
     eval_xy = np.concatenate(eval_xy, axis=1)
     eval_len = np.concatenate(eval_len, axis=1)
     snap_idx = np.asarray(snap_iters)
+    pol_idx = np.asarray([e["last_iteration"] for e in policy_info])
     rundir.write_trajectories(
         run_path,
         eval_xy=eval_xy.astype(np.float32),
@@ -172,11 +215,17 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
         snapshot_iterations=snap_idx,
         snapshot_xy=eval_xy[:, snap_idx].astype(np.float32),
         snapshot_len=eval_len[:, snap_idx].astype(np.int32),
+        policy_iterations=pol_idx,
+        policy_xy=eval_xy[:, pol_idx].astype(np.float32),
+        policy_len=eval_len[:, pol_idx].astype(np.int32),
     )
     stack = lambda *xs: np.stack(xs, axis=1)
     rundir.save_params(run_path, "snapshots", jax.tree.map(stack, *snapshots))
-    final = jax.device_get(state.params)
-    rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
+    rundir.save_params(run_path, "final", policy_params[-1])
+    if n_pol > 1:
+        rundir.save_params(run_path, "policies", jax.tree.map(stack, *policy_params))
+        ae = jax.device_get(state.novelty["ae"])
+        rundir.save_params(run_path, "archive", {"params": ae.params, "count": ae.count})
     metrics = {k: np.concatenate([m[k] for m in metric_chunks], axis=1) for k in metric_chunks[0]}
     ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
     seeds = []
@@ -190,6 +239,7 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
                 "best_eval_return": float(np.nanmax(ev[s])),
                 "first_success_iteration": int(first_tr[0]) if first_tr.size else None,
                 "first_eval_success_iteration": int(first_ev[0]) if first_ev.size else None,
+                "policy_eval_return": [float(ev[s, i]) for i in pol_idx],
             }
         )
     summary = {
@@ -197,8 +247,10 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
         "novelty": cfg.novelty,
         "seeds": seeds,
         "iterations": cfg.iterations,
-        "env_steps": cfg.iterations * steps_per_iter,
-        "steps_per_second": cfg.iterations * steps_per_iter / run_s,
+        "policies": n_pol,
+        "policy_info": policy_info,
+        "env_steps": total * steps_per_iter,
+        "steps_per_second": total * steps_per_iter / run_s,
         "run_seconds": run_s,
         "compile_seconds": compile_s,
         "has_success": bool(env.has_success),
@@ -208,8 +260,16 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     return summary
 
 
+def _cat(a, b):
+    import numpy as np
+
+    return np.concatenate([a, b], axis=1)
+
+
 def print_summary(summary: dict, run_path: Path) -> None:
     print(f"\nrun directory: {run_path}")
+    if summary.get("policies", 1) > 1:
+        print(f"{summary['policies']} policies of {summary['iterations']} iterations each")
     print(
         f"{summary['env_steps']:,} training env steps in {summary['run_seconds']:.1f} s: "
         f"{summary['steps_per_second']:,.0f} steps/s (compile {summary['compile_seconds']:.1f} s, "
@@ -227,6 +287,8 @@ def print_summary(summary: dict, run_path: Path) -> None:
             line += (
                 f"  {str(a if a is not None else '-'):>14} / {str(b if b is not None else '-'):<12}"
             )
+        if summary.get("policies", 1) > 1:
+            line += "  per policy: " + " ".join(f"{r:.1f}" for r in s["policy_eval_return"])
         print(line)
     if summary["has_success"]:
         solved = sum(s["first_success_iteration"] is not None for s in summary["seeds"])

@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 from typing import Any
 
 NOVELTY_MODES = ("none", "lstm", "ae", "both")
-#: novelty modes implemented so far; the others answer with a clear error
-IMPLEMENTED_NOVELTY = ("none", "lstm")
+#: modes that train several policies against an archive of linear AEs (thesis sections 6, 8)
+ARCHIVE_NOVELTY = ("ae", "both")
 
 
 def _f(default: Any, help: str, **kw) -> Any:
@@ -63,6 +63,25 @@ class LSTMConfig:
 
 
 @dataclass(frozen=True)
+class ArchiveConfig:
+    """Between-policy novelty: the linear-AE archive and the dynamic alpha (thesis section 6)."""
+
+    window: int = _f(32, "states per window, the linear AE's input is window x obs_dim")
+    archive_hidden: tuple[int, ...] = _f(
+        (512, 256, 128, 64, 32), "linear AE encoder widths; the decoder mirrors them (ReLU)"
+    )
+    archive_lr: float = _f(3e-3, "linear AE Adam learning rate")
+    archive_batches: int = _f(150, "linear AE minibatches after each policy (one pass)")
+    archive_batch_size: int = _f(256, "windows per linear AE minibatch")
+    archive_actors: int = _f(10, "collect the AE's windows with the policy's last this many actors")
+    alpha_init: float = _f(0.5, "initial (and reset) novelty weight alpha")
+    alpha_step: float = _f(0.05, "alpha's step c per iteration")
+    alpha_min: float = _f(0.1, "alpha resets to alpha_init when a step would reach this")
+    alpha_max: float = _f(0.9, "alpha resets to alpha_init when a step would reach this")
+    alpha_history: int = _f(5, "fitness is compared with the mean of this many previous values")
+
+
+@dataclass(frozen=True)
 class EnvDefaults:
     """Per-env defaults of thesis Table 10: episode length equals the steps per env."""
 
@@ -87,7 +106,8 @@ class RunConfig:
     novelty: str = _f("lstm", f"novelty mode: one of {', '.join(NOVELTY_MODES)}", cli=False)
     seeds: int = _f(1, "seeds trained side by side in one vmapped program")
     seed: int = _f(0, "base PRNG seed; seed s of the sweep uses fold_in(key(seed), s)")
-    iterations: int = _f(100, "rollout-train iterations (Table 10 default per env)")
+    iterations: int = _f(100, "rollout-train iterations per policy (Table 10 default per env)")
+    policies: int = _f(1, "policies trained one after another (ae, both: each against the archive)")
     n_envs: int = _f(8, "parallel training envs per seed")
     n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
@@ -97,6 +117,7 @@ class RunConfig:
     out: str = _f("", "run directory (default runs/<env>-<novelty>-<time>)", cli=False)
     ppo: PPOConfig = field(default_factory=PPOConfig)
     lstm: LSTMConfig = field(default_factory=LSTMConfig)
+    archive: ArchiveConfig = field(default_factory=ArchiveConfig)
 
     @classmethod
     def for_env(cls, env: str, **overrides: Any) -> RunConfig:
@@ -119,6 +140,26 @@ def n_minibatches(cfg: RunConfig) -> int:
 def episode_length(cfg: RunConfig) -> int:
     """The env time limit: ``cfg.episode_length`` or, when 0, ``n_steps``."""
     return cfg.episode_length or cfg.n_steps
+
+
+def total_iterations(cfg: RunConfig) -> int:
+    """Iterations of the whole run: ``policies * iterations``."""
+    return cfg.policies * cfg.iterations
+
+
+def archive_capacity(cfg: RunConfig) -> int:
+    """Slots of the linear-AE archive: one per policy but the last (at least 1)."""
+    return max(cfg.policies - 1, 1)
+
+
+def archive_windows(cfg: RunConfig) -> int:
+    """Windows a linear AE trains on: ``archive_batches * archive_batch_size``."""
+    return cfg.archive.archive_batches * cfg.archive.archive_batch_size
+
+
+def archive_actors(cfg: RunConfig) -> int:
+    """Actors that collect the AE's windows: the policy's last ``archive_actors`` iterations."""
+    return min(cfg.archive.archive_actors, cfg.iterations)
 
 
 def snapshot_iterations(cfg: RunConfig) -> list[int]:
@@ -148,15 +189,30 @@ def validate(cfg: RunConfig) -> None:
         (cfg.ppo.n_epochs >= 1, "--n-epochs must be at least 1"),
         (cfg.ppo.n_eval_episodes >= 1, "--n-eval-episodes must be at least 1"),
         (cfg.lstm.ae_train_steps >= 0, "--ae-train-steps must be 0 or more"),
+        (cfg.policies >= 1, f"--policies must be at least 1, got {cfg.policies}"),
+        (
+            cfg.policies == 1 or cfg.novelty in ARCHIVE_NOVELTY,
+            f"--policies {cfg.policies} needs --novelty ae or both (the archive of earlier "
+            "policies); other modes train one policy",
+        ),
+        (cfg.archive.window >= 1, "--window must be at least 1"),
+        (
+            cfg.novelty not in ARCHIVE_NOVELTY or cfg.archive.window <= episode_length(cfg),
+            f"--window ({cfg.archive.window}) must be at most the episode length "
+            f"({episode_length(cfg)})",
+        ),
+        (cfg.archive.archive_batches >= 1, "--archive-batches must be at least 1"),
+        (cfg.archive.archive_batch_size >= 1, "--archive-batch-size must be at least 1"),
+        (cfg.archive.archive_actors >= 1, "--archive-actors must be at least 1"),
+        (
+            0 < cfg.archive.alpha_min < cfg.archive.alpha_init < cfg.archive.alpha_max < 1,
+            "alpha must satisfy 0 < --alpha-min < --alpha-init < --alpha-max < 1",
+        ),
+        (cfg.archive.alpha_history >= 1, "--alpha-history must be at least 1"),
     ]
     for ok, msg in checks:
         if not ok:
             raise ValueError(msg)
-    if cfg.novelty not in IMPLEMENTED_NOVELTY:
-        raise ValueError(
-            f"--novelty {cfg.novelty} (the between-policy linear-AE archive) is not implemented "
-            f"yet; use one of {', '.join(IMPLEMENTED_NOVELTY)}"
-        )
 
 
 # --- command line generated from the dataclasses -------------------------------------------
@@ -205,6 +261,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     _add_fields(parser, RunConfig, RunConfig())
     _add_fields(parser, PPOConfig, PPOConfig())
     _add_fields(parser, LSTMConfig, LSTMConfig())
+    _add_fields(parser, ArchiveConfig, ArchiveConfig())
 
 
 def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
@@ -218,13 +275,14 @@ def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
 
 def from_arguments(ns: argparse.Namespace, env: str, novelty: str, out: str = "") -> RunConfig:
     """Build the run config: Table 10 defaults for ``env``, then the flags that were given."""
-    run = _pick(ns, RunConfig)  # ppo and lstm have no flags of their own: never picked
+    run = _pick(ns, RunConfig)  # ppo, lstm, archive have no flags of their own: never picked
     return RunConfig.for_env(
         env,
         novelty=novelty,
         out=out,
         ppo=PPOConfig(**_pick(ns, PPOConfig)),
         lstm=LSTMConfig(**_pick(ns, LSTMConfig)),
+        archive=ArchiveConfig(**_pick(ns, ArchiveConfig)),
         **run,
     )
 
@@ -240,4 +298,12 @@ def from_dict(d: dict[str, Any]) -> RunConfig:
     ppo = dict(d.pop("ppo", {}))
     if "hidden" in ppo:
         ppo["hidden"] = tuple(ppo["hidden"])
-    return RunConfig(ppo=PPOConfig(**ppo), lstm=LSTMConfig(**d.pop("lstm", {})), **d)
+    archive = dict(d.pop("archive", {}))
+    if "archive_hidden" in archive:
+        archive["archive_hidden"] = tuple(archive["archive_hidden"])
+    return RunConfig(
+        ppo=PPOConfig(**ppo),
+        lstm=LSTMConfig(**d.pop("lstm", {})),
+        archive=ArchiveConfig(**archive),
+        **d,
+    )

@@ -149,3 +149,33 @@ class LSTMAutoencoder(nn.Module):
         code = broadcast_segment_last(enc, starts)
         dec = _SegmentLSTM(self.dec_hidden, name="decoder")(code, starts)
         return nn.Dense(self.obs_dim, name="output")(dec)
+
+
+def _torch_linear_init(fan_in: int):
+    """PyTorch's default ``nn.Linear`` init (the thesis's stack): weights and biases
+    U(-1/sqrt(fan_in), 1/sqrt(fan_in)) (kaiming-uniform with a = sqrt 5). No LAPACK, so it is
+    safe under ``vmap`` on XLA's CPU backend."""
+    return _torch_uniform(fan_in)
+
+
+class LinearAutoencoder(nn.Module):
+    """The between-policy linear AE (thesis section 6.3, figure 10): ``[..., in] -> [..., in]``.
+
+    Encoder ``hidden`` (default 512-256-128-64-32), decoder the mirror (64-128-256-512) and a
+    linear layer back to ``in`` (= window x obs_dim, the window's states concatenated, no input
+    normalisation); ReLU after every layer except the decoder's output.
+    """
+
+    features: int  # the input size: window * obs_dim
+    hidden: Sequence[int] = (512, 256, 128, 64, 32)
+
+    @nn.compact
+    def __call__(self, x: jax.Array) -> jax.Array:
+        widths = list(self.hidden) + list(self.hidden[-2::-1])
+        fan_in = x.shape[-1]
+        for w in widths:
+            init = _torch_linear_init(fan_in)
+            x = nn.relu(nn.Dense(w, kernel_init=init, bias_init=init)(x))
+            fan_in = w
+        init = _torch_linear_init(fan_in)
+        return nn.Dense(self.features, kernel_init=init, bias_init=init)(x)

@@ -12,12 +12,21 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
                          snapshot_iterations [K]          iterations of the intermediate policies
                          snapshot_xy        [S, K, T, 2]  their deterministic episodes
                          snapshot_len       [S, K]
+                         policy_iterations  [P]           each policy's last iteration
+                         policy_xy          [S, P, T, 2]  its deterministic episode (the final
+                                                          trajectory of each policy)
+                         policy_len         [S, P]
     checkpoints/final      orbax: the final policy and value parameters, seeds stacked [S, ...]
     checkpoints/snapshots  orbax: the K intermediate policies, stacked [S, K, ...]
+    checkpoints/policies   (P > 1) orbax: every policy's final actor and critic, [S, P, ...]
+    checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
     summary.json       written last: per-seed results, steps per second, compile time
 
 ``summary.json`` is written last, so a directory without it is an unfinished run. S = seeds,
-I = iterations, T = episode length, N = training envs per seed, K = snapshots.
+I = iterations of the whole run (policies x iterations per policy; ``iteration`` in
+metrics.jsonl counts over the whole run, ``policy`` says whose it is), T = episode length,
+N = training envs per seed, K = snapshots (the run's policies' snapshots in turn), P = policies,
+C = archive capacity (P - 1).
 """
 
 from __future__ import annotations
@@ -45,6 +54,8 @@ TRAJECTORY_KEYS = (
     "snapshot_xy",
     "snapshot_len",
 )
+#: written by train.py since the multi-policy runs; older run directories lack them
+POLICY_KEYS = ("policy_iterations", "policy_xy", "policy_len")
 
 
 class RunDirError(ValueError):
@@ -117,7 +128,7 @@ class Run:
 
     def metric(self, key: str) -> np.ndarray:
         """``[S, I]`` array of one metric (NaN where absent)."""
-        s, i = self.config.seeds, self.config.iterations
+        s, i = self.config.seeds, config_lib.total_iterations(self.config)
         out = np.full((s, i), np.nan)
         for row in self.metrics:
             if key in row and row[key] is not None:

@@ -9,7 +9,13 @@
   the same rollout; the deterministic evaluation episodes of the policy that collected the
   rollout share the rollout's scan (thesis sections 3.2, 6.2, 7);
 * ``run_chunk(state, seed_key, n) -> (state, StepInfo [n])``: ``n`` steps under ``lax.scan``,
-  the key of iteration i being ``fold_in(seed_key, i)``.
+  the key of iteration i being ``fold_in(seed_key, i)``;
+* ``start_policy(state, key) -> TrainState``: the next policy of a multi-policy run (thesis
+  Algorithm 3): fresh PPO parameters, optimiser, envs and iteration count, each novelty term
+  restarted by its ``start_policy`` (the archive kept);
+* ``end_policy(state, actors, key) -> (state, metrics)``: after a policy, collect state windows
+  with its last actors (stacked ``[A, ...]``), train a linear AE on them and add it to the
+  archive (thesis section 6.3), all in one compiled function.
 
 Seeds are a ``vmap`` axis: ``jax.jit(jax.vmap(run_chunk, (0, 0, None)), static_argnums=2)``
 trains many seeds in one program (``train.py`` does this; nothing here is jitted).
@@ -17,6 +23,7 @@ trains many seeds in one program (``train.py`` does this; nothing here is jitted
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, NamedTuple
 
 import flax.struct
@@ -26,7 +33,8 @@ import jax.numpy as jnp
 from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
-from nsjax.novelty import LSTMNovelty, NoveltyTerm, mix_rewards
+from nsjax.novelty import ArchiveNovelty, LSTMNovelty, NoveltyTerm, mix_rewards
+from nsjax.novelty.archive import collect_windows
 from nsjax.rollout import Transition, evaluate, rollout, rollout_and_evaluate
 
 
@@ -60,12 +68,23 @@ class Trainer(NamedTuple):
     init: Any
     step: Any
     run_chunk: Any
+    start_policy: Any
+    end_policy: Any
 
 
 def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
-    """The novelty terms of ``cfg.novelty`` (``none`` -> no term)."""
+    """The novelty terms of ``cfg.novelty`` (``none`` -> no term), weighted as
+    ``nsjax.novelty.base`` lists: in ``both`` the LSTM-AE gets 1/3 and the archive 2 alpha / 3
+    (thesis section 8.1; ``--novelty-weight`` is then not used)."""
+    capacity = config_lib.archive_capacity(cfg)
+    archive = lambda share: ArchiveNovelty(cfg.archive, obs_size, cfg.n_envs, capacity, share)
     if cfg.novelty == "lstm":
         return (LSTMNovelty(cfg.lstm, obs_size),)
+    if cfg.novelty == "ae":
+        return (archive(1.0),)
+    if cfg.novelty == "both":
+        lstm = dataclasses.replace(cfg.lstm, novelty_weight=1.0 / 3.0)
+        return (archive(2.0 / 3.0), LSTMNovelty(lstm, obs_size))
     return ()
 
 
@@ -130,8 +149,11 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         # 2. novelty scores, mixed into the rewards before GAE: the one place
         metrics: dict[str, jax.Array] = {}
         scored = []
+        novelty = dict(state.novelty)
         for term in terms:
-            score, weight, m = term.score(state.novelty[term.name], tr, state.iteration)
+            novelty[term.name], score, weight, m = term.score(
+                novelty[term.name], tr, state.iteration
+            )
             scored.append((score, weight))
             metrics.update(m)
         reward = mix_rewards(tr.reward, scored)
@@ -154,10 +176,10 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             state.params, state.opt_state, batch, key_update, nets, optimizer, cfg.ppo
         )
 
-        # 4. the novelty terms train on the rollout they just scored
-        novelty = dict(state.novelty)
+        # 4. the novelty terms train on the rollout they just scored (alpha: on the fitness)
+        fitness = ev.ret.mean()
         for term, k in zip(terms, jax.random.split(key_terms, max(len(terms), 1)), strict=False):
-            novelty[term.name], m = term.update(state.novelty[term.name], tr, k)
+            novelty[term.name], m = term.update(novelty[term.name], tr, k, fitness)
             metrics.update(m)
 
         # episode bookkeeping: task return of the episodes that finished in this rollout
@@ -202,6 +224,44 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
 
         return jax.lax.scan(body, state, None, length=n)
 
+    def start_policy(state: TrainState, key: jax.Array) -> TrainState:
+        fresh = init(key)
+        novelty = {
+            t.name: t.start_policy(state.novelty[t.name], fresh.novelty[t.name]) for t in terms
+        }
+        return fresh.replace(novelty=novelty)
+
+    archive_terms = [t for t in terms if isinstance(t, ArchiveNovelty)]
+
+    def end_policy(
+        state: TrainState, actors: Any, key: jax.Array
+    ) -> tuple[TrainState, dict[str, jax.Array]]:
+        if not archive_terms:
+            raise ValueError(f"--novelty {cfg.novelty} has no archive to add a policy to")
+        (term,) = archive_terms
+        key_collect, key_train = jax.random.split(key)
+        windows, n_valid = collect_windows(
+            env,
+            nets,
+            actors,
+            key_collect,
+            config_lib.archive_windows(cfg),
+            cfg.archive.window,
+            ep_len,
+        )
+        novelty = dict(state.novelty)
+        novelty[term.name], metrics = term.add(novelty[term.name], windows, key_train)
+        metrics["ae_windows_valid"] = n_valid
+        return state.replace(novelty=novelty), metrics
+
     return Trainer(
-        cfg=cfg, env=env, nets=nets, terms=terms, init=init, step=step, run_chunk=run_chunk
+        cfg=cfg,
+        env=env,
+        nets=nets,
+        terms=terms,
+        init=init,
+        step=step,
+        run_chunk=run_chunk,
+        start_policy=start_policy,
+        end_policy=end_policy,
     )

@@ -107,7 +107,7 @@ def test_scorer_is_a_plain_jitted_function(term):
     np.testing.assert_allclose(s50, np.exp(-0.5) * s0, rtol=1e-5, atol=1e-6)
     # the term's own score agrees with the plain function
     tr = _transition(obs, jnp.zeros(obs.shape[:2]))
-    s_term, w, _ = term.score(term.init(jax.random.key(0)), tr, jnp.int32(50))
+    _, s_term, w, _ = term.score(term.init(jax.random.key(0)), tr, jnp.int32(50))
     np.testing.assert_allclose(s_term, s50, rtol=1e-5, atol=1e-6)
     assert float(w) == 0.5
 

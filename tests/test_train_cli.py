@@ -70,7 +70,8 @@ def test_existing_run_directory_is_refused_and_kept(tiny_run, capsys):
         (["--env", "maze", "--n-envs", "0"], "--n-envs must be at least 1"),
         (["--env", "maze", "--iterations", "0"], "--iterations must be at least 1"),
         (["--env", "maze", "--novelty", "shiny"], "--novelty must be one of"),
-        (["--env", "maze", "--novelty", "ae"], "not implemented yet"),
+        (["--env", "maze", "--novelty", "lstm", "--policies", "2"], "needs --novelty ae or both"),
+        (["--env", "maze", "--novelty", "ae", "--window", "2000"], "--window (2000) must be"),
         (["--env", "maze", "--n-steps", "2", "--n-envs", "1"], "must be at least --minibatch-size"),
     ],
 )

@@ -101,23 +101,28 @@ class LSTMNovelty:
         )
         return LSTMState(params=params, opt_state=self.optimizer.init(params))
 
+    def start_policy(self, old: LSTMState, fresh: LSTMState) -> LSTMState:
+        """The LSTM-AE restarts with each policy (thesis section 8.1)."""
+        del old
+        return fresh
+
     def score(
         self, state: LSTMState, tr: Transition, iteration: jax.Array
-    ) -> tuple[jax.Array, jax.Array, dict[str, jax.Array]]:
+    ) -> tuple[LSTMState, jax.Array, jax.Array, dict[str, jax.Array]]:
         errors = reconstruction_errors(self.module, state.params, tr.obs, episode_starts(tr.done))
         eps = epsilon(iteration, self.cfg.eps_decay)
         score = eps * normalise_errors(errors)
         metrics = {"epsilon": eps, "novelty_mean": jnp.mean(score), "lstm_error": errors.mean()}
-        return score, jnp.asarray(self.cfg.novelty_weight, jnp.float32), metrics
+        return state, score, jnp.asarray(self.cfg.novelty_weight, jnp.float32), metrics
 
     def loss(self, params: Any, obs: jax.Array, starts: jax.Array) -> jax.Array:
         """Mean-squared reconstruction error over ``obs [T, N, d]``."""
         return jnp.mean((reconstruct(self.module, params, obs, starts) - obs) ** 2)
 
     def update(
-        self, state: LSTMState, tr: Transition, key: jax.Array
+        self, state: LSTMState, tr: Transition, key: jax.Array, fitness: jax.Array | None = None
     ) -> tuple[LSTMState, dict[str, jax.Array]]:
-        del key
+        del key, fitness
         obs, starts = tr.obs, episode_starts(tr.done)
         if not self.cfg.ae_per_env:
             return self._fit(state, obs, starts)

@@ -1,0 +1,408 @@
+"""Between-policy novelty: the archive of linear autoencoders (thesis section 6, Algorithm 3).
+
+A run trains policies one after another. After each one, a linear AE (``LinearAutoencoder``,
+thesis figure 10) learns windows of 32 consecutive states that the policy's last 10 actors
+produced (actions sampled; ``collect_windows``, ``train_autoencoder``), and joins the archive.
+While a later policy trains, every step whose window of the env's latest 32 states is full gets
+
+    x = min over the archive of the window's mean-squared reconstruction error,
+    f_n(x) = 2 / (1 + exp(-(x - mu) / (sigma + 1e-8))) - 1            (thesis eq. 15)
+
+with mu and sigma the mean and standard deviation of every x seen so far while training the
+current policy (0 and 1 before the first rollout; refreshed at the end of each rollout). Steps
+whose window is not full score 0; a window never spans two episodes, also across the seam
+between rollouts (the window and its fill count ride in the term's state with the env state).
+The reward is ``(1 - alpha) r + alpha f_n`` (eq. 16) through ``nsjax.novelty.mix_rewards``;
+alpha follows the evaluation fitness by the rule of section 6.2 (``update_alpha``).
+
+The archive is a fixed-capacity stack of AE parameters (``[capacity, ...]`` leaves) filled in
+order, so adding an AE changes no shape and nothing recompiles between policies. Training
+scores only the filled slots (a ``while_loop`` over the count), so its cost grows with the
+AEs in the archive, not with its capacity. ``archive_min_mse`` is the same minimum over any
+mask, for a user's own arrays.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+import optax
+
+from nsjax.config import ArchiveConfig
+from nsjax.networks import LinearAutoencoder
+from nsjax.ppo import Params
+from nsjax.rollout import Transition, rollout
+
+
+def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) -> jax.Array:
+    """Thesis eq. 15, elementwise: ``2 / (1 + exp(-(x - mu) / (sigma + 1e-8))) - 1``.
+
+    0 at the mean, ``2 / (1 + e^-1) - 1 = 0.462`` one sigma above it, in (-1, 1).
+    """
+    return 2.0 * jax.nn.sigmoid((x - mu) / (sigma + 1e-8)) - 1.0
+
+
+def window_mse(module: LinearAutoencoder, params: Any, windows: jax.Array) -> jax.Array:
+    """One AE's mean-squared reconstruction error per window: ``[..., F] -> [...]``."""
+    return jnp.mean((module.apply(params, windows) - windows) ** 2, axis=-1)
+
+
+def archive_min_mse(
+    module: LinearAutoencoder, params: Any, mask: jax.Array, windows: jax.Array
+) -> jax.Array:
+    """The lowest MSE over the archive's filled slots: ``windows [..., F] -> [...]``.
+
+    ``params``: stacked AE parameters ``[C, ...]``; ``mask [C]``: the filled slots (an empty
+    slot never wins; with no filled slot the result is ``inf``). Scores every slot.
+    """
+    mse = jax.vmap(window_mse, in_axes=(None, 0, None))(module, params, windows)  # [C, ...]
+    mask = jnp.reshape(mask, mask.shape + (1,) * (mse.ndim - 1))
+    return jnp.min(jnp.where(mask, mse, jnp.inf), axis=0)
+
+
+def filled_min_mse(
+    module: LinearAutoencoder, params: Any, count: jax.Array, windows: jax.Array
+) -> jax.Array:
+    """``archive_min_mse`` of an archive whose first ``count`` slots are filled, computing
+    only those (a ``while_loop``): ``windows [..., F] -> [...]`` (``inf`` when ``count`` is 0)."""
+
+    def body(i, best):
+        slot = jax.tree.map(lambda p: jax.lax.dynamic_index_in_dim(p, i, keepdims=False), params)
+        return jnp.minimum(best, window_mse(module, slot, windows))
+
+    init = jnp.full(windows.shape[:-1], jnp.inf, windows.dtype)
+    return jax.lax.fori_loop(0, count, body, init)
+
+
+def sliding_windows(
+    buffer: jax.Array, filled: jax.Array, states: jax.Array, done: jax.Array
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The window of the W latest states at every step of a rollout.
+
+    Args:
+      buffer: ``[W, N, d]`` each env's W latest states before the rollout (oldest first).
+      filled: ``[N]`` how many of them belong to the env's running episode (0 after an end).
+      states: ``[T, N, d]`` the state each step reached (``Transition.next_obs``).
+      done: ``[T, N]`` the episode ended at step t.
+    Returns ``(windows [T, N, W * d], valid [T, N], buffer [W, N, d], filled [N])``: window t
+    holds the W states up to and including step t, oldest first; it is valid when all W are of
+    step t's episode; then the buffer and fill count to carry into the next rollout.
+    """
+    w = buffer.shape[0]
+    t_len, n, d = states.shape
+    ext = jnp.concatenate([buffer, states], axis=0)  # [W + T, N, d]
+    idx = jnp.arange(t_len)[:, None] + 1 + jnp.arange(w)[None, :]  # [T, W]
+    windows = jnp.transpose(ext[idx], (0, 2, 1, 3)).reshape(t_len, n, w * d)
+
+    def count(prev, dn):
+        c = jnp.minimum(prev + 1, w)
+        return jnp.where(dn > 0, 0, c), c
+
+    filled_out, c = jax.lax.scan(count, filled, done)
+    return windows, c >= w, ext[t_len:], filled_out
+
+
+def running_stats(stats: jax.Array, x: jax.Array, valid: jax.Array) -> jax.Array:
+    """Fold the valid ``x`` into ``stats [3] = (count, mean, M2)`` (Chan et al.'s update)."""
+    v = valid.astype(jnp.float32)
+    n_b = v.sum()
+    mean_b = jnp.sum(jnp.where(valid, x, 0.0)) / jnp.maximum(n_b, 1.0)
+    m2_b = jnp.sum(jnp.where(valid, (x - mean_b) ** 2, 0.0))
+    n_a, mean_a, m2_a = stats[0], stats[1], stats[2]
+    n = n_a + n_b
+    delta = mean_b - mean_a
+    mean = mean_a + delta * n_b / jnp.maximum(n, 1.0)
+    m2 = m2_a + m2_b + delta**2 * n_a * n_b / jnp.maximum(n, 1.0)
+    return jnp.stack([n, mean, m2])
+
+
+def mu_sigma(stats: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``(mu, sigma)`` of ``stats [3]``: mean and standard deviation, ``(0, 1)`` before any x."""
+    seen = stats[0] > 0
+    mu = jnp.where(seen, stats[1], 0.0)
+    sigma = jnp.where(seen, jnp.sqrt(stats[2] / jnp.maximum(stats[0], 1.0)), 1.0)
+    return mu, sigma
+
+
+def update_alpha(
+    alpha: jax.Array,
+    history: jax.Array,
+    n_history: jax.Array,
+    fitness: jax.Array,
+    cfg: ArchiveConfig,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The dynamic alpha of thesis section 6.2 after one iteration's evaluation ``fitness``.
+
+    ``history [K]``: the K previous fitness values (latest last), ``n_history`` of them real.
+    Fitness below their mean: alpha += c (more novelty); above: alpha -= c (more fitness); a
+    step that would reach or pass ``alpha_min`` or ``alpha_max`` resets alpha to
+    ``alpha_init``; no change until K previous values exist. (Eq. 17 prints the two signs
+    swapped; the prose of 6.2 and the thesis's code agree with this.) Returns the new
+    ``(alpha, history, n_history)``.
+    """
+    k = history.shape[0]
+    prev = history.mean()
+    step = jnp.where(fitness < prev, cfg.alpha_step, jnp.where(fitness > prev, -cfg.alpha_step, 0))
+    step = jnp.where(n_history >= k, step, 0.0)
+    new = alpha + step
+    tol = 1e-6  # alpha + n c is not exact in float32: 0.5 + 8 x 0.05 must "reach" 0.9
+    hit = (new >= cfg.alpha_max - tol) | (new <= cfg.alpha_min + tol)
+    new = jnp.where(hit, cfg.alpha_init, new)
+    history = jnp.concatenate([history[1:], jnp.reshape(fitness, (1,)).astype(history.dtype)])
+    return new.astype(jnp.float32), history, jnp.minimum(n_history + 1, k)
+
+
+def train_autoencoder(
+    module: LinearAutoencoder,
+    params: Any,
+    windows: jax.Array,
+    key: jax.Array,
+    n_batches: int,
+    batch_size: int,
+    lr: float,
+) -> tuple[Any, jax.Array]:
+    """One pass of ``n_batches`` Adam minibatches of ``batch_size`` shuffled windows
+    ``[M, F]`` (M >= n_batches * batch_size) on the MSE. Returns ``(params, losses [n_batches])``
+    (each minibatch's loss before its step)."""
+    opt = optax.adam(lr)
+    perm = jax.random.permutation(key, windows.shape[0])[: n_batches * batch_size]
+    batches = perm.reshape(n_batches, batch_size)
+
+    def loss_fn(p, x):
+        return jnp.mean(window_mse(module, p, x))
+
+    def body(carry, idx):
+        p, s = carry
+        loss, grads = jax.value_and_grad(loss_fn)(p, windows[idx])
+        updates, s = opt.update(grads, s, p)
+        return (optax.apply_updates(p, updates), s), loss
+
+    (params, _), losses = jax.lax.scan(body, (params, opt.init(params)), batches)
+    return params, losses
+
+
+def collect_windows(
+    env: Any,
+    nets: Any,
+    actors: Any,
+    key: jax.Array,
+    n_windows: int,
+    window: int,
+    length: int,
+) -> tuple[jax.Array, jax.Array]:
+    """Non-overlapping state windows of A actors (stacked parameters ``[A, ...]``), actions
+    sampled, for a linear AE's training (thesis section 6.3).
+
+    Each actor runs ``ceil(n_windows / A)`` windows' worth of fresh episodes of ``length`` steps
+    (episodes that end early restart); an episode's states are cut into consecutive windows of
+    ``window`` from its first step (a partial window at its end is dropped). Returns
+    ``(windows [n_windows, window * obs_dim], n_valid [A])``: if an actor's episodes gave fewer
+    windows than its share (many early ends), its windows repeat.
+    """
+    n_actors = jax.tree.leaves(actors)[0].shape[0]
+    per_actor = -(-n_windows // n_actors)
+    per_env = max(length // window, 1)
+    n_envs = -(-per_actor // per_env)
+    reset = jax.vmap(env.reset)
+
+    def one(args):
+        actor, k = args
+        key_reset, key_roll = jax.random.split(k)
+        start = reset(jax.random.split(key_reset, n_envs))
+        _, tr = rollout(env, nets, Params(actor, None), start, start, key_roll, length)
+        return cut_windows(tr, window, per_actor)
+
+    keys = jax.random.split(key, n_actors)
+    windows, n_valid = jax.lax.map(one, (actors, keys))  # [A, per_actor, F], [A]
+    return windows.reshape(-1, windows.shape[-1])[:n_windows], n_valid
+
+
+def cut_windows(tr: Transition, window: int, n: int) -> tuple[jax.Array, jax.Array]:
+    """The first ``n`` non-overlapping, episode-aligned windows of ``tr.next_obs [T, B, d]``
+    (cycled when fewer exist): ``([n, window * d], n_valid [])``."""
+    t_len, b, d = tr.next_obs.shape
+
+    def count(prev, dn):
+        c = prev + 1
+        return jnp.where(dn > 0, 0, c), c
+
+    _, c = jax.lax.scan(count, jnp.zeros((b,), jnp.int32), tr.done)
+    ends = (c % window == 0).reshape(-1)  # [T * B], row t * B + env
+    n_valid = ends.sum()
+    pos = jnp.nonzero(ends, size=t_len * b, fill_value=0)[0]
+    pick = pos[jnp.arange(n) % jnp.maximum(n_valid, 1)]
+    t_end, env_i = pick // b, pick % b
+    steps = jnp.clip(t_end[:, None] - window + 1 + jnp.arange(window)[None, :], 0, t_len - 1)
+    return tr.next_obs[steps, env_i[:, None]].reshape(n, window * d), n_valid
+
+
+@flax.struct.dataclass
+class ArchiveState:
+    """The archive term's state: the archive, the windows, mu/sigma's statistics, alpha."""
+
+    params: Any  # stacked linear-AE parameters, leaves [capacity, ...]
+    count: jax.Array  # [] int32: slots 0 .. count - 1 are filled
+    buffer: jax.Array  # [window, n_envs, obs_dim] each env's latest states
+    filled: jax.Array  # [n_envs] int32: how many of them are of the env's running episode
+    stats: jax.Array  # [3] (count, mean, M2) of the x seen while training this policy
+    alpha: jax.Array  # [] the novelty weight of the next rollout
+    history: jax.Array  # [alpha_history] the previous evaluation fitness values, latest last
+    n_history: jax.Array  # [] int32: how many of them are real
+
+    def mask(self) -> jax.Array:
+        """``[capacity]`` bool: the filled slots."""
+        return jnp.arange(jax.tree.leaves(self.params)[0].shape[0]) < self.count
+
+
+class ArchiveNovelty:
+    """The between-policy novelty term (``nsjax.novelty.NoveltyTerm``).
+
+    ``share``: the part of the reward the alpha-weighted mix gets (1 for ``ae``, 2/3 for
+    ``both``); the term's weight in ``mix_rewards`` is ``share * alpha`` once the archive holds
+    an AE, 0 before (policy 0 trains on fitness alone).
+    """
+
+    name = "ae"
+
+    def __init__(
+        self,
+        cfg: ArchiveConfig,
+        obs_size: int,
+        n_envs: int,
+        capacity: int,
+        share: float = 1.0,
+    ):
+        self.cfg = cfg
+        self.obs_size = obs_size
+        self.n_envs = n_envs
+        self.capacity = capacity
+        self.share = share
+        self.module = make_module(cfg.window * obs_size, cfg.archive_hidden)
+
+    def new_params(self, key: jax.Array) -> Any:
+        """Freshly initialised parameters of one linear AE."""
+        return self.module.init(key, jnp.zeros((1, self.module.features)))
+
+    def init(self, key: jax.Array) -> ArchiveState:
+        params = jax.vmap(self.new_params)(jax.random.split(key, self.capacity))
+        k = self.cfg.alpha_history
+        return ArchiveState(
+            params=params,
+            count=jnp.int32(0),
+            buffer=jnp.zeros((self.cfg.window, self.n_envs, self.obs_size), jnp.float32),
+            filled=jnp.zeros((self.n_envs,), jnp.int32),
+            stats=jnp.zeros((3,), jnp.float32),
+            alpha=jnp.float32(self.cfg.alpha_init),
+            history=jnp.zeros((k,), jnp.float32),
+            n_history=jnp.int32(0),
+        )
+
+    def start_policy(self, old: ArchiveState, fresh: ArchiveState) -> ArchiveState:
+        """A new policy keeps the archive; windows, mu/sigma and alpha start again."""
+        return fresh.replace(params=old.params, count=old.count)
+
+    def score(
+        self, state: ArchiveState, tr: Transition, iteration: jax.Array
+    ) -> tuple[ArchiveState, jax.Array, jax.Array, dict[str, jax.Array]]:
+        del iteration
+        windows, valid, buffer, filled = sliding_windows(
+            state.buffer, state.filled, tr.next_obs, tr.done
+        )
+        t_len, n = valid.shape
+        x = filled_min_mse(self.module, state.params, state.count, windows.reshape(t_len * n, -1))
+        x = x.reshape(t_len, n)
+        has_archive = state.count > 0
+        valid = valid & has_archive
+        x = jnp.where(valid, x, 0.0)
+        mu, sigma = mu_sigma(state.stats)
+        score = jnp.where(valid, novelty_fn(x, mu, sigma), 0.0)
+        n_valid = jnp.maximum(valid.sum(), 1)
+        metrics = {
+            "alpha": state.alpha,
+            "ae_score_mean": score.sum() / n_valid,
+            "ae_mse_mean": x.sum() / n_valid,
+            "ae_mu": mu,
+            "ae_sigma": sigma,
+            "ae_archive_size": state.count.astype(jnp.float32),
+        }
+        new = state.replace(
+            buffer=buffer, filled=filled, stats=running_stats(state.stats, x, valid)
+        )
+        weight = jnp.where(has_archive, self.share * state.alpha, 0.0)
+        return new, score, weight, metrics
+
+    def update(
+        self, state: ArchiveState, tr: Transition, key: jax.Array, fitness: jax.Array
+    ) -> tuple[ArchiveState, dict[str, jax.Array]]:
+        """Alpha's step from this iteration's evaluation fitness (the AEs train per policy)."""
+        del tr, key
+        alpha, history, n_history = update_alpha(
+            state.alpha, state.history, state.n_history, fitness, self.cfg
+        )
+        return state.replace(alpha=alpha, history=history, n_history=n_history), {}
+
+    def add(
+        self, state: ArchiveState, windows: jax.Array, key: jax.Array
+    ) -> tuple[ArchiveState, dict[str, jax.Array]]:
+        """Train a fresh AE on ``windows [M, F]`` and put it in the next free slot (the last
+        slot is overwritten when the archive is full)."""
+        key_init, key_train = jax.random.split(key)
+        params, losses = train_autoencoder(
+            self.module,
+            self.new_params(key_init),
+            windows,
+            key_train,
+            self.cfg.archive_batches,
+            self.cfg.archive_batch_size,
+            self.cfg.archive_lr,
+        )
+        slot = jnp.minimum(state.count, self.capacity - 1)
+        stacked = jax.tree.map(
+            lambda s, p: jax.lax.dynamic_update_index_in_dim(s, p, slot, 0), state.params, params
+        )
+        new = state.replace(params=stacked, count=jnp.minimum(state.count + 1, self.capacity))
+        return new, {"ae_loss_first": losses[0], "ae_loss_last": losses[-1], "ae_losses": losses}
+
+
+def make_module(features: int, hidden: Sequence[int] = (512, 256, 128, 64, 32)):
+    """The linear AE for windows of ``features`` (= window * obs_dim) values."""
+    return LinearAutoencoder(features, tuple(hidden))
+
+
+def archive_window_mse(
+    params: Any,
+    mask: jax.Array,
+    windows: jax.Array,
+    hidden: tuple[int, ...] = (512, 256, 128, 64, 32),
+) -> jax.Array:
+    """A user's windows against an archive: ``windows [..., W, d]`` (or ``[..., W * d]``) and
+    stacked AE ``params`` ``[C, ...]`` with ``mask [C]`` -> the lowest MSE ``[...]``.
+
+    Feed the result to ``novelty_fn(x, mu, sigma)`` for the score. Jit with ``hidden`` static.
+    """
+    features = _input_size(params)
+    flat = windows if windows.shape[-1] == features else windows.reshape(*windows.shape[:-2], -1)
+    return archive_min_mse(make_module(features, hidden), params, mask, flat)
+
+
+def _input_size(params: Any) -> int:
+    """The AE's input size, read off its first layer's kernel ``[C, F, h]``."""
+    return int(params["params"]["Dense_0"]["kernel"].shape[1])
+
+
+__all__ = [
+    "ArchiveNovelty",
+    "ArchiveState",
+    "archive_min_mse",
+    "archive_window_mse",
+    "collect_windows",
+    "filled_min_mse",
+    "novelty_fn",
+    "sliding_windows",
+    "train_autoencoder",
+    "update_alpha",
+]

@@ -1,0 +1,281 @@
+"""Between-policy novelty (thesis section 6): f_n, the archive's minimum, the windows, mu/sigma,
+the dynamic alpha, the linear AE's training, and the archive reaching the PPO update."""
+
+import dataclasses
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from probe_env import Probe
+
+import nsjax
+from envs.base import EpisodeWrapper
+from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
+from nsjax.novelty import archive as ar
+from nsjax.rollout import Transition
+from nsjax.train import make_train, novelty_terms
+
+
+def test_novelty_fn_zero_at_mean_and_0462_one_sigma_above():
+    assert float(nsjax.novelty_fn(3.0, 3.0, 2.0)) == pytest.approx(0.0, abs=1e-7)
+    assert float(nsjax.novelty_fn(5.0, 3.0, 2.0)) == pytest.approx(0.4621172, abs=1e-6)
+    assert float(nsjax.novelty_fn(1.0, 3.0, 2.0)) == pytest.approx(-0.4621172, abs=1e-6)
+    x = jnp.array([[0.0, 1.0], [100.0, -100.0]])
+    out = nsjax.novelty_fn(x, 0.0, 1.0)
+    assert out.shape == (2, 2) and float(out[1, 0]) == pytest.approx(1.0, abs=1e-6)
+
+
+F = 12  # window 4 x obs_dim 3
+HIDDEN = (16, 8)
+
+
+@pytest.fixture(scope="module")
+def module():
+    return ar.make_module(F, HIDDEN)
+
+
+def _stack(module, n, seed=0):
+    keys = jax.random.split(jax.random.key(seed), n)
+    return jax.jit(jax.vmap(lambda k: module.init(k, jnp.zeros((1, F)))))(keys)
+
+
+@pytest.fixture(scope="module")
+def scorers(module):
+    """The archive functions, jitted once for the tests below."""
+    params = _stack(module, 3)
+    single = jax.jit(jax.vmap(lambda p, w: ar.window_mse(module, p, w), (0, None)))
+    masked = jax.jit(lambda p, m, w: ar.archive_min_mse(module, p, m, w))
+    filled = jax.jit(lambda p, c, w: ar.filled_min_mse(module, p, c, w))
+    return params, single, masked, filled
+
+
+def test_archive_minimum_is_a_loop_over_single_aes(scorers):
+    params, single, masked, filled = scorers
+    windows = jax.random.normal(jax.random.key(1), (5, 7, F))
+    singles = np.asarray(single(params, windows))  # [3, 5, 7], one AE at a time
+    loop = np.min(singles, axis=0)
+    np.testing.assert_allclose(masked(params, jnp.ones(3, bool), windows), loop, rtol=1e-6)
+    # the training path computes only the filled slots, and agrees with the mask
+    two = filled(params, jnp.int32(2), windows)
+    np.testing.assert_allclose(two, np.minimum(singles[0], singles[1]), rtol=1e-6)
+    np.testing.assert_allclose(
+        two, masked(params, jnp.array([True, True, False]), windows), rtol=1e-6
+    )
+    # the public scorer takes [..., W, d] windows
+    public = nsjax.archive_window_mse(
+        params, jnp.array([True, True, False]), windows.reshape(5, 7, 4, 3), hidden=HIDDEN
+    )
+    np.testing.assert_allclose(public, two, rtol=1e-6)
+
+
+def test_an_empty_slot_never_wins(scorers):
+    params, single, masked, filled = scorers
+    # slot 2 outputs zeros: on tiny windows its error (mean x^2) beats the random AEs by far
+    params = jax.tree.map(lambda p: p.at[2].set(0.0), params)
+    windows = 1e-3 * jax.random.normal(jax.random.key(2), (5, 7, F))
+    singles = np.asarray(single(params, windows))
+    best = masked(params, jnp.array([True, True, False]), windows)
+    assert singles[2].max() < float(best.min())  # it would win if it counted
+    np.testing.assert_allclose(filled(params, jnp.int32(2), windows), best, rtol=1e-6)
+    assert np.all(np.isinf(filled(params, jnp.int32(0), windows)))
+    assert np.all(np.isinf(masked(params, jnp.zeros(3, bool), windows)))
+
+
+def test_windows_never_span_an_episode_boundary_nor_the_seam():
+    """Three rollouts in a row with random episode ends against a brute-force reference on the
+    concatenated stream: window t holds the W latest states of step t's episode, or is invalid."""
+    w, n, d, t_len, rollouts = 4, 3, 2, 7, 3
+    rng = np.random.default_rng(0)
+    total = t_len * rollouts
+    states = np.arange(total * n * d, dtype=np.float32).reshape(total, n, d)
+    done = (rng.uniform(size=(total, n)) < 0.2).astype(np.float32)
+    done[t_len - 1, 0] = 1.0  # an episode ends exactly at the seam
+    done[t_len - 2, 1] = 1.0  # one ends just before it (its window fills across the seam)
+    done[t_len - 1 : t_len + 3, 1] = 0.0
+    buffer = jnp.zeros((w, n, d))
+    filled = jnp.zeros((n,), jnp.int32)
+    got_w, got_v = [], []
+    fn = jax.jit(ar.sliding_windows)
+    for r in range(rollouts):
+        sl = slice(r * t_len, (r + 1) * t_len)
+        win, valid, buffer, filled = fn(buffer, filled, states[sl], done[sl])
+        got_w.append(np.asarray(win))
+        got_v.append(np.asarray(valid))
+    got_w, got_v = np.concatenate(got_w), np.concatenate(got_v)
+    for j in range(n):
+        start = 0  # first step of the running episode
+        for t in range(total):
+            full = t - start + 1 >= w
+            assert got_v[t, j] == full, (t, j)
+            if full:
+                np.testing.assert_array_equal(got_w[t, j], states[t - w + 1 : t + 1, j].ravel())
+            if done[t, j]:
+                start = t + 1
+    assert got_v[t_len + 1, 1] == 0 and got_v[t_len + 2, 1] == 1  # across the seam, one episode
+    assert got_v.sum() > 10 and (~got_v).sum() > 10
+
+
+def test_cut_windows_do_not_overlap_and_stay_in_one_episode():
+    t_len, b, d, w = 20, 3, 1, 4
+    obs = np.arange(t_len * b, dtype=np.float32).reshape(t_len, b, d)
+    done = np.zeros((t_len, b), np.float32)
+    done[9, 0] = done[5, 1] = done[14, 1] = 1.0  # env 0: 10 + 10; env 1: 6 + 9 + 5; env 2: 20
+    zeros = jnp.zeros((t_len, b))
+    tr = Transition(obs, obs, zeros, zeros, done, done, obs, jnp.zeros((t_len, b, 2)), zeros)
+    windows, n_valid = jax.jit(ar.cut_windows, static_argnums=(1, 2))(tr, w, 14)
+    assert int(n_valid) == 2 + 2 + 1 + 2 + 1 + 5  # floor(len / 4) per episode
+    windows = np.asarray(windows)
+    firsts = set()
+    for row in windows[:13]:
+        env = int(row[0]) % b
+        steps = (row.astype(int) - env) // b
+        assert np.all(np.diff(steps) == 1) and np.all(row.astype(int) % b == env)
+        assert not np.any(done[steps[:-1], env])  # no episode ends inside a window
+        firsts.add((env, steps[0]))
+    assert len(firsts) == 13  # all different, and aligned to the episode starts below
+    assert (0, 10) in firsts and (1, 6) in firsts and (1, 15) in firsts and (2, 16) in firsts
+    np.testing.assert_array_equal(windows[13], windows[0])  # cycled when short
+
+
+def test_running_mean_and_sigma_match_numpy():
+    rng = np.random.default_rng(1)
+    stats = jnp.zeros(3)
+    mu, sigma = ar.mu_sigma(stats)
+    assert float(mu) == 0.0 and float(sigma) == 1.0
+    seen = []
+    for _ in range(4):
+        x = rng.normal(3.0, 2.0, size=(6, 5)).astype(np.float32)
+        valid = rng.uniform(size=(6, 5)) < 0.7
+        stats = ar.running_stats(stats, jnp.asarray(x), jnp.asarray(valid))
+        seen.append(x[valid])
+    mu, sigma = ar.mu_sigma(stats)
+    allx = np.concatenate(seen)
+    assert float(mu) == pytest.approx(allx.mean(), rel=1e-5)
+    assert float(sigma) == pytest.approx(allx.std(), rel=1e-4)
+
+
+def test_alpha_rule_on_a_scripted_fitness_sequence():
+    cfg = ArchiveConfig()
+    fitness = [10, 10, 0, 10, 10]  # the first 5: no change, whatever they are
+    fitness += [-1, -2, -3, -4, -5, -6, -7, -8]  # below the mean: +0.05 each, 0.9 resets
+    fitness += [-8]  # below the mean of (-4 .. -8): +0.05
+    fitness += [100 + i for i in range(9)]  # above: -0.05 each, reaching 0.1 resets
+    fitness += [104]  # below the mean of (104 .. 108): +0.05
+    expected = [0.5] * 5
+    expected += [0.55, 0.6, 0.65, 0.7, 0.75, 0.8, 0.85, 0.5]
+    expected += [0.55]
+    expected += [0.5, 0.45, 0.4, 0.35, 0.3, 0.25, 0.2, 0.15, 0.5]
+    expected += [0.55]
+    step = jax.jit(lambda a, h, n, f: ar.update_alpha(a, h, n, f, cfg))
+    alpha, hist, n = jnp.float32(0.5), jnp.zeros(5), jnp.int32(0)
+    got = []
+    for f in fitness:
+        alpha, hist, n = step(alpha, hist, n, jnp.float32(f))
+        got.append(float(alpha))
+    np.testing.assert_allclose(got, expected, atol=1e-5)
+    # a fitness equal to the mean of the 5 previous leaves alpha alone
+    alpha2, _, _ = step(jnp.float32(0.3), jnp.full(5, 7.0), jnp.int32(5), jnp.float32(7.0))
+    assert float(alpha2) == pytest.approx(0.3)
+
+
+def test_linear_ae_loss_falls_on_its_own_windows():
+    module = ar.make_module(16)  # the thesis's topology on windows of 8 states x 2
+
+    @jax.jit
+    def run(key):
+        key_phase, key_init, key_train = jax.random.split(key, 3)
+        t = jnp.linspace(0, 6, 8)[None, :, None]
+        phase = jax.random.uniform(key_phase, (4800, 1, 2), maxval=6.0)
+        windows = jnp.sin(t + phase).reshape(4800, 16)
+        params = module.init(key_init, windows[:1])
+        new, losses = ar.train_autoencoder(module, params, windows, key_train, 150, 32, 3e-3)
+        mse = lambda q: jnp.mean(ar.window_mse(module, q, windows))
+        return losses, mse(params), mse(new)
+
+    losses, before, after = run(jax.random.key(0))
+    assert losses.shape == (150,)
+    assert float(after) < 0.3 * float(before)
+    assert float(losses[-10:].mean()) < 0.3 * float(losses[:10].mean())
+
+
+# --- the archive inside the training step (probe env, tiny sizes) -----------------------------
+
+TINY_ARCHIVE = ArchiveConfig(
+    window=4, archive_hidden=(16, 8), archive_batches=4, archive_batch_size=16, archive_actors=2
+)
+
+
+def _cfg(novelty="ae", policies=2):
+    return RunConfig(
+        env="probe",
+        novelty=novelty,
+        policies=policies,
+        iterations=2,
+        n_envs=4,
+        n_steps=16,
+        ppo=PPOConfig(n_eval_episodes=2, n_epochs=1),
+        lstm=LSTMConfig(ae_train_steps=1),
+        archive=TINY_ARCHIVE,
+    )
+
+
+@pytest.fixture(scope="module")
+def trainer():
+    return make_train(_cfg(), EpisodeWrapper(Probe(), 16, 1))
+
+
+@pytest.fixture(scope="module")
+def policy1(trainer):
+    """A state at the start of policy 1: policy 0 trained 2 iterations, its AE archived."""
+    state = trainer.init(jax.random.key(0))
+    state, info = jax.jit(trainer.run_chunk, static_argnums=2)(state, jax.random.key(1), 2)
+    state, m = jax.jit(trainer.end_policy)(state, info.actor, jax.random.key(2))
+    return state, jax.jit(trainer.start_policy)(state, jax.random.key(3)), m
+
+
+def test_end_and_start_policy(trainer, policy1):
+    before, state, m = policy1
+    ae = state.novelty["ae"]
+    assert int(ae.count) == 1 and list(np.asarray(ae.mask())) == [True]
+    assert int(m["ae_windows_valid"][0]) > 0 and np.all(np.isfinite(np.asarray(m["ae_losses"])))
+    assert int(state.iteration) == 0 and float(ae.alpha) == 0.5 and float(ae.stats[0]) == 0.0
+    assert int(ae.filled.max()) == 0
+    # fresh PPO parameters, the archive kept
+    old, new = before.params.actor, state.params.actor
+    diff = jax.tree.leaves(jax.tree.map(lambda a, b: float(jnp.abs(a - b).max()), old, new))
+    assert max(diff) > 1e-3
+    same = jax.tree.map(
+        lambda a, b: float(jnp.abs(a - b).max()), before.novelty["ae"].params, ae.params
+    )
+    assert max(jax.tree.leaves(same)) == 0.0
+
+
+def test_the_archive_changes_the_advantages(trainer, policy1):
+    """Policy 1's step with its archive gives other rewards and another PPO update than the
+    same step with the archive emptied (the SPEC pitfall: novelty must reach GAE)."""
+    _, state, _ = policy1
+    empty = state.replace(novelty={"ae": state.novelty["ae"].replace(count=jnp.int32(0))})
+    step = jax.jit(trainer.step)
+    s_with, i_with = step(state, jax.random.key(4))
+    s_none, i_none = step(empty, jax.random.key(4))
+    m, m0 = i_with.metrics, i_none.metrics
+    assert float(m0["reward_mean"]) == pytest.approx(float(m0["task_reward_mean"]))
+    assert float(m["task_reward_mean"]) == pytest.approx(float(m0["task_reward_mean"]))
+    assert abs(float(m["reward_mean"]) - float(m["task_reward_mean"])) > 1e-4
+    assert float(m["ae_archive_size"]) == 1.0 and float(m0["ae_score_mean"]) == 0.0
+    assert float(m["ae_mu"]) == 0.0 and float(m["ae_sigma"]) == 1.0  # first rollout
+    diff = jax.tree.leaves(
+        jax.tree.map(lambda a, b: jnp.abs(a - b).max(), s_with.params.actor, s_none.params.actor)
+    )
+    assert max(float(x) for x in diff) > 1e-6
+    # after the rollout mu and sigma are those of the x it saw
+    assert float(s_with.novelty["ae"].stats[0]) > 0
+
+
+def test_both_mode_weights():
+    terms = novelty_terms(dataclasses.replace(_cfg("both")), obs_size=2)
+    ae, lstm = terms
+    assert ae.name == "ae" and ae.share == pytest.approx(2 / 3)
+    assert lstm.name == "lstm" and lstm.cfg.novelty_weight == pytest.approx(1 / 3)
+    assert novelty_terms(_cfg("ae"), obs_size=2)[0].share == 1.0
