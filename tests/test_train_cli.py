@@ -94,3 +94,45 @@ def test_snapshot_iterations_even_and_last_included():
 def test_config_json_round_trips(tiny_run):
     d = json.loads((tiny_run / rundir.CONFIG).read_text())
     assert d["lstm"]["ae_train_steps"] == 2 and d["ppo"]["n_eval_episodes"] == 2
+
+
+AE_TINY = ["--policies", "2", "--window", "8", "--archive-hidden", "16", "8"]
+AE_TINY += ["--archive-batches", "4", "--archive-batch-size", "16", "--archive-actors", "2"]
+
+
+@pytest.fixture(scope="module")
+def tiny_ae_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "tiny-ae"
+    args = ["--env", "open-maze", "--novelty", "ae", "--seeds", "2", "--out", str(out)]
+    assert train.main(args + TINY + AE_TINY) == 0
+    return out
+
+
+def test_two_policies_against_the_archive(tiny_ae_run, tmp_path):
+    import eval as eval_cli
+
+    run = rundir.load(tiny_ae_run)
+    assert run.config.policies == 2 and len(run.metrics) == 2 * 4 * 2
+    row = run.metrics[-1]
+    assert {"policy", "alpha", "ae_score_mean", "ae_mu", "ae_sigma"} <= set(row)
+    size = run.metric("ae_archive_size")
+    assert np.all(size[:, :4] == 0) and np.all(size[:, 4:] == 1)  # policy 0: fitness alone
+    assert np.all(run.metric("ae_score_mean")[:, :4] == 0)
+    assert np.all(run.metric("alpha") == 0.5)  # fewer than 5 previous fitness values
+    assert np.any(run.metric("ae_score_mean")[:, 4:] != 0)
+    pol = rundir.load_params(tiny_ae_run, "policies")
+    assert pol["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"].shape[:2] == (2, 2)
+    archive = rundir.load_params(tiny_ae_run, "archive")
+    assert list(archive["count"]) == [1, 1]
+    kernel = archive["params"]["params"]["Dense_0"]["kernel"]
+    assert kernel.shape[:3] == (2, 1, 8 * 4)  # [seeds, capacity, window x obs_dim, ...]
+    assert not np.allclose(kernel[0], kernel[1])  # independent archives per seed
+    t = run.trajectories
+    assert list(t["policy_iterations"]) == [3, 7] and t["policy_xy"].shape == (2, 2, 32, 2)
+    assert [e["policy"] for e in run.summary["policy_info"]] == [0, 1]
+    assert len(run.summary["seeds"][0]["policy_eval_return"]) == 2
+    out = tmp_path / "eval"
+    assert eval_cli.main([str(tiny_ae_run), "--out", str(out)]) == 0
+    res = json.loads((out / "eval.json").read_text())
+    assert res["aggregate"]["compared"] == "policies" and res["aggregate"]["snapshots"] == 2
+    assert len(res["per_seed"][0]["frechet"]) == 2 and (out / "trajectories.png").exists()

@@ -1,0 +1,97 @@
+"""Training speed with an archive of 1, 5 and 10 linear AEs (thesis section 6), side by side.
+
+One compiled training chunk serves every archive size (the archive's count is data, not
+shape), so the figures come from the same program: the plain step (no novelty) first, then
+the ``ae`` step with 1, 5, 10 filled slots of a capacity-10 archive. Prints seconds per
+iteration, training env steps per second, the ratios 10 AEs / 1 AE and ae / none, and the
+speed against the thesis's stack on this machine (SPEC figures: 1,355 steps/s with one
+PyTorch linear AE, 460 with five).
+
+    taskset -c 1 python benchmarks/bench_archive.py --env maze --iterations 2 --sizes 1 5 10
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+
+import envs  # noqa: E402
+from nsjax.config import RunConfig, episode_length  # noqa: E402
+from nsjax.train import make_train  # noqa: E402
+
+#: the thesis's stack on this machine (SB3 PPO + PyTorch AEs scoring every step), steps/s
+THESIS = {1: 1355.0, 5: 460.0}
+
+
+def timed(compiled, state, keys, repeats):
+    state, info = compiled(state, keys)  # warm-up
+    jax.block_until_ready(info)
+    best = float("inf")
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = compiled(state, keys)
+        jax.block_until_ready(out)
+        best = min(best, time.perf_counter() - t)
+    return best
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--env", default="maze")
+    p.add_argument("--iterations", type=int, default=2, help="iterations per timed call")
+    p.add_argument("--repeats", type=int, default=2, help="timed calls (best is kept)")
+    p.add_argument("--seeds", type=int, default=1)
+    p.add_argument("--sizes", type=int, nargs="+", default=[1, 5, 10])
+    a = p.parse_args()
+    print(f"env {a.env}, jax {jax.__version__}, {jax.devices()[0]}, {os.cpu_count()} cpus")
+    keys = jax.random.split(jax.random.key(0), a.seeds)
+    rows = {}
+    for mode in ("none", "ae"):
+        cfg = RunConfig.for_env(
+            a.env,
+            novelty=mode,
+            seeds=a.seeds,
+            iterations=a.iterations,
+            policies=max(a.sizes) + 1 if mode == "ae" else 1,
+        )
+        env = envs.make(a.env, episode_length=episode_length(cfg))
+        trainer = make_train(cfg, env)
+        state = jax.jit(jax.vmap(trainer.init))(keys)
+        fn = jax.jit(jax.vmap(trainer.run_chunk, (0, 0, None)), static_argnums=2)
+        t = time.perf_counter()
+        compiled = fn.lower(state, keys, a.iterations).compile()
+        print(f"{mode}: compile {time.perf_counter() - t:.1f} s", flush=True)
+        steps = a.seeds * a.iterations * cfg.n_envs * cfg.n_steps
+        for size in [0] if mode == "none" else a.sizes:
+            if mode == "ae":  # fill the first `size` slots (random AEs cost what trained ones do)
+                count = jnp.full((a.seeds,), size, jnp.int32)
+                ae = state.novelty["ae"].replace(count=count)
+                state = state.replace(novelty={"ae": ae})
+            s = timed(compiled, state, keys, a.repeats)
+            rows[(mode, size)] = s / a.iterations
+            print(
+                f"{mode:>4} {size:>3} AEs: {s / a.iterations:.3f} s/iteration, "
+                f"{steps / s:,.0f} steps/s",
+                flush=True,
+            )
+    base = rows[("none", 0)]
+    sps = lambda sec: cfg.n_envs * cfg.n_steps * a.seeds / sec
+    for size in a.sizes:
+        line = f"{size} AEs: {rows[('ae', size)] / base:.2f} x the plain iteration"
+        if size in THESIS:
+            line += f", {sps(rows[('ae', size)]) / THESIS[size]:.1f} x the thesis's stack"
+        print(line)
+    if 1 in a.sizes and max(a.sizes) > 1:
+        big = max(a.sizes)
+        print(f"{big} AEs / 1 AE per iteration: {rows[('ae', big)] / rows[('ae', 1)]:.2f}")
+
+
+if __name__ == "__main__":
+    main()
