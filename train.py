@@ -186,7 +186,8 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
                     flush=True,
                 )
         final = jax.device_get(state.params)
-        policy_params.append({"actor": final.actor, "critic": final.critic})
+        # the policy's last evaluated actor (its trajectory is policy_xy, as with snapshots)
+        policy_params.append(jax.tree.map(lambda x: x[:, -1], recent))
         entry: dict = {"policy": p, "last_iteration": it - 1}
         if p < n_pol - 1:  # the AE of this policy joins the archive (the last one is not needed)
             t = time.perf_counter()
@@ -221,7 +222,7 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     )
     stack = lambda *xs: np.stack(xs, axis=1)
     rundir.save_params(run_path, "snapshots", jax.tree.map(stack, *snapshots))
-    rundir.save_params(run_path, "final", policy_params[-1])
+    rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
     if n_pol > 1:
         rundir.save_params(run_path, "policies", jax.tree.map(stack, *policy_params))
         ae = jax.device_get(state.novelty["ae"])

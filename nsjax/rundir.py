@@ -18,7 +18,8 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
                          policy_len         [S, P]
     checkpoints/final      orbax: the final policy and value parameters, seeds stacked [S, ...]
     checkpoints/snapshots  orbax: the K intermediate policies, stacked [S, K, ...]
-    checkpoints/policies   (P > 1) orbax: every policy's final actor and critic, [S, P, ...]
+    checkpoints/policies   (P > 1) orbax: every policy's last evaluated actor (the one whose
+                           episode is policy_xy, as snapshots are), [S, P, ...]
     checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
     summary.json       written last: per-seed results, steps per second, compile time
 

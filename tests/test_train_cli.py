@@ -121,7 +121,7 @@ def test_two_policies_against_the_archive(tiny_ae_run, tmp_path):
     assert np.all(run.metric("alpha") == 0.5)  # fewer than 5 previous fitness values
     assert np.any(run.metric("ae_score_mean")[:, 4:] != 0)
     pol = rundir.load_params(tiny_ae_run, "policies")
-    assert pol["actor"]["params"]["MLP_0"]["Dense_0"]["kernel"].shape[:2] == (2, 2)
+    assert pol["params"]["MLP_0"]["Dense_0"]["kernel"].shape[:2] == (2, 2)
     archive = rundir.load_params(tiny_ae_run, "archive")
     assert list(archive["count"]) == [1, 1]
     kernel = archive["params"]["params"]["Dense_0"]["kernel"]
