@@ -16,19 +16,24 @@ from pathlib import Path
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    import envs
     from nsjax import config as config_lib
 
-    p = argparse.ArgumentParser(
-        description=__doc__.splitlines()[0],
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter,
+    # every help text states its own default, once (the config fields' come from config.py)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--env", default="maze", help=f"environment: {', '.join(envs.names())} (default maze)"
     )
-    p.add_argument("--env", default="maze", help="maze, open-maze, swimmer")
     p.add_argument(
         "--novelty",
         default="lstm",
-        help=f"novelty mode: {', '.join(config_lib.NOVELTY_MODES)}",
+        help=f"novelty mode: {', '.join(config_lib.NOVELTY_MODES)} (default lstm)",
     )
-    p.add_argument("--out", default="", help="run directory (must not exist yet)")
+    p.add_argument(
+        "--out",
+        default="",
+        help="run directory, which must not exist yet (default runs/<env>-<novelty>-<time>)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument(
         "--pin",
@@ -38,6 +43,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="CPU",
         help="run on these CPU cores only (like taskset -c); on small CPUs one core is faster "
         "than XLA's threading (docs/BENCHMARKS.md)",
+    )
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=1800.0,
+        metavar="SECONDS",
+        help="end the run with every thread's stack (written to <run>/hang.txt) when the "
+        "compile or a chunk takes longer than this; 0 turns it off (default 1800)",
     )
     config_lib.add_arguments(p)
     return p.parse_args(argv)
@@ -76,13 +89,21 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    result = train(cfg, env, run_path, progress=not ns.quiet)
+    result = train(cfg, env, run_path, progress=not ns.quiet, watchdog_s=ns.watchdog)
     print_summary(result, run_path)
     return 0
 
 
-def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
-    """Train ``cfg.seeds`` seeds in one vmapped program and fill ``run_path``."""
+def train(cfg, env, run_path: Path, progress: bool = True, watchdog_s: float = 0.0) -> dict:
+    """Train ``cfg.seeds`` seeds in one vmapped program and fill ``run_path``; a compile or
+    chunk that takes longer than ``watchdog_s`` ends the process (``nsjax.watchdog``)."""
+    from nsjax.watchdog import Watchdog
+
+    with Watchdog(watchdog_s, run_path) as dog:
+        return _train(cfg, env, run_path, progress, dog)
+
+
+def _train(cfg, env, run_path: Path, progress: bool, dog) -> dict:
     import jax
     import jax.numpy as jnp
     import numpy as np
@@ -91,13 +112,11 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
 
     from nsjax import config as config_lib
     from nsjax import rundir
-    from nsjax.train import make_train
+    from nsjax.train import make_train, seed_keys
 
     rundir.write_config(run_path, cfg)
     trainer = make_train(cfg, env)
-    base_key = jax.random.key(cfg.seed)
-    seed_keys = jax.vmap(lambda s: jax.random.fold_in(base_key, s))(np.arange(cfg.seeds))
-    init_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(seed_keys)
+    init_keys, run_keys = seed_keys(cfg.seed, cfg.seeds)
     state = jax.jit(jax.vmap(trainer.init))(init_keys)
 
     chunk_fn = jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, 0, None)), static_argnums=2)
@@ -116,12 +135,14 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
         start_fn = jax.jit(jax.vmap(trainer.start_policy)).lower(state, init_keys).compile()
         end_fn = jax.jit(jax.vmap(trainer.end_policy)).lower(state, actors, run_keys).compile()
         compile_s += time.perf_counter() - t0
+    dog.kick()
 
     snap_iters = [
         p * cfg.iterations + i for p in range(n_pol) for i in config_lib.snapshot_iterations(cfg)
     ]
     snapshots: list = []
     policy_params: list = []
+    policy_best: list = []
     policy_info: list[dict] = []
     eval_xy, eval_len, final_xy = [], [], []
     writer = SummaryWriter(str(run_path / "tb"))
@@ -149,6 +170,7 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
             t = time.perf_counter()
             state, info = compiled[n](state, keys_p)
             info = jax.device_get(info)
+            dog.kick()
             dt = time.perf_counter() - t
             run_s += dt
             sps = n * steps_per_iter / dt
@@ -185,14 +207,16 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
                     f"iteration {it}/{total} " + " ".join(f"{k}={v}" for k, v in status.items()),
                     flush=True,
                 )
-        final = jax.device_get(state.params)
         # the policy's last evaluated actor (its trajectory is policy_xy, as with snapshots)
         policy_params.append(jax.tree.map(lambda x: x[:, -1], recent))
+        best_p = jax.device_get(state.best)  # the best of this policy (reset at its start)
+        policy_best.append(best_p.replace(iteration=best_p.iteration + p * cfg.iterations))
         entry: dict = {"policy": p, "last_iteration": it - 1}
         if p < n_pol - 1:  # the AE of this policy joins the archive (the last one is not needed)
             t = time.perf_counter()
             state, em = end_fn(state, recent, fold(run_keys, 10_000 + p))
             em = jax.device_get(em)
+            dog.kick()
             entry["archive_seconds"] = time.perf_counter() - t
             run_s += entry["archive_seconds"]
             entry.update(
@@ -222,7 +246,12 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     )
     stack = lambda *xs: np.stack(xs, axis=1)
     rundir.save_params(run_path, "snapshots", jax.tree.map(stack, *snapshots))
+    final = jax.device_get(state.params)
     rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
+    # the best-evaluated actor of the run: of one policy, or the best of all the policies' bests
+    pick = np.argmax(np.stack([b.eval_return for b in policy_best]), axis=0)  # [S]
+    best = jax.tree.map(lambda *xs: np.stack(xs)[pick, np.arange(cfg.seeds)], *policy_best)
+    rundir.save_params(run_path, "best", best.actor)
     if n_pol > 1:
         rundir.save_params(run_path, "policies", jax.tree.map(stack, *policy_params))
         ae = jax.device_get(state.novelty["ae"])
@@ -233,14 +262,20 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     for s in range(cfg.seeds):
         first_tr = np.flatnonzero(tr_succ[s] > 0)
         first_ev = np.flatnonzero(ev_succ[s] > 0)
+        best_it = int(best.iteration[s])
         seeds.append(
             {
                 "seed": s,
                 "final_eval_return": float(ev[s, -1]),
-                "best_eval_return": float(np.nanmax(ev[s])),
+                "final_eval_success": float(ev_succ[s, -1]),
+                "best_eval_return": float(best.eval_return[s]),
+                "best_iteration": best_it,
+                "best_eval_success": float(ev_succ[s, best_it]),
                 "first_success_iteration": int(first_tr[0]) if first_tr.size else None,
                 "first_eval_success_iteration": int(first_ev[0]) if first_ev.size else None,
                 "policy_eval_return": [float(ev[s, i]) for i in pol_idx],
+                "policy_best_eval_return": [float(b.eval_return[s]) for b in policy_best],
+                "policy_best_iteration": [int(b.iteration[s]) for b in policy_best],
             }
         )
     summary = {
@@ -261,12 +296,6 @@ def train(cfg, env, run_path: Path, progress: bool = True) -> dict:
     return summary
 
 
-def _cat(a, b):
-    import numpy as np
-
-    return np.concatenate([a, b], axis=1)
-
-
 def print_summary(summary: dict, run_path: Path) -> None:
     print(f"\nrun directory: {run_path}")
     if summary.get("policies", 1) > 1:
@@ -276,24 +305,40 @@ def print_summary(summary: dict, run_path: Path) -> None:
         f"{summary['steps_per_second']:,.0f} steps/s (compile {summary['compile_seconds']:.1f} s, "
         "excluded)"
     )
-    head = f"{'seed':>4}  {'final eval':>11}  {'best eval':>10}"
-    if summary["has_success"]:
-        head += f"  {'first success (train / eval)':>29}"
+    succ = summary["has_success"]
+    head = f"{'seed':>4}  {'final eval':>11}  {'best eval':>10}  {'at iter':>7}"
+    if succ:
+        head += f"  {'best at goal':>12}  {'first success (train / eval)':>29}"
     print(head)
+    dash = lambda v: "-" if v is None else str(v)
     for s in summary["seeds"]:
-        line = f"{s['seed']:>4}  {s['final_eval_return']:>11.2f}  {s['best_eval_return']:>10.2f}"
-        if summary["has_success"]:
-            a = s["first_success_iteration"]
-            b = s["first_eval_success_iteration"]
-            line += (
-                f"  {str(a if a is not None else '-'):>14} / {str(b if b is not None else '-'):<12}"
-            )
+        line = (
+            f"{s['seed']:>4}  {s['final_eval_return']:>11.2f}  {s['best_eval_return']:>10.2f}"
+            f"  {s['best_iteration']:>7}"
+        )
+        if succ:
+            at_goal = "yes" if s["best_eval_success"] > 0 else "no"
+            a, b = dash(s["first_success_iteration"]), dash(s["first_eval_success_iteration"])
+            line += f"  {at_goal:>12}  {a:>14} / {b:<12}"
         if summary.get("policies", 1) > 1:
             line += "  per policy: " + " ".join(f"{r:.1f}" for r in s["policy_eval_return"])
         print(line)
-    if summary["has_success"]:
+    if succ:
+        n = len(summary["seeds"])
         solved = sum(s["first_success_iteration"] is not None for s in summary["seeds"])
-        print(f"goal reached in {solved} of {len(summary['seeds'])} seeds")
+        best_ok = sum(s["best_eval_success"] > 0 for s in summary["seeds"])
+        final_ok = sum(s["final_eval_success"] > 0 for s in summary["seeds"])
+        print(f"goal reached during training in {solved} of {n} seeds")
+        print(
+            f"the best policy reaches the goal in {best_ok} of {n} seeds "
+            f"(the final one in {final_ok})"
+        )
+
+
+def _cat(a, b):
+    import numpy as np
+
+    return np.concatenate([a, b], axis=1)
 
 
 if __name__ == "__main__":

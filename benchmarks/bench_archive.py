@@ -4,7 +4,7 @@ One compiled training chunk serves every archive size (the archive's count is da
 shape), so the figures come from the same program: the plain step (no novelty) first, then
 the ``ae`` step with 1, 5, 10 filled slots of a capacity-10 archive. Prints seconds per
 iteration, training env steps per second, the ratios 10 AEs / 1 AE and ae / none, and the
-speed against the thesis's stack on this machine (SPEC figures: 1,355 steps/s with one
+speed against the thesis's stack on this machine (measured for this project: 1,355 steps/s with one
 PyTorch linear AE, 460 with five).
 
     taskset -c 1 python benchmarks/bench_archive.py --env maze --iterations 2 --sizes 1 5 10

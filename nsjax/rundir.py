@@ -18,6 +18,10 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
                          policy_len         [S, P]
     checkpoints/final      orbax: the final policy and value parameters, seeds stacked [S, ...]
     checkpoints/snapshots  orbax: the K intermediate policies, stacked [S, K, ...]
+    checkpoints/best       orbax: each seed's best-evaluated actor, stacked [S, ...]; its
+                           iteration and return are in summary.json (best_iteration,
+                           best_eval_return; with P > 1 the best of all the policies, and
+                           each policy's best in policy_best_*)
     checkpoints/policies   (P > 1) orbax: every policy's last evaluated actor (the one whose
                            episode is policy_xy, as snapshots are), [S, P, ...]
     checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]

@@ -253,7 +253,7 @@ def test_end_and_start_policy(trainer, policy1):
 
 def test_the_archive_changes_the_advantages(trainer, policy1):
     """Policy 1's step with its archive gives other rewards and another PPO update than the
-    same step with the archive emptied (the SPEC pitfall: novelty must reach GAE)."""
+    same step with the archive emptied (a novelty term must reach GAE, docs/THESIS.md)."""
     _, state, _ = policy1
     empty = state.replace(novelty={"ae": state.novelty["ae"].replace(count=jnp.int32(0))})
     step = jax.jit(trainer.step)

@@ -47,7 +47,9 @@ def test_gae_matches_python_loop_with_truncation_and_termination():
         0.99,
         0.95,
     )
-    assert adv_term[7, 1] == pytest.approx(adv[7, 1] - 0.99 * next_value[7, 1], abs=1e-5)
+    assert float(adv_term[7, 1]) == pytest.approx(
+        float(adv[7, 1]) - 0.99 * float(next_value[7, 1]), abs=1e-5
+    )
 
 
 def test_clipped_surrogate_by_hand():
@@ -125,7 +127,7 @@ def test_ppo_learns_probe_task(probe_env):
 
 def test_novelty_changes_what_the_update_sees(probe_env):
     """The same rollout (same key, same params) with the LSTM term on gives other rewards and so
-    another PPO update (the SB3 pitfall in SPEC.md: rewards rewritten after GAE do nothing)."""
+    another PPO update (the SB3 pitfall: rewards rewritten after GAE do nothing)."""
     outs = {}
     for nov in ("none", "lstm"):
         tr = make_train(_probe_cfg(nov, iterations=1), probe_env)
