@@ -279,3 +279,20 @@ def test_both_mode_weights():
     assert ae.name == "ae" and ae.share == pytest.approx(2 / 3)
     assert lstm.name == "lstm" and lstm.cfg.novelty_weight == pytest.approx(1 / 3)
     assert novelty_terms(_cfg("ae"), obs_size=2)[0].share == 1.0
+
+
+def test_linear_ae_init_is_pytorchs_default():
+    """Every kernel and bias U(-1/sqrt(fan_in), 1/sqrt(fan_in)), drawn in one call."""
+    module = ar.make_module(64)
+    params = jax.jit(lambda k: ar.torch_linear_params(module, k))(jax.random.key(0))
+    ref = jax.eval_shape(module.init, jax.random.key(0), jnp.zeros((1, 64)))
+    assert jax.tree.structure(params) == jax.tree.structure(ref)
+    fan_in = 64
+    for i, w in enumerate((512, 256, 128, 64, 32, 64, 128, 256, 512, 64)):
+        layer = params["params"][f"Dense_{i}"]
+        assert layer["kernel"].shape == (fan_in, w) and layer["bias"].shape == (w,)
+        bound = 1.0 / np.sqrt(fan_in)
+        for leaf in (layer["kernel"], layer["bias"]):
+            assert float(jnp.abs(leaf).max()) <= bound
+        assert float(jnp.abs(layer["kernel"]).max()) > 0.9 * bound
+        fan_in = w

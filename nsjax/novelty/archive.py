@@ -24,6 +24,7 @@ mask, for a user's own arrays.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from typing import Any
 
@@ -284,8 +285,11 @@ class ArchiveNovelty:
         self.module = make_module(cfg.window * obs_size, cfg.archive_hidden)
 
     def new_params(self, key: jax.Array) -> Any:
-        """Freshly initialised parameters of one linear AE."""
-        return self.module.init(key, jnp.zeros((1, self.module.features)))
+        """Freshly initialised parameters of one linear AE: PyTorch's ``nn.Linear`` default,
+        every kernel and bias U(-1/sqrt(fan_in), 1/sqrt(fan_in)) (as ``LinearAutoencoder``'s
+        own initialisers), drawn in one random call (compiling ``module.init``'s 22 separate
+        draws under ``vmap`` took minutes on XLA's CPU backend)."""
+        return torch_linear_params(self.module, key)
 
     def init(self, key: jax.Array) -> ArchiveState:
         params = jax.vmap(self.new_params)(jax.random.split(key, self.capacity))
@@ -366,6 +370,27 @@ class ArchiveNovelty:
         )
         new = state.replace(params=stacked, count=jnp.minimum(state.count + 1, self.capacity))
         return new, {"ae_loss_first": losses[0], "ae_loss_last": losses[-1], "ae_losses": losses}
+
+
+def torch_linear_params(module: LinearAutoencoder, key: jax.Array) -> Any:
+    """``module``'s parameters with every leaf U(-1/sqrt(fan_in), 1/sqrt(fan_in)), fan_in the
+    input width of its layer (kernel ``[fan_in, out]``, bias ``[out]``), from one draw."""
+    shapes = jax.eval_shape(module.init, key, jnp.zeros((1, module.features)))
+    leaves, treedef = jax.tree.flatten(shapes)
+    paths = [p for p, _ in jax.tree_util.tree_flatten_with_path(shapes)[0]]
+    layers = {
+        str(p[:-1]): leaf.shape[0]
+        for p, leaf in zip(paths, leaves, strict=True)
+        if len(leaf.shape) == 2
+    }
+    sizes = [math.prod(leaf.shape) for leaf in leaves]
+    u = jax.random.uniform(key, (sum(sizes),), jnp.float32, -1.0, 1.0)
+    out, start = [], 0
+    for p, leaf, n in zip(paths, leaves, sizes, strict=True):
+        bound = 1.0 / math.sqrt(layers[str(p[:-1])])
+        out.append((bound * u[start : start + n]).reshape(leaf.shape))
+        start += n
+    return jax.tree.unflatten(treedef, out)
 
 
 def make_module(features: int, hidden: Sequence[int] = (512, 256, 128, 64, 32)):
