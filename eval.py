@@ -383,7 +383,8 @@ def print_table(result: dict[str, Any]) -> None:
     if is_maze:
         line += (
             f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "
-            f"{what}s, {agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
+            f"{'policies' if what == 'policy' else 'snapshots'}, "
+            f"{agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
             "iterations' evaluation episodes"
         )
     print(line)
