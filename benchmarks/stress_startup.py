@@ -50,10 +50,10 @@ def _trainer(seeds: int, n_envs: int = 8, n_steps: int = 16):
     return make_train(cfg, envs.make("maze", episode_length=n_steps))
 
 
-def child(seeds: int) -> None:
+def child(seeds: int, n_steps: int = 16) -> None:
     import jax
 
-    trainer = _trainer(seeds)
+    trainer = _trainer(seeds, n_steps=n_steps)
     keys = jax.random.split(jax.random.key(0), seeds)
     state = jax.jit(jax.vmap(trainer.init))(keys)  # asynchronous, as in train.py
     chunk = jax.jit(jax.vmap(trainer.run_chunk, (0, 0, None)), static_argnums=2)
@@ -89,13 +89,20 @@ def _wait(proc: subprocess.Popen, timeout: float, stall_s: float) -> str:
     return "ok" if proc.returncode == 0 and "ok" in out else "failed"
 
 
-def stress(runs: int, timeout: float, lapack: bool, seeds: int = 3, stall_s: float = 60.0) -> dict:
+def stress(
+    runs: int,
+    timeout: float,
+    lapack: bool,
+    seeds: int = 3,
+    stall_s: float = 60.0,
+    n_steps: int = 16,
+) -> dict:
     """Run ``runs`` fresh child processes (unpinned) one after another and count how each
     ended: ok, failed, hung (no CPU time for ``stall_s`` s) or slow (past ``timeout``)."""
     counts = {"ok": 0, "hung": 0, "slow": 0, "failed": 0}
     seconds = []
     cmd = [sys.executable, os.path.abspath(__file__), "--child", "--seeds", str(seeds)]
-    cmd += ["--lapack"] if lapack else []
+    cmd += ["--n-steps", str(n_steps)] + (["--lapack"] if lapack else [])
     for _ in range(runs):
         t = time.perf_counter()
         proc = subprocess.Popen(
@@ -151,6 +158,9 @@ def main() -> None:
         "--stall", type=float, default=60, help="seconds without CPU time before a run counts hung"
     )
     p.add_argument("--seeds", type=int, default=3, help="vmapped seeds (default 3)")
+    p.add_argument(
+        "--n-steps", type=int, default=16, help="steps per env (1024: train.py's maze compile)"
+    )
     p.add_argument("--lapack", action="store_true", help="Flax's LAPACK initialiser (before)")
     p.add_argument("--time-init", action="store_true", help="time the initialisation both ways")
     p.add_argument("--repeats", type=int, default=5, help="timing repeats for --time-init")
@@ -159,14 +169,15 @@ def main() -> None:
     if ns.child:
         if ns.lapack:
             use_lapack_init()
-        child(ns.seeds)
+        child(ns.seeds, ns.n_steps)
     elif ns.time_init:
         time_init(ns.seeds, ns.repeats)
     else:
-        r = stress(ns.runs, ns.timeout, ns.lapack, ns.seeds, ns.stall)
+        r = stress(ns.runs, ns.timeout, ns.lapack, ns.seeds, ns.stall, ns.n_steps)
         init = "lapack (before)" if ns.lapack else "householder (default)"
         print(
-            f"{init}: {ns.runs} fresh {ns.seeds}-seed start-ups: {r['ok']} ok, {r['hung']} hung "
+            f"{init}: {ns.runs} fresh {ns.seeds}-seed start-ups (n_steps {ns.n_steps}): "
+            f"{r['ok']} ok, {r['hung']} hung "
             f"(no CPU time for {ns.stall:.0f} s), {r['slow']} slow (> {ns.timeout:.0f} s), "
             f"{r['failed']} failed; median ok {r['median_ok_seconds']} s"
         )
