@@ -10,7 +10,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 from datetime import datetime
 from pathlib import Path
 
@@ -52,31 +51,89 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="end the run with every thread's stack (written to <run>/hang.txt) when the "
         "compile or a chunk takes longer than this; 0 turns it off (default 1800)",
     )
+    p.add_argument(
+        "--resume",
+        default="",
+        metavar="RUN_DIR",
+        help="continue a stopped or killed run from its newest whole checkpoint, with its own "
+        "config.json (a --procs run: each process from its own)",
+    )
+    p.add_argument(
+        "--config",
+        default="",
+        metavar="FILE",
+        help="train the config of this file (the config.json of a run) instead of the flags; "
+        "--out may still be given",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10,
+        metavar="K",
+        help="checkpoint the whole training state after the chunk that ends K or more "
+        "iterations after the last checkpoint, and at the end of each policy; 0: only at the "
+        "end of each policy (default 10)",
+    )
+    p.add_argument(
+        "--keep-checkpoints",
+        type=int,
+        default=3,
+        metavar="N",
+        help="keep the newest N training checkpoints (default 3)",
+    )
+    p.add_argument(
+        "--procs",
+        type=int,
+        default=None,
+        metavar="P",
+        help="train the seeds in P processes, each pinned to its own core with its share of "
+        "the seeds, merged into one run directory (default: one per available core on a CPU, "
+        "at most one per seed; 1 on an accelerator)",
+    )
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=0,
+        metavar="D",
+        help="shard the seeds over D devices of this process (0: all the devices that split "
+        "the seeds evenly; default 0)",
+    )
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join a multi-process JAX run first (jax.distributed.initialize: set "
+        "NSJAX_COORDINATOR, NSJAX_NUM_PROCESSES, NSJAX_PROCESS_ID, or let JAX detect the "
+        "cluster); the seeds are sharded over every process's devices (README)",
+    )
     config_lib.add_arguments(p)
     return p.parse_args(argv)
 
 
-def build(ns: argparse.Namespace):
-    """Config and env from the arguments; ValueError with a one-line fix on bad input."""
-    import envs
-    from nsjax import config as config_lib
+#: flags that --resume and --config accept: they change how a run goes, not what it trains
+RUN_FLAGS = {
+    "--resume",
+    "--config",
+    "--out",
+    "--quiet",
+    "--pin",
+    "--watchdog",
+    "--procs",
+    "--devices",
+    "--distributed",
+    "--checkpoint-every",
+    "--keep-checkpoints",
+    "--host-workers",
+}
 
-    if ns.env not in envs.names():
-        raise ValueError(f"unknown env {ns.env!r}; choose one of: {', '.join(envs.names())}")
-    out = ns.out or os.path.join(
-        "runs", f"{ns.env}-{ns.novelty}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
-    )
-    cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
-    config_lib.validate(cfg)
-    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
-    if envs.is_host(cfg.env, cfg.backend):
-        overrides["workers"] = cfg.host_workers
-    backend = {"backend": cfg.backend} if cfg.backend != "mjx" else {}
-    env = envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **backend, **overrides)
-    return cfg, env
+
+def _config_flags(argv: list[str]) -> list[str]:
+    """The flags of ``argv`` that would change a run's config."""
+    given = [a.split("=")[0] for a in argv if a.startswith("--")]
+    return [a for a in given if a not in RUN_FLAGS]
 
 
 def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
     ns = parse_args(argv)
     if ns.pin:
         try:
@@ -84,219 +141,279 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError) as e:
             print(f"error: --pin {' '.join(map(str, ns.pin))}: {e}", file=sys.stderr)
             return 2
-    try:
-        cfg, env = build(ns)
-        from nsjax import rundir
+    if ns.distributed:
+        from nsjax import devices
 
+        devices.initialize_distributed()
+    from nsjax import checkpoint, loop, rundir
+
+    if ns.resume:
+        return _resume(ns, argv)
+    try:
+        cfg = config_from(ns, argv)
+        procs = _procs(ns, cfg)
+        env = None if procs > 1 else make_env(cfg)
         run_path = rundir.create(cfg.out)
-    except ValueError as e:
+    except ValueError as e:  # RunDirError and CheckpointError included
         print(f"error: {e}", file=sys.stderr)
         return 2
-    result = train(cfg, env, run_path, progress=not ns.quiet, watchdog_s=ns.watchdog)
+    try:
+        if procs > 1:
+            result = _sweep(ns, cfg, run_path, procs)
+        else:
+            result = train(cfg, env, run_path, **_loop_options(ns))
+    except loop.Diverged as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 4
+    except (RuntimeError, checkpoint.CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
     print_summary(result, run_path)
     return 0
 
 
-def train(cfg, env, run_path: Path, progress: bool = True, watchdog_s: float = 0.0) -> dict:
-    """Train ``cfg.seeds`` seeds in one vmapped program and fill ``run_path``; a compile or
-    chunk that takes longer than ``watchdog_s`` ends the process (``nsjax.watchdog``)."""
-    from nsjax.watchdog import Watchdog
+def config_from(ns: argparse.Namespace, argv: list[str]):
+    """The run's config: from ``--config FILE`` (a run's config.json), else from the flags."""
+    import envs
+    from nsjax import config as config_lib
+    from nsjax import rundir
 
-    with Watchdog(watchdog_s, run_path) as dog:
-        return _train(cfg, env, run_path, progress, dog)
+    if ns.config:
+        extra = _config_flags(argv)
+        if extra:
+            raise ValueError(
+                f"--config takes every setting from {ns.config}; {extra[0]} cannot change it "
+                "(edit a copy of the file instead)"
+            )
+        path = Path(ns.config)
+        if not path.is_file():
+            raise ValueError(f"--config {path}: no such file; pass the config.json of a run")
+        cfg = rundir.read_config_file(path)
+        if ns.out:
+            cfg = config_lib.dataclasses.replace(cfg, out=ns.out)
+    else:
+        if ns.env not in envs.names():
+            raise ValueError(f"unknown env {ns.env!r}; choose one of: {', '.join(envs.names())}")
+        out = ns.out or os.path.join(
+            "runs", f"{ns.env}-{ns.novelty}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+        )
+        cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
+    config_lib.validate(cfg)
+    if ns.checkpoint_every < 0 or ns.keep_checkpoints < 1:
+        raise ValueError("--checkpoint-every must be >= 0 and --keep-checkpoints >= 1")
+    return cfg
 
 
-def _train(cfg, env, run_path: Path, progress: bool, dog) -> dict:
+def make_env(cfg):
+    """The env of ``cfg`` (``envs.make`` with the config's episode length and options)."""
+    import envs
+    from nsjax import config as config_lib
+
+    if cfg.env not in envs.names():
+        raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
+    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    if envs.is_host(cfg.env, cfg.backend):
+        overrides["workers"] = cfg.host_workers
+    backend = {"backend": cfg.backend} if cfg.backend != "mjx" else {}
+    return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **backend, **overrides)
+
+
+def build(ns: argparse.Namespace):
+    """Config and env from the arguments; ValueError with a one-line fix on bad input."""
+    cfg = config_from(ns, [])
+    return cfg, make_env(cfg)
+
+
+def _procs(ns: argparse.Namespace, cfg) -> int:
     import jax
-    import jax.numpy as jnp
-    import numpy as np
-    from tensorboardX import SummaryWriter
+
+    from nsjax import sweep
+
+    if ns.procs is None:
+        return sweep.default_procs(cfg.seeds, jax.default_backend())
+    if not 1 <= ns.procs <= cfg.seeds:
+        raise ValueError(f"--procs {ns.procs} must be between 1 and --seeds ({cfg.seeds})")
+    return ns.procs
+
+
+def _loop_options(ns: argparse.Namespace) -> dict:
+    return {
+        "progress": not ns.quiet,
+        "watchdog_s": ns.watchdog,
+        "checkpoint_every": ns.checkpoint_every,
+        "keep_checkpoints": ns.keep_checkpoints,
+        "devices": ns.devices,
+    }
+
+
+def _child_flags(ns: argparse.Namespace) -> list[str]:
+    return [
+        "--quiet",
+        "--watchdog",
+        str(ns.watchdog),
+        "--checkpoint-every",
+        str(ns.checkpoint_every),
+        "--keep-checkpoints",
+        str(ns.keep_checkpoints),
+    ]
+
+
+def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool = False):
+    """Train ``cfg`` in ``procs`` pinned processes (``nsjax.sweep``) and merge their runs."""
+    import shutil
+
+    from nsjax import checkpoint, rundir, sweep
+
+    if not resume:
+        rundir.write_config(run_path, cfg)
+        sweep.prepare(cfg, run_path, procs)
+    args = []
+    for i in range(procs):
+        part_cfg = run_path / sweep.PROCS / f"p{i}.json"
+        part = run_path / sweep.PROCS / f"p{i}"
+        if (part / rundir.SUMMARY).is_file():
+            continue  # finished before the interruption
+        if resume and checkpoint.steps(part):
+            args.append(["--resume", str(part)])
+        else:  # not started, or stopped before its first checkpoint: start it over
+            shutil.rmtree(part, ignore_errors=True)
+            args.append(["--config", str(part_cfg), "--out", str(part)])
+        args[-1] += _child_flags(ns)
+    bar = _bar(ns, cfg)
+    last = [0]
+
+    def report(done: int, total: int) -> None:
+        if done > last[0]:
+            bar.update(done - last[0])
+            last[0] = done
+            _log_line(ns, bar, done, total, {"procs": str(procs)})
+
+    if args:
+        sweep.launch(run_path, args, pin=ns.pin, report=report)
+    bar.close()
+    return sweep.merge(run_path)
+
+
+def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
+    from nsjax import checkpoint, loop, rundir, sweep
+
+    extra = [a for a in _config_flags(argv) if a != "--out"]
+    if extra or "--out" in [a.split("=")[0] for a in argv]:
+        bad = extra[0] if extra else "--out"
+        print(
+            f"error: --resume continues {ns.resume} with its own config.json; {bad} cannot change "
+            "it (drop it, or train a new run with another --out)",
+            file=sys.stderr,
+        )
+        return 2
+    run_path = Path(ns.resume)
+    try:
+        if not (run_path / rundir.CONFIG).is_file():
+            raise rundir.RunDirError(
+                f"{run_path} is not a run directory (no {rundir.CONFIG}); pass the --out of a "
+                "train.py run"
+            )
+        if (run_path / rundir.SUMMARY).is_file():
+            raise rundir.RunDirError(
+                f"{run_path} is finished ({rundir.SUMMARY} is written): nothing to resume"
+            )
+        cfg = rundir.read_config(run_path)
+        parts = sweep.part_dirs(run_path)
+        procs = (
+            len(list((run_path / sweep.PROCS).glob("p*.json")))
+            if parts or (run_path / sweep.PROCS).is_dir()
+            else 1
+        )
+        if procs <= 1:
+            env = make_env(cfg)
+            if not checkpoint.steps(run_path):
+                raise checkpoint.CheckpointError(
+                    f"{run_path} has no training checkpoint to resume from (it stopped before "
+                    "its first one); train it again with a new --out"
+                )
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        if procs > 1:
+            result = _sweep(ns, cfg, run_path, procs, resume=True)
+        else:
+            result = train(cfg, env, run_path, resume=True, **_loop_options(ns))
+    except loop.Diverged as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 4
+    except checkpoint.CheckpointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except RuntimeError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    print_summary(result, run_path)
+    return 0
+
+
+def _bar(ns: argparse.Namespace, cfg):
     from tqdm import tqdm
 
     from nsjax import config as config_lib
-    from nsjax import rundir
-    from nsjax.train import make_train, seed_keys
 
-    rundir.write_config(run_path, cfg)
-    trainer = make_train(cfg, env)
-    init_keys, run_keys = seed_keys(cfg.seed, cfg.seeds)
-    state = jax.jit(jax.vmap(trainer.init))(init_keys)
-
-    chunk_fn = jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, 0, None)), static_argnums=2)
-    sizes = [cfg.chunk] * (cfg.iterations // cfg.chunk)
-    if cfg.iterations % cfg.chunk:
-        sizes.append(cfg.iterations % cfg.chunk)
-    t0 = time.perf_counter()
-    compiled = {n: chunk_fn.lower(state, run_keys, n).compile() for n in sorted(set(sizes))}
-    compile_s = time.perf_counter() - t0
-    n_pol = cfg.policies
-    fold = jax.vmap(jax.random.fold_in, in_axes=(0, None))
-    n_actors = config_lib.archive_actors(cfg)
-    if n_pol > 1:  # the between-policy functions, compiled once for the whole run
-        t0 = time.perf_counter()
-        actors = jax.tree.map(lambda x: jnp.repeat(x[:, None], n_actors, 1), state.params.actor)
-        start_fn = jax.jit(jax.vmap(trainer.start_policy)).lower(state, init_keys).compile()
-        end_fn = jax.jit(jax.vmap(trainer.end_policy)).lower(state, actors, run_keys).compile()
-        compile_s += time.perf_counter() - t0
-    dog.kick()
-
-    snap_iters = [
-        p * cfg.iterations + i for p in range(n_pol) for i in config_lib.snapshot_iterations(cfg)
-    ]
-    snapshots: list = []
-    policy_params: list = []
-    policy_best: list = []
-    policy_info: list[dict] = []
-    eval_xy, eval_len, final_xy = [], [], []
-    writer = SummaryWriter(str(run_path / "tb"))
-    steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
-    run_s = 0.0
-    it = 0
-    metric_chunks: list[dict] = []
-    interactive = sys.stderr.isatty()
-    total = config_lib.total_iterations(cfg)
-    bar = tqdm(
-        total=total,
-        disable=not (progress and interactive),
+    return tqdm(
+        total=config_lib.total_iterations(cfg),
+        disable=not (not ns.quiet and sys.stderr.isatty()),
         unit="it",
         desc=f"{cfg.env}/{cfg.novelty}",
     )
-    for p in range(n_pol):
-        keys_p = run_keys
-        if p > 0:  # the next policy: fresh PPO and envs, the archive kept (Algorithm 3)
-            t = time.perf_counter()
-            state = start_fn(state, fold(init_keys, p))
-            keys_p = fold(run_keys, p)
-            run_s += time.perf_counter() - t
-        recent = None  # the policy's last n_actors actors, [S, A, ...]
-        for n in sizes:
-            t = time.perf_counter()
-            state, info = compiled[n](state, keys_p)
-            info = jax.device_get(info)
-            dog.kick()
-            dt = time.perf_counter() - t
-            run_s += dt
-            sps = n * steps_per_iter / dt
-            rows = []
-            for j in range(n):
-                for s in range(cfg.seeds):
-                    row = {"iteration": it + j, "seed": s, "policy": p, "steps_per_second": sps}
-                    row.update({k: float(v[s, j]) for k, v in info.metrics.items()})
-                    rows.append(row)
-                    for k, v in row.items():
-                        if k not in ("iteration", "seed") and np.isfinite(v):
-                            writer.add_scalar(f"seed{s}/{k}", v, it + j)
-                if it + j in snap_iters:
-                    snapshots.append(jax.tree.map(lambda x, j=j: x[:, j], info.actor))
-            recent = info.actor if recent is None else jax.tree.map(_cat, recent, info.actor)
-            recent = jax.tree.map(lambda x: x[:, -n_actors:], recent)
-            rundir.append_metrics(run_path, rows)
-            metric_chunks.append(info.metrics)
-            eval_xy.append(info.eval_xy)
-            eval_len.append(info.eval_len)
-            final_xy.append(info.rollout_final_xy)
-            it += n
-            m = info.metrics
-            status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
-            if n_pol > 1:
-                status["policy"] = f"{p + 1}/{n_pol}"
-                status["alpha"] = f"{np.mean(m['alpha'][:, -1]):.2f}"
-            if env.has_success:
-                status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
-            bar.set_postfix(status)
-            bar.update(n)
-            if progress and not interactive:  # a log file: one plain line per chunk
-                print(
-                    f"iteration {it}/{total} " + " ".join(f"{k}={v}" for k, v in status.items()),
-                    flush=True,
-                )
-        # the policy's last evaluated actor (its trajectory is policy_xy, as with snapshots)
-        policy_params.append(jax.tree.map(lambda x: x[:, -1], recent))
-        best_p = jax.device_get(state.best)  # the best of this policy (reset at its start)
-        policy_best.append(best_p.replace(iteration=best_p.iteration + p * cfg.iterations))
-        entry: dict = {"policy": p, "last_iteration": it - 1}
-        if p < n_pol - 1:  # the AE of this policy joins the archive (the last one is not needed)
-            t = time.perf_counter()
-            state, em = end_fn(state, recent, fold(run_keys, 10_000 + p))
-            em = jax.device_get(em)
-            dog.kick()
-            entry["archive_seconds"] = time.perf_counter() - t
-            run_s += entry["archive_seconds"]
-            entry.update(
-                ae_loss_first=em["ae_loss_first"].tolist(),
-                ae_loss_last=em["ae_loss_last"].tolist(),
-                ae_windows_valid=em["ae_windows_valid"].tolist(),
-            )
-        policy_info.append(entry)
-    bar.close()
-    writer.close()
 
-    eval_xy = np.concatenate(eval_xy, axis=1)
-    eval_len = np.concatenate(eval_len, axis=1)
-    snap_idx = np.asarray(snap_iters)
-    pol_idx = np.asarray([e["last_iteration"] for e in policy_info])
-    rundir.write_trajectories(
-        run_path,
-        eval_xy=eval_xy.astype(np.float32),
-        eval_len=eval_len.astype(np.int32),
-        rollout_final_xy=np.concatenate(final_xy, axis=1).astype(np.float32),
-        snapshot_iterations=snap_idx,
-        snapshot_xy=eval_xy[:, snap_idx].astype(np.float32),
-        snapshot_len=eval_len[:, snap_idx].astype(np.int32),
-        policy_iterations=pol_idx,
-        policy_xy=eval_xy[:, pol_idx].astype(np.float32),
-        policy_len=eval_len[:, pol_idx].astype(np.int32),
-    )
-    stack = lambda *xs: np.stack(xs, axis=1)
-    rundir.save_params(run_path, "snapshots", jax.tree.map(stack, *snapshots))
-    final = jax.device_get(state.params)
-    rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
-    # the best-evaluated actor of the run: of one policy, or the best of all the policies' bests
-    pick = np.argmax(np.stack([b.eval_return for b in policy_best]), axis=0)  # [S]
-    best = jax.tree.map(lambda *xs: np.stack(xs)[pick, np.arange(cfg.seeds)], *policy_best)
-    rundir.save_params(run_path, "best", best.actor)
-    if n_pol > 1:
-        rundir.save_params(run_path, "policies", jax.tree.map(stack, *policy_params))
-        ae = jax.device_get(state.novelty["ae"])
-        rundir.save_params(run_path, "archive", {"params": ae.params, "count": ae.count})
-    metrics = {k: np.concatenate([m[k] for m in metric_chunks], axis=1) for k in metric_chunks[0]}
-    ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
-    seeds = []
-    for s in range(cfg.seeds):
-        first_tr = np.flatnonzero(tr_succ[s] > 0)
-        first_ev = np.flatnonzero(ev_succ[s] > 0)
-        best_it = int(best.iteration[s])
-        seeds.append(
-            {
-                "seed": s,
-                "final_eval_return": float(ev[s, -1]),
-                "final_eval_success": float(ev_succ[s, -1]),
-                "best_eval_return": float(best.eval_return[s]),
-                "best_iteration": best_it,
-                "best_eval_success": float(ev_succ[s, best_it]),
-                "first_success_iteration": int(first_tr[0]) if first_tr.size else None,
-                "first_eval_success_iteration": int(first_ev[0]) if first_ev.size else None,
-                "policy_eval_return": [float(ev[s, i]) for i in pol_idx],
-                "policy_best_eval_return": [float(b.eval_return[s]) for b in policy_best],
-                "policy_best_iteration": [int(b.iteration[s]) for b in policy_best],
-            }
-        )
-    summary = {
-        "env": cfg.env,
-        "novelty": cfg.novelty,
-        "seeds": seeds,
-        "iterations": cfg.iterations,
-        "policies": n_pol,
-        "policy_info": policy_info,
-        "env_steps": total * steps_per_iter,
-        "steps_per_second": total * steps_per_iter / run_s,
-        "run_seconds": run_s,
-        "compile_seconds": compile_s,
-        "has_success": bool(env.has_success),
-        "device": str(jax.devices()[0]),
-    }
-    rundir.write_summary(run_path, summary)
-    return summary
+
+def _log_line(ns, bar, done: int, total: int, status: dict) -> None:
+    bar.set_postfix(status)
+    if not ns.quiet and not sys.stderr.isatty():  # a log file: one plain line per chunk
+        line = " ".join(f"{k}={v}" for k, v in status.items())
+        print(f"iteration {done}/{total} {line}", flush=True)
+
+
+def train(
+    cfg,
+    env,
+    run_path: Path,
+    progress: bool = True,
+    watchdog_s: float = 0.0,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    keep_checkpoints: int = 3,
+    devices: int = 0,
+) -> dict:
+    """Train ``cfg.seeds`` seeds in one vmapped program into ``run_path`` (``nsjax.loop.run``,
+    with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
+    process (``nsjax.watchdog``)."""
+    from nsjax import loop, rundir
+    from nsjax.watchdog import Watchdog
+
+    if not resume:
+        rundir.write_config(run_path, cfg)
+    quiet = argparse.Namespace(quiet=not progress)
+    bar = _bar(quiet, cfg)
+
+    def report(p: loop.Progress) -> None:
+        bar.n = p.iteration
+        bar.refresh()
+        _log_line(quiet, bar, p.iteration, p.total, p.status)
+
+    try:
+        with Watchdog(watchdog_s, run_path) as dog:
+            return loop.run(
+                cfg,
+                env,
+                run_path,
+                resume=resume,
+                checkpoint_every=checkpoint_every,
+                keep_checkpoints=keep_checkpoints,
+                devices=devices,
+                kick=dog.kick,
+                report=report,
+            )
+    finally:
+        bar.close()
 
 
 def print_summary(summary: dict, run_path: Path) -> None:
@@ -336,12 +453,6 @@ def print_summary(summary: dict, run_path: Path) -> None:
             f"the best policy reaches the goal in {best_ok} of {n} seeds "
             f"(the final one in {final_ok})"
         )
-
-
-def _cat(a, b):
-    import numpy as np
-
-    return np.concatenate([a, b], axis=1)
 
 
 if __name__ == "__main__":

@@ -106,6 +106,12 @@ class RunConfig:
     novelty: str = _f("lstm", f"novelty mode: one of {', '.join(NOVELTY_MODES)}", cli=False)
     seeds: int = _f(1, "seeds trained side by side in one vmapped program")
     seed: int = _f(0, "base PRNG seed; seed s of the sweep uses fold_in(key(seed), s)")
+    first_seed: int = _f(
+        0,
+        "this process trains seeds first_seed .. first_seed + seeds - 1 of the sweep (set by "
+        "--procs for each process; the keys of a seed do not depend on it)",
+        cli=False,
+    )
     iterations: int = _f(100, "rollout-train iterations per policy (Table 10 default per env)")
     policies: int = _f(1, "policies trained one after another (ae, both: each against the archive)")
     n_envs: int = _f(8, "parallel training envs per seed")

@@ -37,6 +37,7 @@ C = archive capacity (P - 1).
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -85,6 +86,27 @@ def append_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     with open(path / METRICS, "a") as fh:
         for row in rows:
             fh.write(json.dumps(row) + "\n")
+
+
+def truncate_metrics(path: Path, iterations: int) -> int:
+    """Keep only the rows of iterations ``< iterations`` (a resumed run rewrites the rest);
+    written to a temporary file and renamed, so a crash keeps the old file. Returns rows kept."""
+    p = path / METRICS
+    if not p.exists():
+        return 0
+    kept = []
+    for line in p.read_bytes().split(b"\n"):
+        try:
+            row = json.loads(line)
+        except ValueError:  # an empty line, or the last line cut short by the kill
+            continue
+        if isinstance(row, dict) and isinstance(row.get("iteration"), int):
+            if row["iteration"] < iterations:
+                kept.append(line)
+    tmp = p.with_suffix(".jsonl.tmp")
+    tmp.write_bytes(b"".join(line + b"\n" for line in kept))
+    os.replace(tmp, p)
+    return len(kept)
 
 
 def write_trajectories(path: Path, **arrays: np.ndarray) -> None:
@@ -164,7 +186,11 @@ def _read_json(path: Path) -> Any:
 def read_config(path: Path) -> config_lib.RunConfig:
     """``config.json`` as a ``RunConfig``; ``RunDirError`` when it is not valid JSON or not a
     RunConfig."""
-    p = path / CONFIG
+    return read_config_file(Path(path) / CONFIG)
+
+
+def read_config_file(p: Path) -> config_lib.RunConfig:
+    """A config file (a run's ``config.json``) as a ``RunConfig``; ``RunDirError`` if broken."""
     d = _read_json(p)
     try:
         if not isinstance(d, dict):

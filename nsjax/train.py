@@ -13,6 +13,7 @@
 * ``start_policy(state, key) -> TrainState``: the next policy of a multi-policy run (thesis
   Algorithm 3): a fresh ``init`` (PPO parameters, optimiser, envs, iteration count, best
   actor), each novelty term restarted by its ``start_policy`` (the archive kept);
+* ``restart_envs(state, key) -> TrainState``: fresh training episodes (a resumed host-env run);
 * ``end_policy(state, actors, key) -> (state, metrics)``: after a policy, collect state windows
   with its last actors (stacked ``[A, ...]``), train a linear AE on them and add it to the
   archive (thesis section 6.3), all in one compiled function.
@@ -102,6 +103,7 @@ class Trainer(NamedTuple):
     run_chunk: Any
     start_policy: Any
     end_policy: Any
+    restart_envs: Any
 
 
 class StepKeys(NamedTuple):
@@ -124,13 +126,14 @@ def step_keys(key: jax.Array) -> StepKeys:
     return StepKeys(*jax.random.split(key, 5))
 
 
-def seed_keys(base_seed: int, seeds: int) -> tuple[jax.Array, jax.Array]:
-    """``(init_keys [S], run_keys [S])``: seed s of a sweep with ``--seed base_seed`` uses
-    ``fold_in(key(base_seed), s)``, so its keys do not depend on how many seeds run beside it."""
+def seed_keys(base_seed: int, seeds: int, first: int = 0) -> tuple[jax.Array, jax.Array]:
+    """``(init_keys [S], run_keys [S])`` of seeds ``first .. first + S - 1``: seed s of a sweep
+    with ``--seed base_seed`` uses ``fold_in(key(base_seed), s)``, so its keys do not depend on
+    how many seeds run beside it, nor in which process (``--procs``)."""
     import numpy as np
 
     base = jax.random.key(base_seed)
-    keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(np.arange(seeds))
+    keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(np.arange(first, first + seeds))
     init_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
     return init_keys, run_keys
 
@@ -319,6 +322,14 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         metrics["ae_windows_valid"] = n_valid
         return state.replace(novelty=novelty), metrics
 
+    def restart_envs(state: TrainState, key: jax.Array) -> TrainState:
+        """Fresh training episodes (a resumed run on host envs, whose simulators' state is not
+        part of the JAX state)."""
+        return state.replace(
+            env_state=reset_batch(jax.random.split(key, cfg.n_envs)),
+            episode_return=jnp.zeros_like(state.episode_return),
+        )
+
     return Trainer(
         cfg=cfg,
         env=env,
@@ -329,4 +340,5 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         run_chunk=run_chunk,
         start_policy=start_policy,
         end_policy=end_policy,
+        restart_envs=restart_envs,
     )

@@ -65,8 +65,9 @@ class Watchdog:
             self._arm_backup()
 
     def _arm_backup(self) -> None:
+        # the process's own fd 2: sys.stderr may be a stream without a file descriptor (pytest)
         faulthandler.dump_traceback_later(
-            self.timeout_s + BACKUP_GRACE_S, repeat=False, file=sys.stderr, exit=True
+            self.timeout_s + BACKUP_GRACE_S, repeat=False, file=sys.__stderr__, exit=True
         )
 
     def _watch(self) -> None:
@@ -91,7 +92,7 @@ class Watchdog:
             pass
         sys.stderr.write(header)
         sys.stderr.flush()
-        faulthandler.dump_traceback(file=sys.stderr, all_threads=True)
+        faulthandler.dump_traceback(file=sys.__stderr__, all_threads=True)
         sys.stderr.write(
             f"error: the run stalled (stacks in {self.path}); if it was only slow, raise "
             f"--watchdog (0 turns it off); if it hung, try --pin 0 or report the stacks\n"

@@ -18,7 +18,7 @@ TINY += ["--hidden", "16", "16"]
 
 
 def _run(out, env, novelty, *extra):
-    args = ["--env", env, "--novelty", novelty, "--seeds", "2", "--out", str(out)]
+    args = ["--env", env, "--novelty", novelty, "--seeds", "2", "--procs", "1", "--out", str(out)]
     assert train.main(args + TINY + list(extra)) == 0
     run = rundir.load(out)
     assert run.config.env == env and len(run.metrics) == 2 * 2

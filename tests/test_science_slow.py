@@ -16,7 +16,18 @@ pytestmark = pytest.mark.slow
 @pytest.mark.parametrize("novelty", ["none", "lstm"])
 def test_maze_deception_and_escape(novelty, tmp_path):
     out = tmp_path / novelty
-    args = ["--env", "maze", "--novelty", novelty, "--seeds", "2", "--iterations", "30"]
+    args = [
+        "--env",
+        "maze",
+        "--novelty",
+        novelty,
+        "--seeds",
+        "2",
+        "--procs",
+        "1",
+        "--iterations",
+        "30",
+    ]
     assert train.main(args + ["--out", str(out), "--quiet"]) == 0
     run = rundir.load(out)
     success = run.metric("success_rate")  # [seeds, iterations]

@@ -10,6 +10,7 @@ from nsjax import rundir
 from nsjax.config import RunConfig, snapshot_iterations, validate
 
 TINY = ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--quiet"]
+TINY += ["--procs", "1"]  # in this process (test_sweep tests --procs)
 TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
 
 

@@ -1,0 +1,480 @@
+"""The chunk loop of a run: compile, run the chunks, write metrics, checkpoint, resume, and
+write the run directory at the end (thesis Algorithm 3 over the policies of a run).
+
+``run(cfg, env, run_path, ...)`` is what ``train.py`` calls; it returns the summary that it
+also writes to ``summary.json``. A run is a fixed ``schedule(cfg)`` of events: the chunks of
+``cfg.chunk`` iterations of each policy (one compiled ``jit(vmap(run_chunk))`` call each), the
+start of each later policy (``Trainer.start_policy``) and the end of each policy (its actors
+kept; with an archive, its AE trained and added: ``Trainer.end_policy``). The events are pure
+functions of the state and of keys derived from the config's seed, so a run that continues from
+a checkpoint taken between two events computes exactly what the uninterrupted run computes.
+
+A checkpoint (``nsjax.checkpoint``) is taken after the first chunk that ends at least
+``checkpoint_every`` iterations after the previous one, and at the end of every policy. It holds
+the seeds' ``TrainState`` and the host-side ``record`` of the run so far (trajectories,
+metrics, snapshot and policy actors). ``resume=True`` loads the newest checkpoint that is whole,
+cuts ``metrics.jsonl`` back to the iterations it covers, and goes on.
+
+A loss that is not finite stops the run (``Diverged``) before anything of that chunk is
+checkpointed: the last good checkpoint is kept, the rows of the bad chunk are written so that
+``metrics.jsonl`` shows where it went wrong.
+
+Host envs (walker, ur5, ``--backend native``) keep their simulators' state outside JAX: a
+resumed run restarts their training episodes at the checkpoint (fresh starts drawn from the
+iteration's key), so it trains on, but its numbers differ from an uninterrupted run's.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+import signal
+import sys
+import time
+from pathlib import Path
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from nsjax import checkpoint, rundir
+from nsjax import config as config_lib
+from nsjax import devices as devices_lib
+from nsjax.config import RunConfig
+from nsjax.train import make_train, seed_keys
+
+
+class Event(NamedTuple):
+    """One step of a run's schedule."""
+
+    kind: str  # "start" (a later policy begins), "chunk" (n iterations), "end" (a policy ends)
+    policy: int
+    n: int  # iterations of a chunk (0 otherwise)
+
+
+def schedule(cfg: RunConfig) -> list[Event]:
+    """The events of a run, in order: per policy its start (policies 1..), its chunks, its end."""
+    sizes = [cfg.chunk] * (cfg.iterations // cfg.chunk)
+    if cfg.iterations % cfg.chunk:
+        sizes.append(cfg.iterations % cfg.chunk)
+    out = []
+    for p in range(cfg.policies):
+        if p > 0:
+            out.append(Event("start", p, 0))
+        out.extend(Event("chunk", p, n) for n in sizes)
+        out.append(Event("end", p, 0))
+    return out
+
+
+class Diverged(RuntimeError):
+    """A loss became NaN or infinite; the message says where and what was kept."""
+
+
+@dataclasses.dataclass
+class Progress:
+    """What the loop reports after each chunk (for a progress bar or a log line)."""
+
+    iteration: int  # iterations done, over the whole run
+    total: int
+    policy: int
+    status: dict[str, str]
+
+
+def _flat(tree: Any) -> dict[str, np.ndarray]:
+    return {f"{i:04d}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(tree))}
+
+
+def _unflat(flat: dict[str, np.ndarray], like: Any) -> Any:
+    leaves, treedef = jax.tree.flatten(like)
+    return jax.tree.unflatten(treedef, [flat[f"{i:04d}"] for i in range(len(leaves))])
+
+
+def _spec(tree: Any) -> dict[str, Any]:
+    return {
+        f"{i:04d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+        for i, x in enumerate(jax.tree.leaves(tree))
+    }
+
+
+#: tests set this to an event index: the process SIGKILLs itself after that event (nothing
+#: flushed, nothing cleaned up: a real kill at a known point)
+KILL_AFTER_EVENT = "NSJAX_FAULT_KILL_AFTER_EVENT"
+
+
+def _fault_injection(k: int) -> None:
+    if os.environ.get(KILL_AFTER_EVENT) == str(k):
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _assign(dst: Any, index: Any, src: Any) -> None:
+    """``dst[index] = src`` leaf by leaf (NumPy trees of the same structure)."""
+    for d, a in zip(jax.tree.leaves(dst), jax.tree.leaves(src), strict=True):
+        d[index] = a
+
+
+def _is_loss(name: str) -> bool:
+    return name.endswith("_loss") or name in ("loss", "entropy", "approx_kl")
+
+
+def run(
+    cfg: RunConfig,
+    env: Any,
+    run_path: Path,
+    *,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    keep_checkpoints: int = 3,
+    devices: int = 0,
+    kick=lambda: None,
+    report=lambda progress: None,
+    warn=lambda line: print(line, file=sys.stderr),
+    trainer=None,
+) -> dict:
+    """Train ``cfg.seeds`` seeds of ``cfg`` on ``env`` into ``run_path`` (made by
+    ``rundir.create``, or a run to continue with ``resume=True``) and return the summary.
+
+    ``checkpoint_every``: iterations between checkpoints (0: only at the end of each policy);
+    ``keep_checkpoints``: how many are kept; ``devices``: devices the seed axis is sharded over
+    (0: all that split the seeds evenly; ``nsjax.devices``); ``kick()`` is called whenever
+    work completes (a watchdog's), ``report(Progress)`` after every chunk, ``warn(line)`` for
+    a damaged checkpoint skipped. ``trainer`` replaces ``make_train(cfg, env)`` (tests).
+    """
+    from tensorboardX import SummaryWriter
+
+    import envs
+
+    writer_proc = devices_lib.writes_files()
+    host = envs.is_host(cfg.env, cfg.backend)
+    place = devices_lib.choose(cfg.seeds, devices, host_env=host)
+    trainer = trainer or make_train(cfg, env)
+    events = schedule(cfg)
+    n_pol, seeds, total = cfg.policies, cfg.seeds, config_lib.total_iterations(cfg)
+    init_keys_h, run_keys_h = seed_keys(cfg.seed, cfg.seeds, cfg.first_seed)
+    init_keys, run_keys = place.put((init_keys_h, run_keys_h))
+    vmap = jax.vmap
+
+    def fold(keys_h, i: int):  # [S] keys folded with i, placed as the seeds are
+        return place.put(vmap(jax.random.fold_in, in_axes=(0, None))(keys_h, i))
+
+    # ---- compile everything once (nothing recompiles between chunks or policies)
+    t0 = time.perf_counter()
+    init_fn = jax.jit(place.wrap(vmap(trainer.init)))
+    state = init_fn(init_keys)
+    chunk_fns, info_shape = {}, None
+    for n in sorted({e.n for e in events if e.kind == "chunk"}):
+        f = jax.jit(place.wrap(lambda s, k, n=n: vmap(trainer.run_chunk, (0, 0, None))(s, k, n)))
+        lowered = f.lower(state, run_keys)
+        info_shape = info_shape or lowered.out_info[1]
+        chunk_fns[n] = lowered.compile()
+    n_actors = config_lib.archive_actors(cfg)
+    actor_spec = jax.tree.map(
+        lambda x: np.zeros((seeds,) + x.shape[1:], x.dtype), place.fetch(state.params.actor)
+    )
+    if n_pol > 1:  # the between-policy functions
+        actors = place.put(jax.tree.map(lambda x: np.repeat(x[:, None], n_actors, 1), actor_spec))
+        start_fn = jax.jit(place.wrap(vmap(trainer.start_policy))).lower(state, init_keys)
+        start_fn = start_fn.compile()
+        if cfg.novelty in config_lib.ARCHIVE_NOVELTY:
+            end_fn = jax.jit(place.wrap(vmap(trainer.end_policy)))
+            end_fn = end_fn.lower(state, actors, run_keys).compile()
+    restart_fn = None
+    if host and resume:
+        restart_fn = jax.jit(place.wrap(vmap(trainer.restart_envs)))
+    compile_s = time.perf_counter() - t0
+    kick()
+
+    # ---- the host-side record of the run so far (fixed shapes: checkpointed as is)
+    ep_len = info_shape.eval_xy.shape[2]
+    snap_iters = [
+        p * cfg.iterations + i for p in range(n_pol) for i in config_lib.snapshot_iterations(cfg)
+    ]
+    stack = lambda k: jax.tree.map(
+        lambda x: np.zeros((x.shape[0], k) + x.shape[1:], x.dtype), actor_spec
+    )
+    record = {
+        "eval_xy": np.zeros((seeds, total, ep_len, 2), np.float32),
+        "eval_len": np.zeros((seeds, total), np.int32),
+        "rollout_final_xy": np.zeros(
+            (seeds, total) + info_shape.rollout_final_xy.shape[2:], np.float32
+        ),
+    }
+    metrics = {k: np.full((seeds, total), np.nan) for k in info_shape.metrics}
+    snapshots = stack(len(snap_iters))
+    recent = stack(n_actors)  # the running policy's last n_actors actors
+    policies = stack(n_pol)  # each finished policy's last evaluated actor
+    best_spec = place.fetch(state.best)
+    bests = jax.tree.map(lambda x: np.zeros((n_pol,) + x.shape, x.dtype), best_spec)
+    meta = {
+        "events_done": 0,
+        "iteration": 0,
+        "run_seconds": 0.0,
+        "policy_info": [],
+        "last_checkpoint_iteration": 0,
+        "n_snapshots_done": 0,
+    }
+
+    def arrays() -> dict[str, dict[str, np.ndarray]]:
+        return {
+            "state": _flat(place.fetch(state)),
+            "record": dict(record),
+            "metrics": metrics,
+            "snapshots": _flat(snapshots),
+            "recent": _flat(recent),
+            "policies": _flat(policies),
+            "bests": _flat(bests),
+        }
+
+    if resume:
+        like = {
+            "state": _spec(state),
+            "record": {k: v for k, v in record.items()},
+            "metrics": metrics,
+            "snapshots": _spec(snapshots),
+            "recent": _spec(recent),
+            "policies": _spec(policies),
+            "bests": _spec(bests),
+        }
+        step, got, meta = checkpoint.latest(run_path, like, warn=warn)
+        state = place.put(_unflat(got["state"], place.fetch(state)))
+        record, metrics = got["record"], got["metrics"]
+        snapshots = _unflat(got["snapshots"], snapshots)
+        recent = _unflat(got["recent"], recent)
+        policies = _unflat(got["policies"], policies)
+        bests = _unflat(got["bests"], bests)
+        if writer_proc:
+            rundir.truncate_metrics(run_path, meta["iteration"])
+        if restart_fn is not None:  # the simulators' state is not in the checkpoint
+            state = restart_fn(state, fold(run_keys_h, 20_000 + meta["iteration"]))
+    writer = (
+        SummaryWriter(str(run_path / "tb"), purge_step=meta["iteration"] if resume else None)
+        if writer_proc
+        else None
+    )
+    steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
+    it = meta["iteration"]
+
+    def save_checkpoint():
+        meta["last_checkpoint_iteration"] = it
+        flat = arrays()  # every process takes part in the gather
+        if writer_proc:
+            checkpoint.save(run_path, meta["events_done"], flat, meta, keep_checkpoints)
+
+    for k, ev in enumerate(events):
+        if k < meta["events_done"]:
+            continue
+        p = ev.policy
+        keys_p = run_keys if p == 0 else fold(run_keys_h, p)
+        t = time.perf_counter()
+        if ev.kind == "start":  # the next policy: fresh PPO and envs, the archive kept
+            state = start_fn(state, fold(init_keys_h, p))
+            recent = stack(n_actors)
+            meta["run_seconds"] += time.perf_counter() - t
+        elif ev.kind == "chunk":
+            n = ev.n
+            state_next, info = chunk_fns[n](state, keys_p)
+            info = place.fetch(info)
+            kick()
+            dt = time.perf_counter() - t
+            sps = n * steps_per_iter / dt
+            rows = []
+            for j in range(n):
+                for s in range(seeds):
+                    row = {"iteration": it + j, "seed": s, "policy": p, "steps_per_second": sps}
+                    row.update({name: float(v[s, j]) for name, v in info.metrics.items()})
+                    rows.append(row)
+            bad = [
+                (name, s, j)
+                for name, v in info.metrics.items()
+                if _is_loss(name)
+                for s, j in zip(*np.nonzero(~np.isfinite(v)), strict=True)
+            ]
+            if writer_proc:
+                rundir.append_metrics(run_path, rows)
+            if bad:
+                name, s, j = bad[0]
+                kept = checkpoint.steps(run_path)
+                where = (
+                    f"the last good checkpoint (iteration {meta['last_checkpoint_iteration']}) "
+                    f"is kept in {checkpoint.root(run_path)}"
+                    if kept
+                    else "no checkpoint was taken before it"
+                )
+                raise Diverged(
+                    f"{name} of seed {cfg.first_seed + int(s)} is {info.metrics[name][s, j]} at "
+                    f"iteration {it + int(j)}: training diverged and stopped; {where}. Train "
+                    "again with a smaller --lr or --max-grad-norm"
+                )
+            state = state_next
+            meta["run_seconds"] += dt
+            for j in range(n):
+                if writer is not None:
+                    for row in rows[j * seeds : (j + 1) * seeds]:
+                        tag = f"seed{cfg.first_seed + row['seed']}"
+                        for name, v in row.items():
+                            if name not in ("iteration", "seed") and np.isfinite(v):
+                                writer.add_scalar(f"{tag}/{name}", v, it + j)
+                if it + j in snap_iters:
+                    q = snap_iters.index(it + j)
+                    _assign(
+                        snapshots,
+                        (slice(None), q),
+                        jax.tree.map(lambda a, j=j: a[:, j], info.actor),
+                    )
+            sl = slice(it, it + n)
+            record["eval_xy"][:, sl] = info.eval_xy
+            record["eval_len"][:, sl] = info.eval_len
+            record["rollout_final_xy"][:, sl] = info.rollout_final_xy
+            for name, v in info.metrics.items():
+                metrics[name][:, sl] = v
+            recent = jax.tree.map(
+                lambda r, a: np.concatenate([r, a], axis=1)[:, -n_actors:], recent, info.actor
+            )
+            it += n
+            m = info.metrics
+            status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
+            if n_pol > 1:
+                status["policy"] = f"{p + 1}/{n_pol}"
+                if "alpha" in m:
+                    status["alpha"] = f"{np.mean(m['alpha'][:, -1]):.2f}"
+            if env.has_success:
+                status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
+            meta["iteration"] = it
+            meta["events_done"] = k + 1
+            report(Progress(iteration=it, total=total, policy=p, status=status))
+            due = (
+                checkpoint_every > 0 and it - meta["last_checkpoint_iteration"] >= checkpoint_every
+            )
+            if due and events[k + 1].kind == "chunk":  # else the policy's end checkpoints next
+                save_checkpoint()
+                kick()
+        else:  # "end": keep the policy's actors; with an archive, its AE joins the archive
+            _assign(policies, (slice(None), p), jax.tree.map(lambda a: a[:, -1], recent))
+            best_p = place.fetch(state.best)  # the best of this policy (reset at its start)
+            best_p = best_p.replace(iteration=best_p.iteration + p * cfg.iterations)
+            _assign(bests, p, best_p)
+            entry: dict = {"policy": p, "last_iteration": it - 1}
+            if p < n_pol - 1 and cfg.novelty in config_lib.ARCHIVE_NOVELTY:
+                state, em = end_fn(state, place.put(recent), fold(run_keys_h, 10_000 + p))
+                em = place.fetch(em)
+                kick()
+                entry["archive_seconds"] = time.perf_counter() - t
+                meta["run_seconds"] += entry["archive_seconds"]
+                entry.update(
+                    ae_loss_first=em["ae_loss_first"].tolist(),
+                    ae_loss_last=em["ae_loss_last"].tolist(),
+                    ae_windows_valid=em["ae_windows_valid"].tolist(),
+                )
+            meta["policy_info"].append(entry)
+            meta["events_done"] = k + 1
+            save_checkpoint()
+            kick()
+        meta["events_done"] = k + 1
+        _fault_injection(k)
+    if writer is not None:
+        writer.close()
+    final_state = place.fetch(state)
+    if not writer_proc:
+        return {}
+    return _write_results(
+        cfg,
+        env,
+        run_path,
+        meta,
+        record,
+        metrics,
+        snapshots,
+        policies,
+        bests,
+        final_state,
+        snap_iters,
+        compile_s,
+        steps_per_iter,
+        total,
+    )
+
+
+def _write_results(
+    cfg,
+    env,
+    run_path,
+    meta,
+    record,
+    metrics,
+    snapshots,
+    policies,
+    bests,
+    final_state,
+    snap_iters,
+    compile_s,
+    steps_per_iter,
+    total,
+) -> dict:
+    policy_info = meta["policy_info"]
+    eval_xy, eval_len = record["eval_xy"], record["eval_len"]
+    snap_idx = np.asarray(snap_iters, dtype=np.int64)
+    pol_idx = np.asarray([e["last_iteration"] for e in policy_info], dtype=np.int64)
+    rundir.write_trajectories(
+        run_path,
+        eval_xy=eval_xy,
+        eval_len=eval_len,
+        rollout_final_xy=record["rollout_final_xy"],
+        snapshot_iterations=snap_idx,
+        snapshot_xy=eval_xy[:, snap_idx],
+        snapshot_len=eval_len[:, snap_idx],
+        policy_iterations=pol_idx,
+        policy_xy=eval_xy[:, pol_idx],
+        policy_len=eval_len[:, pol_idx],
+    )
+    rundir.save_params(run_path, "snapshots", snapshots)
+    final = final_state.params
+    rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
+    # the best-evaluated actor of the run: of one policy, or the best of all the policies' bests
+    pick = np.argmax(bests.eval_return, axis=0)  # [S]
+    seeds_idx = np.arange(cfg.seeds)
+    best = jax.tree.map(lambda x: x[pick, seeds_idx], bests)
+    rundir.save_params(run_path, "best", best.actor)
+    n_pol = cfg.policies
+    if n_pol > 1:
+        rundir.save_params(run_path, "policies", policies)
+        if "ae" in final_state.novelty:
+            ae = final_state.novelty["ae"]
+            rundir.save_params(run_path, "archive", {"params": ae.params, "count": ae.count})
+    ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
+    seeds = []
+    for s in range(cfg.seeds):
+        first_tr = np.flatnonzero(tr_succ[s] > 0)
+        first_ev = np.flatnonzero(ev_succ[s] > 0)
+        best_it = int(best.iteration[s])
+        seeds.append(
+            {
+                "seed": s,
+                "final_eval_return": float(ev[s, -1]),
+                "final_eval_success": float(ev_succ[s, -1]),
+                "best_eval_return": float(best.eval_return[s]),
+                "best_iteration": best_it,
+                "best_eval_success": float(ev_succ[s, best_it]),
+                "first_success_iteration": int(first_tr[0]) if first_tr.size else None,
+                "first_eval_success_iteration": int(first_ev[0]) if first_ev.size else None,
+                "policy_eval_return": [float(ev[s, i]) for i in pol_idx],
+                "policy_best_eval_return": [float(bests.eval_return[q, s]) for q in range(n_pol)],
+                "policy_best_iteration": [int(bests.iteration[q, s]) for q in range(n_pol)],
+            }
+        )
+    run_s = meta["run_seconds"]
+    summary = {
+        "env": cfg.env,
+        "novelty": cfg.novelty,
+        "seeds": seeds,
+        "iterations": cfg.iterations,
+        "policies": n_pol,
+        "policy_info": policy_info,
+        "env_steps": total * steps_per_iter,
+        "steps_per_second": total * steps_per_iter / run_s,
+        "run_seconds": run_s,
+        "compile_seconds": compile_s,
+        "has_success": bool(env.has_success),
+        "device": str(jax.devices()[0]),
+        "devices": jax.device_count(),
+    }
+    rundir.write_summary(run_path, summary)
+    return summary

@@ -1,0 +1,213 @@
+"""CPU sweeps over processes: ``train.py --procs P`` trains the seeds in P processes, each
+pinned to its own core with its own slice of the seeds, and merges their run directories.
+
+On a small CPU one JAX process free to use every core is slower than one pinned to a core
+(docs/BENCHMARKS.md): XLA's intra-op threads split small kernels and wait on each other. So a
+sweep gives each core its own process. Seed ``s`` of the sweep is trained by the process whose
+slice holds it, with ``first_seed`` set so that it gets the keys of seed ``s``
+(``nsjax.train.seed_keys``); per-seed results do not depend on ``P``.
+::
+
+    <run>/config.json        the sweep's config (all seeds)
+    <run>/procs/p<i>.json    process i's config: seeds first_seed .. first_seed + seeds - 1
+    <run>/procs/p<i>/        process i's own run directory, with its checkpoints
+    <run>/procs/p<i>.log     its stdout and stderr
+    <run>/...                the merged run: metrics.jsonl, trajectories.npz, checkpoints/
+                             (final, best, snapshots, policies, archive), tb/p<i>, summary.json
+
+``eval.py`` reads the merged run as if one process had trained every seed. ``train.py --resume
+<run>`` resumes each unfinished process from its own checkpoints, then merges.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from nsjax import config as config_lib
+from nsjax import rundir
+
+PROCS = "procs"
+LOG = "log.txt"
+#: trajectories.npz arrays without a seed axis
+UNSTACKED = ("snapshot_iterations", "policy_iterations")
+PARAMS = ("final", "best", "snapshots", "policies", "archive")
+
+
+def cores() -> list[int]:
+    """The CPU cores this process may run on."""
+    return sorted(os.sched_getaffinity(0))
+
+
+def default_procs(seeds: int, platform: str) -> int:
+    """One process per available core on a CPU (at most one per seed); one on an accelerator."""
+    return 1 if platform != "cpu" else max(1, min(len(cores()), seeds))
+
+
+def split(seeds: int, procs: int) -> list[tuple[int, int]]:
+    """``[(first_seed, seeds)]`` per process: as even as can be, the larger slices first."""
+    if not 1 <= procs <= seeds:
+        raise ValueError(f"--procs {procs} must be between 1 and --seeds ({seeds})")
+    base, extra = divmod(seeds, procs)
+    out, first = [], 0
+    for i in range(procs):
+        n = base + (i < extra)
+        out.append((first, n))
+        first += n
+    return out
+
+
+def part_dirs(run_path: Path) -> list[Path]:
+    """The process run directories of a sweep, in order (empty for a one-process run)."""
+    d = Path(run_path) / PROCS
+    if not d.is_dir():
+        return []
+    return sorted((p for p in d.iterdir() if p.is_dir()), key=lambda p: int(p.name[1:]))
+
+
+def prepare(cfg: config_lib.RunConfig, run_path: Path, procs: int) -> list[Path]:
+    """Write each process's config (``procs/p<i>.json``); returns the config files."""
+    d = Path(run_path) / PROCS
+    d.mkdir(parents=True, exist_ok=True)
+    files = []
+    for i, (first, n) in enumerate(split(cfg.seeds, procs)):
+        part = config_lib.dataclasses.replace(cfg, seeds=n, first_seed=first, out=str(d / f"p{i}"))
+        f = d / f"p{i}.json"
+        f.write_text(json.dumps(config_lib.to_dict(part), indent=2) + "\n")
+        files.append(f)
+    return files
+
+
+def launch(
+    run_path: Path,
+    child_args: list[list[str]],
+    pin: list[int] | None = None,
+    report=lambda done, total: None,
+    poll_s: float = 1.0,
+) -> None:
+    """Run ``train.py`` once per entry of ``child_args`` (each pinned to one core of ``pin``,
+    default every available core, in turn), stdout and stderr to ``procs/p<i>.log``; report
+    ``(iterations done by the slowest, total)`` as they go. ``RuntimeError`` (one line) when a
+    process fails: the others are stopped, every file they wrote is kept."""
+    pool = pin or cores()
+    script = str(Path(__file__).resolve().parent.parent / "train.py")
+    logs_dir = Path(run_path) / PROCS
+    children = []
+    for i, args in enumerate(child_args):
+        log = open(logs_dir / f"p{i}.log", "w")
+        cmd = [sys.executable, script, *args, "--pin", str(pool[i % len(pool)]), "--procs", "1"]
+        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        children.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
+    cfgs = [json.loads((logs_dir / f"p{i}.json").read_text()) for i in range(len(child_args))]
+    total = config_lib.total_iterations(config_lib.from_dict(cfgs[0]))
+    try:
+        while True:
+            codes = [c.poll() for c, _ in children]
+            for i, code in enumerate(codes):
+                if code not in (None, 0):
+                    c = cfgs[i]
+                    last = _last_line(logs_dir / f"p{i}.log")
+                    raise RuntimeError(
+                        f"process {i} (seeds {c['first_seed']}..{c['first_seed'] + c['seeds'] - 1}"
+                        f") failed with exit code {code}: {last} (its log: {logs_dir}/p{i}.log); "
+                        f"mend the cause, then `python train.py --resume {run_path}` continues "
+                        "every process from its last checkpoint"
+                    )
+            done = min(_rows(Path(c["out"])) // c["seeds"] for c in cfgs)
+            report(done, total)
+            if all(code == 0 for code in codes):
+                return
+            time.sleep(poll_s)
+    finally:
+        for c, log in children:
+            if c.poll() is None:
+                c.terminate()
+                try:
+                    c.wait(10)
+                except subprocess.TimeoutExpired:
+                    c.kill()
+            log.close()
+
+
+def _rows(part: Path) -> int:
+    try:
+        return (part / rundir.METRICS).read_bytes().count(b"\n")
+    except OSError:
+        return 0
+
+
+def _last_line(path: Path) -> str:
+    try:
+        lines = [x for x in path.read_text(errors="replace").splitlines() if x.strip()]
+    except OSError:
+        return "no log"
+    return lines[-1][:300] if lines else "no output"
+
+
+def merge(run_path: Path) -> dict:
+    """Merge the finished process runs of ``<run>/procs`` into ``<run>`` and return the merged
+    summary (seeds renumbered to the sweep's; timings: the slowest process's)."""
+    run_path = Path(run_path)
+    parts = [rundir.load(p) for p in part_dirs(run_path)]
+    firsts = [r.config.first_seed for r in parts]
+    rows = [
+        dict(row, seed=row["seed"] + first)
+        for r, first in zip(parts, firsts, strict=True)
+        for row in r.metrics
+    ]
+    rows.sort(key=lambda row: (row["iteration"], row["seed"]))
+    tmp = run_path / (rundir.METRICS + ".tmp")
+    tmp.write_text("".join(json.dumps(row) + "\n" for row in rows))
+    os.replace(tmp, run_path / rundir.METRICS)
+    traj = {}
+    for k in parts[0].trajectories:
+        if k in UNSTACKED:
+            traj[k] = parts[0].trajectories[k]
+        else:
+            traj[k] = np.concatenate([r.trajectories[k] for r in parts], axis=0)
+    rundir.write_trajectories(run_path, **traj)
+    import jax
+
+    for name in PARAMS:
+        if not (parts[0].path / rundir.CHECKPOINTS / name).exists():
+            continue
+        trees = [rundir.load_params(r.path, name) for r in parts]
+        merged = jax.tree.map(lambda *xs: np.concatenate(xs, axis=0), *trees)
+        target = run_path / rundir.CHECKPOINTS / name
+        if target.exists():
+            shutil.rmtree(target)
+        rundir.save_params(run_path, name, merged)
+    for i, r in enumerate(parts):
+        if (r.path / "tb").is_dir():
+            shutil.copytree(r.path / "tb", run_path / "tb" / f"p{i}", dirs_exist_ok=True)
+    summaries = [r.summary for r in parts]
+    summary = dict(summaries[0])
+    summary["seeds"] = [
+        dict(s, seed=s["seed"] + first)
+        for sm, first in zip(summaries, firsts, strict=True)
+        for s in sm["seeds"]
+    ]
+    info = []
+    for q, entry in enumerate(summaries[0]["policy_info"]):
+        merged = dict(entry)
+        for k, v in entry.items():
+            if isinstance(v, list):
+                merged[k] = [x for sm in summaries for x in sm["policy_info"][q][k]]
+            elif k.endswith("_seconds"):
+                merged[k] = max(sm["policy_info"][q][k] for sm in summaries)
+        info.append(merged)
+    summary["policy_info"] = info
+    summary["env_steps"] = sum(sm["env_steps"] for sm in summaries)
+    summary["run_seconds"] = max(sm["run_seconds"] for sm in summaries)
+    summary["compile_seconds"] = max(sm["compile_seconds"] for sm in summaries)
+    summary["steps_per_second"] = summary["env_steps"] / summary["run_seconds"]
+    summary["procs"] = len(parts)
+    rundir.write_summary(run_path, summary)
+    return summary

@@ -1,0 +1,119 @@
+"""Seeds over processes (--procs, nsjax.sweep) and over devices (--devices, nsjax.devices): the
+per-seed results equal those of one unsharded process."""
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import train
+from nsjax import rundir, sweep
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+# test_train_cli's tiny LSTM run (one process, 2 seeds, and its 1-seed twin): the compiled
+# programs are shared through the session's compilation cache
+ARGS = ["--env", "open-maze", "--novelty", "lstm", "--seeds", "2", "--quiet"]
+ARGS += ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32"]
+ARGS += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
+
+
+def test_split_and_default_procs():
+    assert sweep.split(5, 2) == [(0, 3), (3, 2)]
+    assert sweep.split(4, 4) == [(0, 1), (1, 1), (2, 1), (3, 1)]
+    with pytest.raises(ValueError, match="--procs 3 must be between 1 and --seeds"):
+        sweep.split(2, 3)
+    assert sweep.default_procs(10, "gpu") == 1
+    assert sweep.default_procs(1, "cpu") == 1
+    assert sweep.default_procs(64, "cpu") == len(os.sched_getaffinity(0))
+
+
+@pytest.fixture(scope="module")
+def one_process(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "one"
+    assert train.main(ARGS + ["--procs", "1", "--out", str(out)]) == 0
+    return out
+
+
+def _rows(path):
+    rows = {}
+    for line in (path / rundir.METRICS).read_text().splitlines():
+        row = json.loads(line)
+        row.pop("steps_per_second")
+        rows[(row["iteration"], row["seed"])] = row
+    return rows
+
+
+def _same_per_seed(a, b):
+    """Per-seed equality to float32 rounding: XLA may order a reduction differently in another
+    program (1 seed per program against 2, or under shard_map), as with --seeds 1 against
+    --seeds 2 in one process; last-bit differences, not other keys or other work."""
+    tol = {"rtol": 2e-4, "atol": 1e-6}
+    check = np.testing.assert_allclose
+    ra, rb = _rows(a), _rows(b)
+    assert ra.keys() == rb.keys() and len(ra) == 4 * 2
+    for key, row in ra.items():
+        names = sorted(row)
+        check(
+            np.array([row[n] for n in names], float),
+            np.array([rb[key][n] for n in names], float),
+            err_msg=str(key),
+            **tol,
+        )
+    ta, tb = rundir.read_trajectories(a), rundir.read_trajectories(b)
+    for k in ta:
+        check(ta[k], tb[k], err_msg=k, **tol)
+    import jax
+
+    for name in ("final", "best", "snapshots"):
+        for x, y in zip(
+            jax.tree.leaves(rundir.load_params(a, name)),
+            jax.tree.leaves(rundir.load_params(b, name)),
+            strict=True,
+        ):
+            check(x, y, err_msg=name, **tol)
+    sa, sb = rundir.read_summary(a)["seeds"], rundir.read_summary(b)["seeds"]
+    assert [s["best_iteration"] for s in sa] == [s["best_iteration"] for s in sb]
+
+
+@pytest.fixture(scope="module")
+def two_procs(tmp_path_factory):
+    out = tmp_path_factory.mktemp("sweep") / "procs"
+    assert train.main(ARGS + ["--procs", "2", "--out", str(out)]) == 0
+    return out
+
+
+def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_path):
+    import eval as eval_cli
+
+    out = two_procs
+    parts = sweep.part_dirs(out)
+    assert [rundir.read_config(p).first_seed for p in parts] == [0, 1]
+    assert rundir.read_config(out).seeds == 2
+    assert rundir.read_summary(out)["procs"] == 2
+    _same_per_seed(one_process, out)
+    assert eval_cli.main([str(out), "--no-plots", "--out", str(tmp_path / "eval")]) == 0
+
+
+def test_two_devices_give_the_same_per_seed_results(one_process, two_procs, tmp_path):
+    out = tmp_path / "devices"
+    env = dict(
+        os.environ,
+        PYTHONPATH=ROOT,
+        XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2",
+    )
+    cmd = [sys.executable, os.path.join(ROOT, "train.py"), *ARGS, "--procs", "1"]
+    cmd += ["--devices", "2", "--out", str(out)]
+    proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert rundir.read_summary(out)["devices"] == 2
+    _same_per_seed(one_process, out)
+    _same_per_seed(two_procs, out)
+
+
+def test_devices_that_do_not_split_the_seeds_are_refused(tmp_path, capsys):
+    rc = train.main(ARGS + ["--procs", "1", "--devices", "3", "--out", str(tmp_path / "x")])
+    assert rc == 2
+    assert "--devices 3: this run sees 1 device(s)" in capsys.readouterr().err
