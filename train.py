@@ -152,8 +152,16 @@ def main(argv: list[str] | None = None) -> int:
     try:
         cfg = config_from(ns, argv)
         procs = _procs(ns, cfg)
+        if procs == 1:  # a bad --devices is refused before anything is written
+            import envs
+            from nsjax import devices
+
+            devices.choose(cfg.seeds, ns.devices, envs.is_host(cfg.env, cfg.backend))
         env = None if procs > 1 else make_env(cfg)
-        run_path = rundir.create(cfg.out)
+        if _writes_files(ns):
+            run_path = rundir.create(cfg.out)
+        else:  # a later process of a --distributed run: process 0 makes the directory
+            run_path = Path(cfg.out)
     except ValueError as e:  # RunDirError and CheckpointError included
         print(f"error: {e}", file=sys.stderr)
         return 2
@@ -168,7 +176,8 @@ def main(argv: list[str] | None = None) -> int:
     except (RuntimeError, checkpoint.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    print_summary(result, run_path)
+    if result:  # a later process of a --distributed run has nothing to print
+        print_summary(result, run_path)
     return 0
 
 
@@ -230,10 +239,23 @@ def _procs(ns: argparse.Namespace, cfg) -> int:
     from nsjax import sweep
 
     if ns.procs is None:
+        if ns.distributed:
+            return 1
         return sweep.default_procs(cfg.seeds, jax.default_backend())
+    if ns.distributed and ns.procs != 1:
+        raise ValueError("--distributed runs one process per host: drop --procs")
     if not 1 <= ns.procs <= cfg.seeds:
         raise ValueError(f"--procs {ns.procs} must be between 1 and --seeds ({cfg.seeds})")
     return ns.procs
+
+
+def _writes_files(ns: argparse.Namespace) -> bool:
+    """Whether this process writes the run directory (not a later process of --distributed)."""
+    if not ns.distributed:
+        return True
+    from nsjax import devices
+
+    return devices.writes_files()
 
 
 def _loop_options(ns: argparse.Namespace) -> dict:
@@ -348,7 +370,8 @@ def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
     except RuntimeError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
-    print_summary(result, run_path)
+    if result:  # a later process of a --distributed run has nothing to print
+        print_summary(result, run_path)
     return 0
 
 
@@ -386,10 +409,11 @@ def train(
     """Train ``cfg.seeds`` seeds in one vmapped program into ``run_path`` (``nsjax.loop.run``,
     with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
     process (``nsjax.watchdog``)."""
+    from nsjax import devices as devices_lib
     from nsjax import loop, rundir
     from nsjax.watchdog import Watchdog
 
-    if not resume:
+    if not resume and devices_lib.writes_files():
         rundir.write_config(run_path, cfg)
     quiet = argparse.Namespace(quiet=not progress)
     bar = _bar(quiet, cfg)

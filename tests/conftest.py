@@ -16,3 +16,38 @@ import tempfile  # noqa: E402
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="nsjax-xla-cache-"))
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+
+
+# --- the tiny train.py runs several test files read (each trained once per session) --------
+import pytest  # noqa: E402
+
+TINY = ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--quiet"]
+TINY += ["--procs", "1"]  # in this process (test_sweep tests --procs)
+TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
+AE_TINY = ["--policies", "2", "--window", "8", "--archive-hidden", "16", "8"]
+AE_TINY += ["--archive-batches", "4", "--archive-batch-size", "16", "--archive-actors", "2"]
+#: 2 seeds of the LSTM-AE on the open maze
+TINY_LSTM_ARGS = ["--env", "open-maze", "--novelty", "lstm", "--seeds", "2"] + TINY
+#: 2 seeds x 2 policies against the archive, a checkpoint after every chunk but a policy's last
+TINY_AE_ARGS = ["--env", "open-maze", "--novelty", "ae", "--seeds", "2"] + TINY + AE_TINY
+TINY_AE_ARGS += ["--checkpoint-every", "2"]
+
+
+@pytest.fixture(scope="session")
+def tiny_run(tmp_path_factory):
+    """A finished tiny LSTM run (read it; do not change its files)."""
+    import train
+
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    assert train.main(TINY_LSTM_ARGS + ["--out", str(out)]) == 0
+    return out
+
+
+@pytest.fixture(scope="session")
+def tiny_ae_run(tmp_path_factory):
+    """A finished tiny two-policy archive run (read it; do not change its files)."""
+    import train
+
+    out = tmp_path_factory.mktemp("runs") / "tiny-ae"
+    assert train.main(TINY_AE_ARGS + ["--out", str(out)]) == 0
+    return out

@@ -9,19 +9,13 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import TINY_AE_ARGS as ARGS  # the session's tiny_ae_run
 
 import train
 from nsjax import checkpoint, loop, rundir
 from nsjax.config import RunConfig
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# the same tiny two-policy archive run as test_train_cli's (so the compiled program is shared)
-ARGS = ["--env", "open-maze", "--novelty", "ae", "--seeds", "2", "--procs", "1", "--quiet"]
-ARGS += ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32"]
-ARGS += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
-ARGS += ["--policies", "2", "--window", "8", "--archive-hidden", "16", "8"]
-ARGS += ["--archive-batches", "4", "--archive-batch-size", "16", "--archive-actors", "2"]
-ARGS += ["--checkpoint-every", "2"]
 
 
 def test_schedule_covers_every_iteration_once():
@@ -32,11 +26,9 @@ def test_schedule_covers_every_iteration_once():
     assert [e.policy for e in ev if e.kind == "end"] == [0, 1, 2]
 
 
-@pytest.fixture(scope="module")
-def uninterrupted(tmp_path_factory):
-    out = tmp_path_factory.mktemp("resume") / "whole"
-    assert train.main(ARGS + ["--out", str(out)]) == 0
-    return out
+@pytest.fixture
+def uninterrupted(tiny_ae_run):
+    return tiny_ae_run
 
 
 def _killed_run(out, after_event: int):

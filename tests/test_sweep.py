@@ -8,16 +8,12 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import TINY_LSTM_ARGS as ARGS  # the session's tiny_run, 1 process
 
 import train
 from nsjax import rundir, sweep
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-# test_train_cli's tiny LSTM run (one process, 2 seeds, and its 1-seed twin): the compiled
-# programs are shared through the session's compilation cache
-ARGS = ["--env", "open-maze", "--novelty", "lstm", "--seeds", "2", "--quiet"]
-ARGS += ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32"]
-ARGS += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
 
 
 def test_split_and_default_procs():
@@ -30,11 +26,9 @@ def test_split_and_default_procs():
     assert sweep.default_procs(64, "cpu") == len(os.sched_getaffinity(0))
 
 
-@pytest.fixture(scope="module")
-def one_process(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sweep") / "one"
-    assert train.main(ARGS + ["--procs", "1", "--out", str(out)]) == 0
-    return out
+@pytest.fixture
+def one_process(tiny_run):
+    return tiny_run
 
 
 def _rows(path):
@@ -81,7 +75,7 @@ def _same_per_seed(a, b):
 @pytest.fixture(scope="module")
 def two_procs(tmp_path_factory):
     out = tmp_path_factory.mktemp("sweep") / "procs"
-    assert train.main(ARGS + ["--procs", "2", "--out", str(out)]) == 0
+    assert train.main(ARGS + ["--procs", "2", "--out", str(out)]) == 0  # the last --procs wins
     return out
 
 
@@ -97,23 +91,22 @@ def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_pat
     assert eval_cli.main([str(out), "--no-plots", "--out", str(tmp_path / "eval")]) == 0
 
 
-def test_two_devices_give_the_same_per_seed_results(one_process, two_procs, tmp_path):
+def test_two_devices_give_the_same_per_seed_results(one_process, tmp_path):
     out = tmp_path / "devices"
     env = dict(
         os.environ,
         PYTHONPATH=ROOT,
         XLA_FLAGS=os.environ.get("XLA_FLAGS", "") + " --xla_force_host_platform_device_count=2",
     )
-    cmd = [sys.executable, os.path.join(ROOT, "train.py"), *ARGS, "--procs", "1"]
+    cmd = [sys.executable, os.path.join(ROOT, "train.py"), *ARGS]
     cmd += ["--devices", "2", "--out", str(out)]
     proc = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert rundir.read_summary(out)["devices"] == 2
     _same_per_seed(one_process, out)
-    _same_per_seed(two_procs, out)
 
 
 def test_devices_that_do_not_split_the_seeds_are_refused(tmp_path, capsys):
-    rc = train.main(ARGS + ["--procs", "1", "--devices", "3", "--out", str(tmp_path / "x")])
+    rc = train.main(ARGS + ["--devices", "3", "--out", str(tmp_path / "x")])
     assert rc == 2
     assert "--devices 3: this run sees 1 device(s)" in capsys.readouterr().err

@@ -4,24 +4,11 @@ import json
 
 import numpy as np
 import pytest
+from conftest import TINY  # the tiny_run and tiny_ae_run fixtures' flags
 
 import train
 from nsjax import rundir
 from nsjax.config import RunConfig, snapshot_iterations, validate
-
-TINY = ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--quiet"]
-TINY += ["--procs", "1"]  # in this process (test_sweep tests --procs)
-TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
-
-
-@pytest.fixture(scope="module")
-def tiny_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("runs") / "tiny"
-    rc = train.main(
-        ["--env", "open-maze", "--novelty", "lstm", "--seeds", "2", "--out", str(out)] + TINY
-    )
-    assert rc == 0
-    return out
 
 
 def test_run_directory_is_complete(tiny_run, capsys):
@@ -131,18 +118,6 @@ def test_best_policy_is_kept_saved_and_reproduces_its_return(tiny_run, capsys):
         load_policy(old)
     assert eval_cli.main([str(old), "--no-plots", "--rerun"]) == 2
     assert "has no best policy" in capsys.readouterr().err
-
-
-AE_TINY = ["--policies", "2", "--window", "8", "--archive-hidden", "16", "8"]
-AE_TINY += ["--archive-batches", "4", "--archive-batch-size", "16", "--archive-actors", "2"]
-
-
-@pytest.fixture(scope="module")
-def tiny_ae_run(tmp_path_factory):
-    out = tmp_path_factory.mktemp("runs") / "tiny-ae"
-    args = ["--env", "open-maze", "--novelty", "ae", "--seeds", "2", "--out", str(out)]
-    assert train.main(args + TINY + AE_TINY) == 0
-    return out
 
 
 def test_two_policies_against_the_archive(tiny_ae_run, tmp_path):
