@@ -145,7 +145,7 @@ def main(argv: list[str] | None = None) -> int:
         from nsjax import devices
 
         devices.initialize_distributed()
-    from nsjax import checkpoint, loop, rundir
+    from nsjax import checkpoint, loop, rundir, sweep
 
     if ns.resume:
         return _resume(ns, argv)
@@ -163,6 +163,8 @@ def main(argv: list[str] | None = None) -> int:
         else:  # a later process of a --distributed run: process 0 makes the directory
             run_path = Path(cfg.out)
     except ValueError as e:  # RunDirError and CheckpointError included
+        if os.environ.get("NSJAX_TRACEBACK"):
+            raise
         print(f"error: {e}", file=sys.stderr)
         return 2
     try:
@@ -173,7 +175,7 @@ def main(argv: list[str] | None = None) -> int:
     except loop.Diverged as e:
         print(f"error: {e}", file=sys.stderr)
         return 4
-    except (RuntimeError, checkpoint.CheckpointError) as e:
+    except (sweep.SweepError, checkpoint.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     if result:  # a later process of a --distributed run has nothing to print
@@ -367,7 +369,7 @@ def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
     except checkpoint.CheckpointError as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    except RuntimeError as e:
+    except sweep.SweepError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
     if result:  # a later process of a --distributed run has nothing to print

@@ -363,8 +363,10 @@ class Maze(NSEnv):
         self.max_geom_pairs = cap
         self.xml = maze_xml(self.rects, shape, goal, cap)
         self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
-        self._mjx_model = mjx.put_model(self.mj_model)
-        self._data0 = mjx.make_data(self._mjx_model)
+        # on this process's own device: MJX's default, jax.devices()[0], belongs to process 0 of
+        # a multi-process run (jax.distributed)
+        self._mjx_model = mjx.put_model(self.mj_model, device=jax.local_devices()[0])
+        self._data0 = mjx.make_data(self._mjx_model, device=jax.local_devices()[0])
         self.solver = solver
         if solver == "exact":
             mjx_exact.check_model(self.mj_model, self._data0)

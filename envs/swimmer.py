@@ -78,8 +78,8 @@ class Swimmer(NSEnv):
         sim_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_CONTACT
         if not self.limits:
             sim_model.opt.disableflags |= mujoco.mjtDisableBit.mjDSBL_LIMIT
-        self._mjx_model = mjx.put_model(sim_model)
-        self._data0 = mjx.make_data(self._mjx_model)
+        self._mjx_model = mjx.put_model(sim_model, device=jax.local_devices()[0])  # see maze.py
+        self._data0 = mjx.make_data(self._mjx_model, device=jax.local_devices()[0])
         self.solver = solver
         if solver == "exact":
             mjx_exact.check_model(sim_model, self._data0)

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from nsjax import rundir
 from nsjax.rundir import CHECKPOINTS, RunDirError
 
 TRAIN = "train"
@@ -85,18 +86,18 @@ def save(
 ) -> Path:
     """Write checkpoint ``step`` (``arrays``: groups of named NumPy arrays; ``meta``: JSON) and
     delete all but the newest ``keep``. Returns its folder."""
-    import orbax.checkpoint as ocp
 
     r = root(run_path)
     r.mkdir(parents=True, exist_ok=True)
     final = _path(run_path, step)
+    for stale in r.glob(".tmp-*"):  # left by a run killed while it saved
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = r / f".tmp-{final.name}"
-    shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     kept = {
         g: {k: np.asarray(v) for k, v in d.items() if np.asarray(v).size} for g, d in arrays.items()
     }
-    with ocp.StandardCheckpointer() as ckptr:
+    with rundir.checkpointer() as ckptr:
         ckptr.save((tmp / "arrays").absolute(), kept)
     (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
     manifest = {"step": step, "files": _files(tmp)}
@@ -136,14 +137,13 @@ def load(
 ) -> tuple[dict[str, dict[str, np.ndarray]], dict]:
     """Checkpoint ``step`` as ``(arrays, meta)``; ``like`` gives every array's shape and dtype
     (arrays or ``jax.ShapeDtypeStruct``), so a checkpoint of another config is refused too."""
-    import orbax.checkpoint as ocp
 
     folder = _path(run_path, step)
     if not folder.is_dir():
         raise CheckpointError(f"{folder} does not exist")
     verify(folder)
     try:
-        with ocp.StandardCheckpointer() as ckptr:
+        with rundir.checkpointer() as ckptr:
             got = ckptr.restore((folder / "arrays").absolute())
         meta = json.loads((folder / "meta.json").read_text())
     except Exception as e:  # orbax raises many kinds for a damaged directory

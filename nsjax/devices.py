@@ -42,6 +42,9 @@ def initialize_distributed() -> None:
     # CPU processes exchange the gathered arrays over gloo (accelerators use their own)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(**kw)
+    # jax.devices()[0] belongs to process 0: arrays put on "the default device" by the envs
+    # (mjx.put_model) and by jax.device_put must land on one of this process's own devices
+    jax.config.update("jax_default_device", jax.local_devices()[0])
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,8 +90,23 @@ class Placement:
         if self.mesh is not None and jax.process_count() > 1:
             from jax.experimental import multihost_utils
 
+            barrier()  # Gloo gives a late process only 30 s to join a collective
             tree = multihost_utils.process_allgather(tree, tiled=True)
         return jax.device_get(tree)
+
+
+_barriers = [0]
+
+
+def barrier(timeout_s: float = 3600.0) -> None:
+    """Wait until every process of a multi-process run gets here (one compiles or steps more
+    slowly than another); at once in a single-process run."""
+    if jax.process_count() == 1:
+        return
+    from jax._src import distributed
+
+    _barriers[0] += 1
+    distributed.global_state.client.wait_at_barrier(f"nsjax-{_barriers[0]}", int(timeout_s * 1000))
 
 
 def writes_files() -> bool:

@@ -119,18 +119,28 @@ def write_trajectories(path: Path, **arrays: np.ndarray) -> None:
     np.savez_compressed(path / TRAJECTORIES, **arrays)
 
 
-def save_params(path: Path, name: str, tree: Any) -> None:
-    """Save a parameter pytree with orbax under ``checkpoints/<name>``."""
+def checkpointer():
+    """An orbax ``StandardCheckpointer`` of this process alone: nsjax gathers whole arrays
+    before it saves, and only process 0 of a multi-process run writes (orbax's default would
+    wait for every process at its barriers)."""
+    import jax
     import orbax.checkpoint as ocp
 
+    me = jax.process_index()
+    only_me = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    return ocp.StandardCheckpointer(multiprocessing_options=only_me)
+
+
+def save_params(path: Path, name: str, tree: Any) -> None:
+    """Save a parameter pytree with orbax under ``checkpoints/<name>``."""
+
     target = (path / CHECKPOINTS / name).absolute()
-    with ocp.StandardCheckpointer() as ckptr:
+    with checkpointer() as ckptr:
         ckptr.save(target, tree)
 
 
 def load_params(path: Path, name: str, like: Any | None = None) -> Any:
     """Restore ``checkpoints/<name>``; ``like`` (a pytree of the right shapes) if given."""
-    import orbax.checkpoint as ocp
 
     target = (Path(path) / CHECKPOINTS / name).absolute()
     if not target.exists():
@@ -138,7 +148,7 @@ def load_params(path: Path, name: str, like: Any | None = None) -> Any:
     if not target.is_dir():
         raise _damaged(target, "not an orbax checkpoint directory")
     try:
-        with ocp.StandardCheckpointer() as ckptr:
+        with checkpointer() as ckptr:
             return ckptr.restore(target, like) if like is not None else ckptr.restore(target)
     except Exception as e:  # orbax raises many kinds for a damaged directory
         raise _damaged(target, f"an unreadable orbax checkpoint: {type(e).__name__}: {e}") from e

@@ -35,6 +35,12 @@ from nsjax import config as config_lib
 from nsjax import rundir
 
 PROCS = "procs"
+
+
+class SweepError(RuntimeError):
+    """A process of a sweep failed; the message names it, its log, and how to continue."""
+
+
 LOG = "log.txt"
 #: trajectories.npz arrays without a seed axis
 UNSTACKED = ("snapshot_iterations", "policy_iterations")
@@ -94,7 +100,7 @@ def launch(
 ) -> None:
     """Run ``train.py`` once per entry of ``child_args`` (each pinned to one core of ``pin``,
     default every available core, in turn), stdout and stderr to ``procs/p<i>.log``; report
-    ``(iterations done by the slowest, total)`` as they go. ``RuntimeError`` (one line) when a
+    ``(iterations done by the slowest, total)`` as they go. ``SweepError`` (one line) when a
     process fails: the others are stopped, every file they wrote is kept."""
     pool = pin or cores()
     script = str(Path(__file__).resolve().parent.parent / "train.py")
@@ -114,7 +120,7 @@ def launch(
                 if code not in (None, 0):
                     c = cfgs[i]
                     last = _last_line(logs_dir / f"p{i}.log")
-                    raise RuntimeError(
+                    raise SweepError(
                         f"process {i} (seeds {c['first_seed']}..{c['first_seed'] + c['seeds'] - 1}"
                         f") failed with exit code {code}: {last} (its log: {logs_dir}/p{i}.log); "
                         f"mend the cause, then `python train.py --resume {run_path}` continues "

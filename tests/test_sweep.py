@@ -110,3 +110,34 @@ def test_devices_that_do_not_split_the_seeds_are_refused(tmp_path, capsys):
     rc = train.main(ARGS + ["--devices", "3", "--out", str(tmp_path / "x")])
     assert rc == 2
     assert "--devices 3: this run sees 1 device(s)" in capsys.readouterr().err
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("localhost", 0))
+        return s.getsockname()[1]
+
+
+@pytest.mark.slow
+def test_two_jax_distributed_processes_give_the_same_per_seed_results(one_process, tmp_path):
+    """``--distributed``: two processes (one CPU device each) joined by jax.distributed, the
+    seeds sharded over both, process 0 writing the run directory."""
+    out = tmp_path / "distributed"
+    port = _free_port()
+    procs = []
+    for i in range(2):
+        env = dict(
+            os.environ,
+            PYTHONPATH=ROOT,
+            NSJAX_COORDINATOR=f"localhost:{port}",
+            NSJAX_NUM_PROCESSES="2",
+            NSJAX_PROCESS_ID=str(i),
+        )
+        cmd = [sys.executable, os.path.join(ROOT, "train.py"), *ARGS, "--distributed"]
+        cmd += ["--out", str(out)]
+        procs.append(subprocess.Popen(cmd, env=env, stderr=subprocess.PIPE, text=True))
+    errs = [p.communicate(timeout=900)[1] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], errs[0][-2000:] + errs[1][-2000:]
+    _same_per_seed(one_process, out)
