@@ -22,7 +22,7 @@ the same hyperparameters and times it against ``nsjax.train.make_train`` on the 
   that the rewrite changes nothing), then trains the AE env by env, up to 10 Adam steps
   (lr 1e-3, clip 1.0) each, stopping below a loss of 1e-3.
 * nsjax: ``jax.jit(jax.vmap(make_train(...).run_chunk))`` as train.py compiles it, for 1 and N
-  seeds, novelty modes nsjax implements (``nsjax.config.IMPLEMENTED_NOVELTY``); compile apart.
+  seeds, every novelty mode (``aeK``: an archive holding K AEs); compile apart.
 
 Steps per second = training env steps / wall time (evaluation episodes not counted on either
 side; they are in the wall time of both). The timed rounds alternate SB3 and nsjax (one SB3
@@ -280,18 +280,25 @@ class SB3Run:
 class NSJaxRun:
     """``run_chunk`` jitted and vmapped over seeds as train.py does; compiled on creation."""
 
-    def __init__(self, env_name: str, novelty: str, seeds: int, iterations: int):
+    def __init__(self, env_name: str, novelty: str, seeds: int, iterations: int, n_aes: int = 0):
         import jax
+        import jax.numpy as jnp
 
         import envs
         from nsjax.config import RunConfig, episode_length
         from nsjax.train import make_train, seed_keys
 
-        cfg = RunConfig.for_env(env_name, novelty=novelty, seeds=seeds, iterations=iterations)
+        policies = n_aes + 1 if novelty == "ae" else 1
+        cfg = RunConfig.for_env(
+            env_name, novelty=novelty, seeds=seeds, iterations=iterations, policies=policies
+        )
         env = envs.make(env_name, episode_length=episode_length(cfg))
         trainer = make_train(cfg, env)
         init_keys, self.keys = seed_keys(cfg.seed, seeds)
         self.state = jax.jit(jax.vmap(trainer.init))(init_keys)
+        if novelty == "ae":  # n_aes filled slots: random AEs cost what trained ones do
+            ae = self.state.novelty["ae"].replace(count=jnp.full((seeds,), n_aes, jnp.int32))
+            self.state = self.state.replace(novelty={"ae": ae})
         fn = jax.jit(jax.vmap(trainer.run_chunk, in_axes=(0, 0, None)), static_argnums=2)
         t = time.perf_counter()
         self.compiled = fn.lower(self.state, self.keys, iterations).compile()
@@ -312,10 +319,10 @@ class NSJaxRun:
 
 def nsjax_mode(novelty: str) -> str | None:
     """The nsjax mode timed against an SB3 variant, or None where nsjax has none yet."""
-    from nsjax.config import IMPLEMENTED_NOVELTY
+    from nsjax.config import NOVELTY_MODES
 
     mode = "ae" if novelty.startswith("ae") else novelty
-    return mode if mode in IMPLEMENTED_NOVELTY else None
+    return mode if mode in NOVELTY_MODES else None
 
 
 def compare(env_name, novelty, seeds, rounds, iterations, log) -> list[dict]:
@@ -324,7 +331,8 @@ def compare(env_name, novelty, seeds, rounds, iterations, log) -> list[dict]:
     ours = {}
     if mode is not None:
         for s in seeds:
-            ours[s] = NSJaxRun(env_name, mode, s, iterations)
+            n_aes = int(novelty[2:]) if mode == "ae" else 0
+            ours[s] = NSJaxRun(env_name, mode, s, iterations, n_aes)
             log(f"  nsjax {env_name}/{mode} x{s}: compiled in {ours[s].compile_s:.1f} s")
     sb3.rollout()  # warm-up: torch's first calls, env construction
     for r in ours.values():
