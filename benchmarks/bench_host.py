@@ -3,10 +3,11 @@ the same Gymnasium envs in a ``gymnasium.vector.SyncVectorEnv`` stepped from Pyt
 
 Both sides step the same batch of envs with the same precomputed uniform random actions and
 reset finished episodes (the adapter as the rollout does, from one reset state per env; the
-vector env with its own auto-reset). The adapter runs ``jit(scan(vmap(step)))``, compile time
-(first call) apart from the timed calls (best of ``--repeats``, the cases interleaved so that
-the load of a shared machine hits them alike); ``--workers`` adds adapter runs whose host envs
-live in that many worker processes. All in one process, so the ratios come from one run.
+vector env with its own auto-reset), in episodes of at most ``--steps`` steps on both sides.
+The adapter runs ``jit(scan(vmap(step)))``, compile time (first call) apart from the timed
+calls (best of ``--repeats``, the cases interleaved so that the load of a shared machine hits
+them alike); ``--workers`` adds adapter runs whose host envs live in that many worker
+processes. All in one process, so the ratios come from one run.
 
     python benchmarks/bench_host.py                           # walker, batch 8 and 16
     python benchmarks/bench_host.py --envs walker ur5 --batch-sizes 8 --workers 2
@@ -39,27 +40,28 @@ def _parse(argv=None):
     return p.parse_args(argv)
 
 
-def _gym_env(name):
+def _gym_env(name, steps):
+    """The Gymnasium env of ``name`` with episodes of ``steps`` steps, as the adapter's."""
     import gymnasium as gym
 
     from envs.ur5 import UR5Reach
 
     if name == "walker":
-        return lambda: gym.make("BipedalWalker-v3", max_episode_steps=1536)
+        return lambda: gym.make("BipedalWalker-v3", max_episode_steps=steps)
     if name == "swimmer":
-        return lambda: gym.make("Swimmer-v5", max_episode_steps=1024)
+        return lambda: gym.make("Swimmer-v5", max_episode_steps=steps)
     if name == "maze":
         from envs.native import make_point_maze
 
-        return lambda: gym.wrappers.TimeLimit(make_point_maze(), max_episode_steps=1024)
-    return lambda: gym.wrappers.TimeLimit(UR5Reach(), max_episode_steps=512)
+        return lambda: gym.wrappers.TimeLimit(make_point_maze(), max_episode_steps=steps)
+    return lambda: gym.wrappers.TimeLimit(UR5Reach(), max_episode_steps=steps)
 
 
 def gym_runner(name, batch, actions):
     """A timed call stepping a SyncVectorEnv through ``actions``; returns steps/s."""
     import gymnasium as gym
 
-    venv = gym.vector.SyncVectorEnv([_gym_env(name)] * batch)
+    venv = gym.vector.SyncVectorEnv([_gym_env(name, len(actions))] * batch)
     venv.reset(seed=0)
 
     def call(_):
@@ -74,18 +76,24 @@ def gym_runner(name, batch, actions):
 def adapter_runner(name, batch, actions, workers):
     """A timed call of the compiled rollout (compiled here) of the host adapter (``workers``
     processes; maze and swimmer with ``--backend native``) or, with ``workers = "mjx"``, of the
-    MJX env; returns steps/s."""
+    MJX env; returns steps/s.
+
+    Episodes last ``len(actions)`` steps, so that every call's episodes end at its last step
+    and give their host envs back: a call that left them running would strand them (the pool
+    cannot know a state was dropped), and the next call would build new ones, timing the
+    envs' construction instead of their steps."""
     import jax
 
     import envs
     from nsjax.rollout import _where_done
 
+    length = len(actions)
     if workers == "mjx":
-        env = envs.make(name)
+        env = envs.make(name, episode_length=length)
     elif name in ("maze", "swimmer"):
-        env = envs.make(name, backend="native", workers=workers)
+        env = envs.make(name, episode_length=length, backend="native", workers=workers)
     else:
-        env = envs.make(name, workers=workers)
+        env = envs.make(name, episode_length=length, workers=workers)
 
     @jax.jit
     def run(key, acts):

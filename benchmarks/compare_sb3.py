@@ -10,7 +10,9 @@ the same hyperparameters and times it against ``nsjax.train.make_train`` on the 
   callback that runs 8 deterministic evaluation episodes (``evaluate_policy`` on 8 envs, one
   episode each). Envs: Gymnasium-Robotics PointMaze on ``envs.maze.DECEPTIVE_MAP`` (no position
   noise, 1024 steps, observation [x, y, vx, vy], reward 1 - d/5 and the 2500 goal bonus, as
-  ``envs/maze.py``) and Gymnasium ``Swimmer-v5`` (1024 steps).
+  ``envs/maze.py``), Gymnasium ``Swimmer-v5`` (1024 steps) and Gymnasium ``BipedalWalker-v3``
+  (``walker``: n_steps and episodes of 1536 steps, thesis Table 10; nsjax steps it through the
+  host-callback adapter in its own process, ``envs/host.py``).
 * ``ae`` (K = 1 and 5 AEs, ``ae1``/``ae5``): a vec-env wrapper keeps each env's last 32 states;
   every step, each full window (32 x obs_dim, no normalisation) goes through the K linear AEs
   (encoder 512-256-128-64-32, decoder back, ReLU), the lowest MSE is squashed with the running
@@ -22,7 +24,8 @@ the same hyperparameters and times it against ``nsjax.train.make_train`` on the 
   that the rewrite changes nothing), then trains the AE env by env, up to 10 Adam steps
   (lr 1e-3, clip 1.0) each, stopping below a loss of 1e-3.
 * nsjax: ``jax.jit(jax.vmap(make_train(...).run_chunk))`` as train.py compiles it, for 1 and N
-  seeds, novelty modes nsjax implements (``nsjax.config.IMPLEMENTED_NOVELTY``); compile apart.
+  seeds, novelty ``none`` and ``lstm`` (``ae<K>`` is timed on the SB3 side only, see
+  ``nsjax_mode``); compile apart.
 
 Steps per second = training env steps / wall time (evaluation episodes not counted on either
 side; they are in the wall time of both). The timed rounds alternate SB3 and nsjax (one SB3
@@ -33,6 +36,7 @@ figure.
 
     pip install -e '.[compare]'
     python benchmarks/compare_sb3.py --envs maze swimmer --novelty none ae1 ae5 lstm --seeds 1 5
+    python benchmarks/compare_sb3.py --envs walker --novelty none --seeds 1 --rounds 1
 """
 
 from __future__ import annotations
@@ -45,7 +49,8 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-N_ENVS, N_STEPS, WINDOW = 8, 1024, 32
+N_ENVS, WINDOW = 8, 32
+N_STEPS = {"maze": 1024, "swimmer": 1024, "walker": 1536}  # Table 10: steps per env = episode
 MAZE_DISTANCE_SCALE, MAZE_BONUS = 5.0, 2500.0
 
 
@@ -53,13 +58,15 @@ MAZE_DISTANCE_SCALE, MAZE_BONUS = 5.0, 2500.0
 
 
 def make_gym_env(name: str):
-    """One Gymnasium env as the thesis's stack sees it (episodes of ``N_STEPS`` steps)."""
+    """One Gymnasium env as the thesis's stack sees it (episodes of ``N_STEPS[name]`` steps)."""
     import gymnasium as gym
 
     if name == "swimmer":
-        return gym.make("Swimmer-v5", max_episode_steps=N_STEPS)
+        return gym.make("Swimmer-v5", max_episode_steps=N_STEPS[name])
+    if name == "walker":
+        return gym.make("BipedalWalker-v3", max_episode_steps=N_STEPS[name])
     if name != "maze":
-        raise SystemExit(f"error: --envs {name}: the comparison covers maze and swimmer")
+        raise SystemExit(f"error: --envs {name}: the comparison covers maze, swimmer and walker")
     import gymnasium_robotics
 
     from envs.maze import DECEPTIVE_MAP
@@ -69,7 +76,7 @@ def make_gym_env(name: str):
         "PointMaze_UMaze-v3",
         maze_map=DECEPTIVE_MAP,
         continuing_task=False,
-        max_episode_steps=N_STEPS,
+        max_episode_steps=N_STEPS[name],
     )
     env.unwrapped.position_noise_range = 0.0  # start and goal exactly on their cells
 
@@ -246,10 +253,11 @@ class SB3Run:
         if novelty.startswith("ae"):
             venv = ae_scoring_wrapper(venv, int(novelty[2:]))
         eval_venv = make_vec_env(lambda: make_gym_env(env_name), n_envs=N_ENVS, seed=seed + 1)
+        self.n_steps = N_STEPS[env_name]
         self.model = PPO(
             "MlpPolicy",
             venv,
-            n_steps=N_STEPS,
+            n_steps=self.n_steps,
             batch_size=32,
             n_epochs=3,
             learning_rate=3e-4,
@@ -268,9 +276,9 @@ class SB3Run:
         self.callback = CallbackList(sb3_callbacks(eval_venv, novelty, obs_dim))
 
     def rollout(self) -> float:
-        """One rollout (8 x 1024 steps), its callbacks and the PPO update; wall seconds."""
+        """One rollout (8 x n_steps), its callbacks and the PPO update; wall seconds."""
         t = time.perf_counter()
-        self.model.learn(N_ENVS * N_STEPS, callback=self.callback, reset_num_timesteps=False)
+        self.model.learn(N_ENVS * self.n_steps, callback=self.callback, reset_num_timesteps=False)
         return time.perf_counter() - t
 
 
@@ -311,11 +319,12 @@ class NSJaxRun:
 
 
 def nsjax_mode(novelty: str) -> str | None:
-    """The nsjax mode timed against an SB3 variant, or None where nsjax has none yet."""
-    from nsjax.config import IMPLEMENTED_NOVELTY
+    """The nsjax mode timed against an SB3 variant, or None where this script has none.
 
-    mode = "ae" if novelty.startswith("ae") else novelty
-    return mode if mode in IMPLEMENTED_NOVELTY else None
+    ``ae<K>`` has none: a fresh nsjax ``ae`` run is policy 0, which trains on fitness alone
+    with an empty archive, so timing it here would time ``none``. nsjax's step with K filled
+    AEs is timed by ``benchmarks/bench_archive.py --sizes K``."""
+    return novelty if novelty in ("none", "lstm") else None
 
 
 def compare(env_name, novelty, seeds, rounds, iterations, log) -> list[dict]:
@@ -334,7 +343,7 @@ def compare(env_name, novelty, seeds, rounds, iterations, log) -> list[dict]:
         sb3_t.append(sb3.rollout())
         for s, r in ours.items():
             our_t[s].append(r.call())
-    sb3_sps = N_ENVS * N_STEPS / statistics.median(sb3_t)
+    sb3_sps = N_ENVS * sb3.n_steps / statistics.median(sb3_t)
     rows = []
     for s in seeds:
         row = {"env": env_name, "novelty": novelty, "seeds": s, "sb3_sps": sb3_sps}
@@ -369,7 +378,7 @@ def main(argv: list[str] | None = None) -> int:
         "--novelty",
         nargs="+",
         default=["none", "ae1", "ae5", "lstm"],
-        help="none, ae<K> (K linear AEs scoring every step; nsjax's ae once it exists), lstm",
+        help="none, ae<K> (K linear AEs scoring every step, SB3 side only), lstm",
     )
     p.add_argument("--seeds", type=int, nargs="+", default=[1, 5], help="nsjax seed counts")
     p.add_argument("--rounds", type=int, default=2, help="timed rounds (median kept)")

@@ -73,8 +73,12 @@ def make_point_maze(maze_map=None, **reward_kwargs) -> gym.Env:
         "PointMaze_UMaze-v3",
         maze_map=DECEPTIVE_MAP if maze_map is None else maze_map,
         continuing_task=False,
-        max_episode_steps=None,
     )
+    # gym.make's max_episode_steps=None means the registered limit (300 steps for
+    # PointMaze_UMaze-v3), which would end every native episode at 300: the time limit is
+    # envs.make's (episode_length), so the TimeLimit goes, as GymSpec.build does for an id
+    while isinstance(env, gym.wrappers.TimeLimit):
+        env = env.env
     # PointMazeEnv forwards its kwargs to MujocoEnv too, which rejects position_noise_range
     env.unwrapped.position_noise_range = 0.0
     return PointMazeReward(env, **reward_kwargs)
