@@ -252,12 +252,14 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
 
 def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None:
     """Seed ``s``'s best policy beside its final one (None for runs without a best policy)."""
+    from nsjax import config as config_lib
     from nsjax import metrics
 
     seeds = run.summary.get("seeds", [])
     if s >= len(seeds) or "best_iteration" not in seeds[s]:
         return None
-    it, last = int(seeds[s]["best_iteration"]), run.config.iterations - 1
+    # the run's last iteration (of its last policy), as the best one counts over the whole run
+    it, last = int(seeds[s]["best_iteration"]), config_lib.total_iterations(run.config) - 1
     tr = run.trajectories
     row: dict[str, Any] = {
         "iteration": it,
