@@ -25,6 +25,9 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
     checkpoints/policies   (P > 1) orbax: every policy's last evaluated actor (the one whose
                            episode is policy_xy, as snapshots are), [S, P, ...]
     checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
+    checkpoints/train  the training checkpoints a run resumes from (nsjax.checkpoint)
+    tb/                TensorBoard scalars, tag seed<s>/<metric> (a --procs run: tb/p<i>/)
+    procs/             (--procs P) each process's config p<i>.json, log p<i>.log and run p<i>/
     summary.json       written last: per-seed results, steps per second, compile time
 
 ``summary.json`` is written last, so a directory without it is an unfinished run. S = seeds,
@@ -37,6 +40,7 @@ C = archive capacity (P - 1).
 from __future__ import annotations
 
 import json
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -87,6 +91,27 @@ def append_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
             fh.write(json.dumps(row) + "\n")
 
 
+def truncate_metrics(path: Path, iterations: int) -> int:
+    """Keep only the rows of iterations ``< iterations`` (a resumed run rewrites the rest);
+    written to a temporary file and renamed, so a crash keeps the old file. Returns rows kept."""
+    p = path / METRICS
+    if not p.exists():
+        return 0
+    kept = []
+    for line in p.read_bytes().split(b"\n"):
+        try:
+            row = json.loads(line)
+        except ValueError:  # an empty line, or the last line cut short by the kill
+            continue
+        if isinstance(row, dict) and isinstance(row.get("iteration"), int):
+            if row["iteration"] < iterations:
+                kept.append(line)
+    tmp = p.with_suffix(".jsonl.tmp")
+    tmp.write_bytes(b"".join(line + b"\n" for line in kept))
+    os.replace(tmp, p)
+    return len(kept)
+
+
 def write_trajectories(path: Path, **arrays: np.ndarray) -> None:
     missing = set(TRAJECTORY_KEYS) - set(arrays)
     if missing:
@@ -94,18 +119,28 @@ def write_trajectories(path: Path, **arrays: np.ndarray) -> None:
     np.savez_compressed(path / TRAJECTORIES, **arrays)
 
 
-def save_params(path: Path, name: str, tree: Any) -> None:
-    """Save a parameter pytree with orbax under ``checkpoints/<name>``."""
+def checkpointer():
+    """An orbax ``StandardCheckpointer`` of this process alone: nsjax gathers whole arrays
+    before it saves, and only process 0 of a multi-process run writes (orbax's default would
+    wait for every process at its barriers)."""
+    import jax
     import orbax.checkpoint as ocp
 
+    me = jax.process_index()
+    only_me = ocp.options.MultiprocessingOptions(primary_host=me, active_processes={me})
+    return ocp.StandardCheckpointer(multiprocessing_options=only_me)
+
+
+def save_params(path: Path, name: str, tree: Any) -> None:
+    """Save a parameter pytree with orbax under ``checkpoints/<name>``."""
+
     target = (path / CHECKPOINTS / name).absolute()
-    with ocp.StandardCheckpointer() as ckptr:
+    with checkpointer() as ckptr:
         ckptr.save(target, tree)
 
 
 def load_params(path: Path, name: str, like: Any | None = None) -> Any:
     """Restore ``checkpoints/<name>``; ``like`` (a pytree of the right shapes) if given."""
-    import orbax.checkpoint as ocp
 
     target = (Path(path) / CHECKPOINTS / name).absolute()
     if not target.exists():
@@ -113,7 +148,7 @@ def load_params(path: Path, name: str, like: Any | None = None) -> Any:
     if not target.is_dir():
         raise _damaged(target, "not an orbax checkpoint directory")
     try:
-        with ocp.StandardCheckpointer() as ckptr:
+        with checkpointer() as ckptr:
             return ckptr.restore(target, like) if like is not None else ckptr.restore(target)
     except Exception as e:  # orbax raises many kinds for a damaged directory
         raise _damaged(target, f"an unreadable orbax checkpoint: {type(e).__name__}: {e}") from e
@@ -164,7 +199,11 @@ def _read_json(path: Path) -> Any:
 def read_config(path: Path) -> config_lib.RunConfig:
     """``config.json`` as a ``RunConfig``; ``RunDirError`` when it is not valid JSON or not a
     RunConfig."""
-    p = path / CONFIG
+    return read_config_file(Path(path) / CONFIG)
+
+
+def read_config_file(p: Path) -> config_lib.RunConfig:
+    """A config file (a run's ``config.json``) as a ``RunConfig``; ``RunDirError`` if broken."""
     d = _read_json(p)
     try:
         if not isinstance(d, dict):
