@@ -51,3 +51,13 @@ def tiny_ae_run(tmp_path_factory):
     out = tmp_path_factory.mktemp("runs") / "tiny-ae"
     assert train.main(TINY_AE_ARGS + ["--out", str(out)]) == 0
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_procs_run(tmp_path_factory):
+    """``tiny_run``'s flags trained with ``--procs 2`` (one seed per process), merged."""
+    import train
+
+    out = tmp_path_factory.mktemp("runs") / "tiny-procs"
+    assert train.main(TINY_LSTM_ARGS + ["--procs", "2", "--out", str(out)]) == 0
+    return out

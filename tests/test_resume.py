@@ -84,7 +84,13 @@ def killed(tmp_path_factory):
     return out
 
 
-@pytest.mark.parametrize("damage_newest", [False, True], ids=["mid-policy", "newest-damaged"])
+@pytest.mark.parametrize(
+    "damage_newest",
+    # resuming from the newest checkpoint (mid-policy) is slow-only to keep the default run
+    # under 10 minutes; the default one resumes from the policy-end checkpoint before it
+    [pytest.param(False, marks=pytest.mark.slow), True],
+    ids=["mid-policy", "newest-damaged"],
+)
 def test_sigkill_then_resume_equals_the_uninterrupted_run(
     uninterrupted, killed, tmp_path, capsys, damage_newest
 ):

@@ -72,11 +72,9 @@ def _same_per_seed(a, b):
     assert [s["best_iteration"] for s in sa] == [s["best_iteration"] for s in sb]
 
 
-@pytest.fixture(scope="module")
-def two_procs(tmp_path_factory):
-    out = tmp_path_factory.mktemp("sweep") / "procs"
-    assert train.main(ARGS + ["--procs", "2", "--out", str(out)]) == 0  # the last --procs wins
-    return out
+@pytest.fixture
+def two_procs(tiny_procs_run):
+    return tiny_procs_run
 
 
 def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_path):

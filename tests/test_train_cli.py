@@ -32,14 +32,13 @@ def test_run_directory_is_complete(tiny_run, capsys):
     assert kernel.shape[:2] == (2, 2)  # [seeds, snapshots, ...]
 
 
-def test_seeds_differ_and_same_seed_repeats(tiny_run, tmp_path):
+def test_seeds_differ_and_same_seed_repeats(tiny_run, tiny_procs_run):
     run = rundir.load(tiny_run)
     ev = run.metric("eval_return")
     assert not np.allclose(ev[0], ev[1])
-    out = tmp_path / "again"
-    args = ["--env", "open-maze", "--novelty", "lstm", "--seeds", "1", "--out", str(out)] + TINY
-    assert train.main(args) == 0
-    np.testing.assert_allclose(rundir.load(out).metric("eval_return")[0], ev[0], rtol=1e-4)
+    alone = tiny_procs_run / "procs" / "p0"  # seed 0 trained by itself, in its own process
+    assert rundir.read_config(alone).seeds == 1
+    np.testing.assert_allclose(rundir.load(alone).metric("eval_return")[0], ev[0], rtol=1e-4)
 
 
 def test_existing_run_directory_is_refused_and_kept(tiny_run, capsys):
