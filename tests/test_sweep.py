@@ -89,6 +89,7 @@ def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_pat
     assert eval_cli.main([str(out), "--no-plots", "--out", str(tmp_path / "eval")]) == 0
 
 
+@pytest.mark.slow  # its own compile (~40 s) would take the default run past 10 minutes
 def test_two_devices_give_the_same_per_seed_results(one_process, tmp_path):
     out = tmp_path / "devices"
     env = dict(
