@@ -229,12 +229,6 @@ def make_env(cfg):
     return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **backend, **overrides)
 
 
-def build(ns: argparse.Namespace):
-    """Config and env from the arguments; ValueError with a one-line fix on bad input."""
-    cfg = config_from(ns, [])
-    return cfg, make_env(cfg)
-
-
 def _procs(ns: argparse.Namespace, cfg) -> int:
     import jax
 

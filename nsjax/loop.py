@@ -259,11 +259,14 @@ def run(
         if writer_proc:
             checkpoint.save(run_path, meta["events_done"], flat, meta, keep_checkpoints)
 
+    policy_keys: dict[int, Any] = {}
     for k, ev in enumerate(events):
         if k < meta["events_done"]:
             continue
         p = ev.policy
-        keys_p = run_keys if p == 0 else fold(run_keys_h, p)
+        if p not in policy_keys:  # the run keys of policy p, folded and placed once
+            policy_keys[p] = run_keys if p == 0 else fold(run_keys_h, p)
+        keys_p = policy_keys[p]
         t = time.perf_counter()
         if ev.kind == "start":  # the next policy: fresh PPO and envs, the archive kept
             state = start_fn(state, fold(init_keys_h, p))
