@@ -79,6 +79,21 @@ class ArchiveConfig:
     alpha_min: float = _f(0.1, "alpha resets to alpha_init when a step would reach this")
     alpha_max: float = _f(0.9, "alpha resets to alpha_init when a step would reach this")
     alpha_history: int = _f(5, "fitness is compared with the mean of this many previous values")
+    archive_sampled: bool = _f(
+        True,
+        "collect the AE's windows with sampled actions, as section 6.3 says (--no-archive-sampled: "
+        "the mean action, as the thesis's code collects them)",
+    )
+    archive_shuffle: bool = _f(
+        True,
+        "train the AE on shuffled windows (--no-archive-shuffle: in collection order, actor "
+        "after actor, as the thesis's code)",
+    )
+    both_lstm_first: float = _f(
+        0.5,
+        "--novelty both: the LSTM-AE's weight while the archive is empty (policy 0); 0.5 is the "
+        "thesis's code (r/2 + r_lstm/2, section 7's mix), 1/3 section 8.1's text read literally",
+    )
 
 
 @dataclass(frozen=True)
@@ -225,6 +240,7 @@ def validate(cfg: RunConfig) -> None:
             "alpha must satisfy 0 < --alpha-min < --alpha-init < --alpha-max < 1",
         ),
         (cfg.archive.alpha_history >= 1, "--alpha-history must be at least 1"),
+        (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
     ]
     for ok, msg in checks:
         if not ok:

@@ -99,14 +99,16 @@ def rollout(
     reset_state: State,
     key: jax.Array,
     n_steps: int,
+    deterministic: bool = False,
 ) -> tuple[State, Transition]:
-    """Roll ``n_steps`` of N envs with sampled actions (clipped to the action bounds for the env).
+    """Roll ``n_steps`` of N envs with sampled actions (clipped to the action bounds for the env;
+    ``deterministic``: the mean action).
 
     ``env_state`` and ``reset_state`` are batched states ``[N]``; an env whose episode ends is
     replaced by its ``reset_state``. Returns the env state after the rollout and the
     ``Transition`` of ``[n_steps, N, ...]`` arrays.
     """
-    sample = jnp.ones((env_state.obs.shape[0],), jnp.float32)
+    sample = jnp.full((env_state.obs.shape[0],), 0.0 if deterministic else 1.0, jnp.float32)
     return _scan(env, nets, params, env_state, reset_state, key, n_steps, sample)
 
 

@@ -29,6 +29,7 @@ trains many seeds in one program (``train.py`` does this; nothing here is jitted
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import flax.struct
@@ -141,7 +142,8 @@ def seed_keys(base_seed: int, seeds: int, first: int = 0) -> tuple[jax.Array, ja
 def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
     """The novelty terms of ``cfg.novelty`` (``none`` -> no term), weighted as
     ``nsjax.novelty.base`` lists: in ``both`` the LSTM-AE gets 1/3 and the archive 2 alpha / 3
-    (thesis section 8.1; ``--novelty-weight`` is then not used)."""
+    (thesis section 8.1; ``--novelty-weight`` is then not used; policy 0's LSTM-AE weight is
+    ``policy0_weights``'s)."""
     capacity = config_lib.archive_capacity(cfg)
     archive = lambda share: ArchiveNovelty(cfg.archive, obs_size, cfg.n_envs, capacity, share)
     if cfg.novelty == "lstm":
@@ -152,6 +154,22 @@ def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
         lstm = dataclasses.replace(cfg.lstm, novelty_weight=1.0 / 3.0)
         return (archive(2.0 / 3.0), LSTMNovelty(lstm, obs_size))
     return ()
+
+
+def policy0_weights(
+    cfg: RunConfig, terms: Sequence[NoveltyTerm], novelty: dict[str, Any], scored: list
+) -> list:
+    """``scored`` ``[(score, weight), ...]`` with, in ``--novelty both`` while the archive is
+    empty (policy 0), the LSTM-AE's weight ``cfg.archive.both_lstm_first`` instead of 1/3: the
+    thesis's code trains policy 0 on ``r/2 + r_lstm/2`` (section 7's mix), and section 8.1's
+    ``(2/3)[...] + (1/3) r_lstm`` from policy 1 on."""
+    if cfg.novelty != "both":
+        return scored
+    empty = novelty["ae"].count == 0
+    return [
+        (s, jnp.where(empty, cfg.archive.both_lstm_first, w) if t.name == "lstm" else w)
+        for t, (s, w) in zip(terms, scored, strict=True)
+    ]
 
 
 def _first_end_xy(tr: Transition) -> jax.Array:
@@ -223,7 +241,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             )
             scored.append((score, weight))
             metrics.update(m)
-        reward = mix_rewards(tr.reward, scored)
+        reward = mix_rewards(tr.reward, policy0_weights(cfg, terms, novelty, scored))
 
         # 3. GAE (bootstrap on truncation) and the PPO update
         value = nets.critic.apply(state.params.critic, tr.obs)
@@ -316,6 +334,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             config_lib.archive_windows(cfg),
             cfg.archive.window,
             ep_len,
+            cfg.archive.archive_sampled,
         )
         novelty = dict(state.novelty)
         novelty[term.name], metrics = term.add(novelty[term.name], windows, key_train)

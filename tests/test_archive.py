@@ -2,6 +2,7 @@
 the dynamic alpha, the linear AE's training, and the archive reaching the PPO update."""
 
 import dataclasses
+import functools
 
 import jax
 import jax.numpy as jnp
@@ -14,7 +15,7 @@ from envs.base import EpisodeWrapper
 from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import archive as ar
 from nsjax.rollout import Transition
-from nsjax.train import make_train, novelty_terms
+from nsjax.train import make_train, novelty_terms, policy0_weights
 
 
 def test_novelty_fn_zero_at_mean_and_0462_one_sigma_above():
@@ -279,6 +280,60 @@ def test_both_mode_weights():
     assert ae.name == "ae" and ae.share == pytest.approx(2 / 3)
     assert lstm.name == "lstm" and lstm.cfg.novelty_weight == pytest.approx(1 / 3)
     assert novelty_terms(_cfg("ae"), obs_size=2)[0].share == 1.0
+
+
+def test_both_policy0_lstm_weight():
+    """In ``both``, policy 0 (empty archive) mixes r/2 + r_lstm/2 as the thesis's code; from
+    policy 1 on the LSTM-AE gets section 8.1's 1/3. Other modes keep their weights."""
+    cfg = _cfg("both")
+    terms = novelty_terms(cfg, obs_size=2)
+    s = jnp.ones((3, 2))
+    scored = [(s, jnp.float32(0.0)), (s, jnp.float32(1 / 3))]
+    for count, want in ((0, 0.5), (1, 1 / 3)):
+        state = {"ae": terms[0].init(jax.random.key(0)).replace(count=jnp.int32(count))}
+        (_, w_ae), (_, w_lstm) = policy0_weights(cfg, terms, state, scored)
+        assert float(w_lstm) == pytest.approx(want) and float(w_ae) == 0.0
+    literal = dataclasses.replace(TINY_ARCHIVE, both_lstm_first=1 / 3)
+    third = dataclasses.replace(cfg, archive=literal)
+    state = {"ae": terms[0].init(jax.random.key(0))}
+    assert float(policy0_weights(third, terms, state, scored)[1][1]) == pytest.approx(1 / 3)
+    ae_cfg = _cfg("ae")
+    one = scored[:1]
+    assert policy0_weights(ae_cfg, novelty_terms(ae_cfg, 2), state, one) is one
+
+
+def test_unshuffled_ae_training_reads_windows_in_order():
+    module = ar.make_module(8, (8, 4))
+    windows = jax.random.normal(jax.random.key(0), (64, 8))
+    params = module.init(jax.random.key(1), windows[:1])
+    train = jax.jit(ar.train_autoencoder, static_argnums=(0, 4, 5, 6, 7))
+    _, in_order = train(module, params, windows, jax.random.key(2), 4, 16, 3e-3, False)
+    _, shuffled = train(module, params, windows, jax.random.key(2), 4, 16, 3e-3, True)
+    first = float(jnp.mean(ar.window_mse(module, params, windows[:16])))
+    assert float(in_order[0]) == pytest.approx(first, rel=1e-5)
+    assert abs(float(shuffled[0]) - first) > 1e-4
+
+
+def test_mean_action_collection_follows_the_mean(trainer):
+    """``sampled=False``: every step of every collected window is the actor's mean action
+    (the probe's x' = clip(x + 0.2 clip(mean))), which sampled actions break."""
+    nets = trainer.nets
+    actors = jax.tree.map(
+        lambda a: jnp.stack([a, 0.5 * a]), trainer.init(jax.random.key(5)).params.actor
+    )
+
+    @functools.partial(jax.jit, static_argnums=1)
+    def gap(key, sampled):
+        w, _ = ar.collect_windows(trainer.env, nets, actors, key, 12, 4, 16, sampled)
+        states = w.reshape(12, 4, 2)
+        mean = jax.vmap(lambda a, o: nets.actor.apply(a, o)[0], in_axes=(0, 0))(
+            jax.tree.map(lambda a: jnp.repeat(a, 6, axis=0), actors), states[:, :-1]
+        )
+        x_next = jnp.clip(states[:, :-1, 0] + 0.2 * jnp.clip(mean[..., 0], -1, 1), -1, 1)
+        return jnp.abs(x_next - states[:, 1:, 0]).max()
+
+    assert float(gap(jax.random.key(6), False)) < 1e-5
+    assert float(gap(jax.random.key(6), True)) > 1e-3
 
 
 def test_linear_ae_init_is_pytorchs_default():

@@ -165,12 +165,15 @@ def train_autoencoder(
     n_batches: int,
     batch_size: int,
     lr: float,
+    shuffle: bool = True,
 ) -> tuple[Any, jax.Array]:
     """One pass of ``n_batches`` Adam minibatches of ``batch_size`` shuffled windows
-    ``[M, F]`` (M >= n_batches * batch_size) on the MSE. Returns ``(params, losses [n_batches])``
-    (each minibatch's loss before its step)."""
+    ``[M, F]`` (M >= n_batches * batch_size) on the MSE (``shuffle=False``: the first
+    ``n_batches * batch_size`` windows in their order). Returns ``(params, losses
+    [n_batches])`` (each minibatch's loss before its step)."""
     opt = optax.adam(lr)
-    perm = jax.random.permutation(key, windows.shape[0])[: n_batches * batch_size]
+    n = n_batches * batch_size
+    perm = jax.random.permutation(key, windows.shape[0])[:n] if shuffle else jnp.arange(n)
     batches = perm.reshape(n_batches, batch_size)
 
     def loss_fn(p, x):
@@ -194,9 +197,11 @@ def collect_windows(
     n_windows: int,
     window: int,
     length: int,
+    sampled: bool = True,
 ) -> tuple[jax.Array, jax.Array]:
     """Non-overlapping state windows of A actors (stacked parameters ``[A, ...]``), actions
-    sampled, for a linear AE's training (thesis section 6.3).
+    sampled (``sampled=False``: the mean action), for a linear AE's training (thesis section
+    6.3).
 
     Each actor runs ``ceil(n_windows / A)`` windows' worth of fresh episodes of ``length`` steps
     (episodes that end early restart); an episode's states are cut into consecutive windows of
@@ -214,7 +219,7 @@ def collect_windows(
         actor, k = args
         key_reset, key_roll = jax.random.split(k)
         start = reset(jax.random.split(key_reset, n_envs))
-        _, tr = rollout(env, nets, Params(actor, None), start, start, key_roll, length)
+        _, tr = rollout(env, nets, Params(actor, None), start, start, key_roll, length, not sampled)
         return cut_windows(tr, window, per_actor)
 
     keys = jax.random.split(key, n_actors)
@@ -363,6 +368,7 @@ class ArchiveNovelty:
             self.cfg.archive_batches,
             self.cfg.archive_batch_size,
             self.cfg.archive_lr,
+            self.cfg.archive_shuffle,
         )
         slot = jnp.minimum(state.count, self.capacity - 1)
         stacked = jax.tree.map(
