@@ -112,6 +112,48 @@ def _assign(dst: Any, index: Any, src: Any) -> None:
         d[index] = a
 
 
+@dataclasses.dataclass
+class RunRecord:
+    """The host-side record of a run so far, in fixed-shape NumPy arrays (checkpointed as is)."""
+
+    traj: dict[str, np.ndarray]  # eval_xy [S, total, L, 2], eval_len [S, total], rollout_final_xy
+    metrics: dict[str, np.ndarray]  # name -> [S, total]
+    snapshots: Any  # the intermediate actors, leaves [S, n_snapshots, ...]
+    recent: Any  # the running policy's last n_actors actors, leaves [S, n_actors, ...]
+    policies: Any  # each finished policy's last evaluated actor, leaves [S, n_policies, ...]
+    bests: Any  # each policy's BestPolicy, leaves [n_policies, S, ...]
+    meta: dict  # events_done, iteration, run_seconds, policy_info, checkpoint bookkeeping
+
+    def arrays(self, state: Any) -> dict[str, dict[str, np.ndarray]]:
+        """What a checkpoint holds: the (fetched) train ``state`` and this record."""
+        return {
+            "state": _flat(state),
+            "record": dict(self.traj),
+            "metrics": self.metrics,
+            "snapshots": _flat(self.snapshots),
+            "recent": _flat(self.recent),
+            "policies": _flat(self.policies),
+            "bests": _flat(self.bests),
+        }
+
+    def spec(self, state: Any) -> dict[str, Any]:
+        """``arrays``'s shapes and dtypes (what ``checkpoint.load`` reads into)."""
+        flat = self.arrays(state)
+        return {k: v if k in ("record", "metrics") else _spec(v) for k, v in flat.items()}
+
+    def restored(self, got: dict[str, Any], meta: dict) -> RunRecord:
+        """This record with a checkpoint's arrays ``got`` and ``meta``."""
+        return RunRecord(
+            traj=got["record"],
+            metrics=got["metrics"],
+            snapshots=_unflat(got["snapshots"], self.snapshots),
+            recent=_unflat(got["recent"], self.recent),
+            policies=_unflat(got["policies"], self.policies),
+            bests=_unflat(got["bests"], self.bests),
+            meta=meta,
+        )
+
+
 def _is_loss(name: str) -> bool:
     return name.endswith("_loss") or name in ("loss", "entropy", "approx_kl")
 
@@ -191,56 +233,35 @@ def run(
     stack = lambda k: jax.tree.map(
         lambda x: np.zeros((x.shape[0], k) + x.shape[1:], x.dtype), actor_spec
     )
-    record = {
-        "eval_xy": np.zeros((seeds, total, ep_len, 2), np.float32),
-        "eval_len": np.zeros((seeds, total), np.int32),
-        "rollout_final_xy": np.zeros(
-            (seeds, total) + info_shape.rollout_final_xy.shape[2:], np.float32
-        ),
-    }
-    metrics = {k: np.full((seeds, total), np.nan) for k in info_shape.metrics}
-    snapshots = stack(len(snap_iters))
-    recent = stack(n_actors)  # the running policy's last n_actors actors
-    policies = stack(n_pol)  # each finished policy's last evaluated actor
     best_spec = place.fetch(state.best)
-    bests = jax.tree.map(lambda x: np.zeros((n_pol,) + x.shape, x.dtype), best_spec)
-    meta = {
-        "events_done": 0,
-        "iteration": 0,
-        "run_seconds": 0.0,
-        "policy_info": [],
-        "last_checkpoint_iteration": 0,
-        "n_snapshots_done": 0,
-    }
-
-    def arrays() -> dict[str, dict[str, np.ndarray]]:
-        return {
-            "state": _flat(place.fetch(state)),
-            "record": dict(record),
-            "metrics": metrics,
-            "snapshots": _flat(snapshots),
-            "recent": _flat(recent),
-            "policies": _flat(policies),
-            "bests": _flat(bests),
-        }
-
+    rec = RunRecord(
+        traj={
+            "eval_xy": np.zeros((seeds, total, ep_len, 2), np.float32),
+            "eval_len": np.zeros((seeds, total), np.int32),
+            "rollout_final_xy": np.zeros(
+                (seeds, total) + info_shape.rollout_final_xy.shape[2:], np.float32
+            ),
+        },
+        metrics={k: np.full((seeds, total), np.nan) for k in info_shape.metrics},
+        snapshots=stack(len(snap_iters)),
+        recent=stack(n_actors),
+        policies=stack(n_pol),
+        bests=jax.tree.map(lambda x: np.zeros((n_pol,) + x.shape, x.dtype), best_spec),
+        meta={
+            "events_done": 0,
+            "iteration": 0,
+            "run_seconds": 0.0,
+            "policy_info": [],
+            "last_checkpoint_iteration": 0,
+            "n_snapshots_done": 0,
+        },
+    )
     if resume:
-        like = {
-            "state": _spec(state),
-            "record": {k: v for k, v in record.items()},
-            "metrics": metrics,
-            "snapshots": _spec(snapshots),
-            "recent": _spec(recent),
-            "policies": _spec(policies),
-            "bests": _spec(bests),
-        }
-        step, got, meta = checkpoint.latest(run_path, like, warn=warn)
+        _, got, got_meta = checkpoint.latest(run_path, rec.spec(place.fetch(state)), warn=warn)
         state = place.put(_unflat(got["state"], place.fetch(state)))
-        record, metrics = got["record"], got["metrics"]
-        snapshots = _unflat(got["snapshots"], snapshots)
-        recent = _unflat(got["recent"], recent)
-        policies = _unflat(got["policies"], policies)
-        bests = _unflat(got["bests"], bests)
+        rec = rec.restored(got, got_meta)
+    meta = rec.meta  # updated in place as the run goes on
+    if resume:
         if writer_proc:
             rundir.truncate_metrics(run_path, meta["iteration"])
         if restart_fn is not None:  # the simulators' state is not in the checkpoint
@@ -255,7 +276,7 @@ def run(
 
     def save_checkpoint():
         meta["last_checkpoint_iteration"] = it
-        flat = arrays()  # every process takes part in the gather
+        flat = rec.arrays(place.fetch(state))  # every process takes part in the gather
         if writer_proc:
             checkpoint.save(run_path, meta["events_done"], flat, meta, keep_checkpoints)
 
@@ -270,7 +291,7 @@ def run(
         t = time.perf_counter()
         if ev.kind == "start":  # the next policy: fresh PPO and envs, the archive kept
             state = start_fn(state, fold(init_keys_h, p))
-            recent = stack(n_actors)
+            rec.recent = stack(n_actors)
             meta["run_seconds"] += time.perf_counter() - t
         elif ev.kind == "chunk":
             n = ev.n
@@ -319,18 +340,18 @@ def run(
                 if it + j in snap_iters:
                     q = snap_iters.index(it + j)
                     _assign(
-                        snapshots,
+                        rec.snapshots,
                         (slice(None), q),
                         jax.tree.map(lambda a, j=j: a[:, j], info.actor),
                     )
             sl = slice(it, it + n)
-            record["eval_xy"][:, sl] = info.eval_xy
-            record["eval_len"][:, sl] = info.eval_len
-            record["rollout_final_xy"][:, sl] = info.rollout_final_xy
+            rec.traj["eval_xy"][:, sl] = info.eval_xy
+            rec.traj["eval_len"][:, sl] = info.eval_len
+            rec.traj["rollout_final_xy"][:, sl] = info.rollout_final_xy
             for name, v in info.metrics.items():
-                metrics[name][:, sl] = v
-            recent = jax.tree.map(
-                lambda r, a: np.concatenate([r, a], axis=1)[:, -n_actors:], recent, info.actor
+                rec.metrics[name][:, sl] = v
+            rec.recent = jax.tree.map(
+                lambda r, a: np.concatenate([r, a], axis=1)[:, -n_actors:], rec.recent, info.actor
             )
             it += n
             m = info.metrics
@@ -351,13 +372,13 @@ def run(
                 save_checkpoint()
                 kick()
         else:  # "end": keep the policy's actors; with an archive, its AE joins the archive
-            _assign(policies, (slice(None), p), jax.tree.map(lambda a: a[:, -1], recent))
+            _assign(rec.policies, (slice(None), p), jax.tree.map(lambda a: a[:, -1], rec.recent))
             best_p = place.fetch(state.best)  # the best of this policy (reset at its start)
             best_p = best_p.replace(iteration=best_p.iteration + p * cfg.iterations)
-            _assign(bests, p, best_p)
+            _assign(rec.bests, p, best_p)
             entry: dict = {"policy": p, "last_iteration": it - 1}
             if p < n_pol - 1 and cfg.novelty in config_lib.ARCHIVE_NOVELTY:
-                state, em = end_fn(state, place.put(recent), fold(run_keys_h, 10_000 + p))
+                state, em = end_fn(state, place.put(rec.recent), fold(run_keys_h, 10_000 + p))
                 em = place.fetch(em)
                 kick()
                 entry["archive_seconds"] = time.perf_counter() - t
@@ -378,49 +399,30 @@ def run(
     final_state = place.fetch(state)
     if not writer_proc:
         return {}
-    return _write_results(
-        cfg,
-        env,
-        run_path,
-        meta,
-        record,
-        metrics,
-        snapshots,
-        policies,
-        bests,
-        final_state,
-        snap_iters,
-        compile_s,
-        steps_per_iter,
-        total,
-    )
+    return _write_results(cfg, env, run_path, rec, final_state, snap_iters, compile_s)
 
 
 def _write_results(
-    cfg,
-    env,
-    run_path,
-    meta,
-    record,
-    metrics,
-    snapshots,
-    policies,
-    bests,
-    final_state,
-    snap_iters,
-    compile_s,
-    steps_per_iter,
-    total,
+    cfg: RunConfig,
+    env: Any,
+    run_path: Path,
+    rec: RunRecord,
+    final_state: Any,
+    snap_iters: list[int],
+    compile_s: float,
 ) -> dict:
-    policy_info = meta["policy_info"]
-    eval_xy, eval_len = record["eval_xy"], record["eval_len"]
+    """Write trajectories, parameters and ``summary.json`` of a finished run; return the summary."""
+    total = config_lib.total_iterations(cfg)
+    steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
+    policy_info, metrics, bests = rec.meta["policy_info"], rec.metrics, rec.bests
+    eval_xy, eval_len = rec.traj["eval_xy"], rec.traj["eval_len"]
     snap_idx = np.asarray(snap_iters, dtype=np.int64)
     pol_idx = np.asarray([e["last_iteration"] for e in policy_info], dtype=np.int64)
     rundir.write_trajectories(
         run_path,
         eval_xy=eval_xy,
         eval_len=eval_len,
-        rollout_final_xy=record["rollout_final_xy"],
+        rollout_final_xy=rec.traj["rollout_final_xy"],
         snapshot_iterations=snap_idx,
         snapshot_xy=eval_xy[:, snap_idx],
         snapshot_len=eval_len[:, snap_idx],
@@ -428,7 +430,7 @@ def _write_results(
         policy_xy=eval_xy[:, pol_idx],
         policy_len=eval_len[:, pol_idx],
     )
-    rundir.save_params(run_path, "snapshots", snapshots)
+    rundir.save_params(run_path, "snapshots", rec.snapshots)
     final = final_state.params
     rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
     # the best-evaluated actor of the run: of one policy, or the best of all the policies' bests
@@ -438,7 +440,7 @@ def _write_results(
     rundir.save_params(run_path, "best", best.actor)
     n_pol = cfg.policies
     if n_pol > 1:
-        rundir.save_params(run_path, "policies", policies)
+        rundir.save_params(run_path, "policies", rec.policies)
         if "ae" in final_state.novelty:
             ae = final_state.novelty["ae"]
             rundir.save_params(run_path, "archive", {"params": ae.params, "count": ae.count})
@@ -463,7 +465,7 @@ def _write_results(
                 "policy_best_iteration": [int(bests.iteration[q, s]) for q in range(n_pol)],
             }
         )
-    run_s = meta["run_seconds"]
+    run_s = rec.meta["run_seconds"]
     summary = {
         "env": cfg.env,
         "novelty": cfg.novelty,
