@@ -24,6 +24,7 @@ import jax.numpy as jnp  # noqa: E402
 
 import envs  # noqa: E402
 from nsjax.config import RunConfig, episode_length  # noqa: E402
+from nsjax.novelty import archive as ar  # noqa: E402
 from nsjax.train import make_train  # noqa: E402
 
 #: the thesis's stack on this machine (SB3 PPO + PyTorch AEs scoring every step), steps/s
@@ -91,6 +92,34 @@ def main() -> None:
     if 1 in a.sizes and max(a.sizes) > 1:
         big = max(a.sizes)
         print(f"{big} AEs / 1 AE per iteration: {rows[('ae', big)] / rows[('ae', 1)]:.2f}")
+    scoring_alone(cfg, state, a)
+
+
+def scoring_alone(cfg, state, a) -> None:
+    """What limits the archive: one AE's scoring of an iteration's windows, timed alone, its
+    arithmetic (2 flops per multiply-add of the AE's layers) and the rate it reaches."""
+    ae = state.novelty["ae"]
+    term = make_train(cfg, envs.make(a.env, episode_length=episode_length(cfg))).terms[0]
+    features = term.module.features
+    widths = [features, *cfg.archive.archive_hidden]
+    widths = widths + widths[-2::-1]
+    macs = sum(i * o for i, o in zip(widths[:-1], widths[1:], strict=True))
+    n = a.seeds * cfg.n_envs * cfg.n_steps
+    windows = jax.random.normal(jax.random.key(1), (a.seeds, cfg.n_envs * cfg.n_steps, features))
+    fn = jax.jit(jax.vmap(lambda p, c, w: ar.filled_min_mse(term.module, p, c, w)))
+    for size in a.sizes:
+        count = jnp.full((a.seeds,), size, jnp.int32)
+        jax.block_until_ready(fn(ae.params, count, windows))
+        best = float("inf")
+        for _ in range(max(a.repeats, 3)):
+            t = time.perf_counter()
+            jax.block_until_ready(fn(ae.params, count, windows))
+            best = min(best, time.perf_counter() - t)
+        flops = 2.0 * macs * n * size
+        print(
+            f"scoring alone, {size} AEs: {best:.3f} s per iteration's {n:,} windows, "
+            f"{flops / 1e9:.1f} GFLOP, {flops / max(best, 1e-9) / 1e9:.0f} GFLOP/s"
+        )
 
 
 if __name__ == "__main__":
