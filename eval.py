@@ -13,7 +13,7 @@ writes ``eval.json`` and PNG figures into the run directory (or ``--out``):
   policies``; Tables 13 and 15 count ``unique_vs_all`` of N);
 * Deceptive Maze: which corridor (left / right) each successful snapshot (or policy) took, and
   how many of the two paths the run found (Table 12: distinct successful paths among a run's
-  policies);
+  policies: their final actors, and each policy's best-evaluated iteration);
 * UR5: the IK configuration (one of 8, ``envs.ur5_kinematics.ik_configuration``) of each snapshot
   whose deterministic episode reached the target, and how many distinct ones each run found
   (Table 11).
@@ -194,6 +194,14 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
                 distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
             )
+            best_its = (run.summary.get("seeds") or [{}] * s_count)[s].get("policy_best_iteration")
+            if best_its is not None:  # each policy's best-evaluated iteration (train.py's)
+                best_paths = [eval_paths[i] for i in best_its]
+                row.update(
+                    policy_best_iterations=best_its,
+                    policy_best_paths=best_paths,
+                    distinct_paths_best=metrics.distinct_successful_paths(best_paths),
+                )
         if is_ur5:
             det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
             row.update(
@@ -223,6 +231,10 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
         agg["distinct_paths_over_training_mean"] = float(
             np.mean([r["distinct_paths_over_training"] for r in seeds])
         )
+        if all("distinct_paths_best" in r for r in seeds):
+            agg["distinct_paths_best_mean"] = float(
+                np.mean([r["distinct_paths_best"] for r in seeds])
+            )
     if is_ur5:
         agg["distinct_ik_configurations_mean"] = float(
             np.mean([r["distinct_ik_configurations"] for r in seeds])
@@ -489,6 +501,10 @@ def print_table(result: dict[str, Any]) -> None:
             f"{agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
             "iterations' evaluation episodes"
         )
+        if what == "policy" and "distinct_paths_best_mean" in agg:
+            line += (
+                f", {agg['distinct_paths_best_mean']:.1f} of 2 among the policies' best iterations"
+            )
     print(line)
     sm = result["summary"]
     if "steps_per_second" in sm:

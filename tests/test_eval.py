@@ -77,7 +77,8 @@ def write_run(path: Path, summary: bool = True) -> Path:
         rundir.write_summary(
             path,
             {
-                "seeds": [{"seed": s} for s in range(S)],
+                # each policy's best iteration: seed 0's is the "left" snapshot at 3
+                "seeds": [{"seed": s, "policy_best_iteration": [3 - 2 * s]} for s in range(S)],
                 "steps_per_second": 1234.0,
                 "compile_seconds": 5.0,
             },
@@ -118,6 +119,8 @@ def test_eval_json(evaluated, capsys):
     np.testing.assert_allclose(s1["frechet"][0][1], 0.0, atol=1e-6)
     agg = res["aggregate"]
     assert agg["unique_consecutive_mean"] == 2.5 and agg["distinct_paths_mean"] == 1.5
+    assert s0["policy_best_paths"] == ["left"] and s1["policy_best_paths"] == ["none"]
+    assert agg["distinct_paths_best_mean"] == 0.5
     assert agg["runs_solved_train"] == 1 and agg["runs_solved_eval"] == 2
     assert res["summary"] == {"steps_per_second": 1234.0, "compile_seconds": 5.0}
     for name in (
