@@ -120,6 +120,16 @@ def scoring_alone(cfg, state, a) -> None:
             f"scoring alone, {size} AEs: {best:.3f} s per iteration's {n:,} windows, "
             f"{flops / 1e9:.1f} GFLOP, {flops / max(best, 1e-9) / 1e9:.0f} GFLOP/s"
         )
+    # the same scoring of one AE in bfloat16 (does XLA's backend make it cheaper here?)
+    one = jax.tree.map(lambda p: p[:, 0].astype(jnp.bfloat16), ae.params)
+    fn16 = jax.jit(jax.vmap(lambda p, w: ar.window_mse(term.module, p, w.astype(jnp.bfloat16))))
+    jax.block_until_ready(fn16(one, windows))
+    best = float("inf")
+    for _ in range(max(a.repeats, 3)):
+        t = time.perf_counter()
+        jax.block_until_ready(fn16(one, windows))
+        best = min(best, time.perf_counter() - t)
+    print(f"scoring alone, 1 AE in bfloat16: {best:.3f} s")
 
 
 if __name__ == "__main__":
