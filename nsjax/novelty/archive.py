@@ -73,6 +73,9 @@ def filled_min_mse(
 
     def body(i, best):
         slot = jax.tree.map(lambda p: jax.lax.dynamic_index_in_dim(p, i, keepdims=False), params)
+        # tie the slot to the loop index: with one slot, XLA would otherwise hoist its (then
+        # loop-invariant) forward pass out of the loop and compute it even when count is 0
+        slot, _ = jax.lax.optimization_barrier((slot, i))
         return jnp.minimum(best, window_mse(module, slot, windows))
 
     init = jnp.full(windows.shape[:-1], jnp.inf, windows.dtype)
