@@ -159,6 +159,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
 
     is_ur5 = cfg.env == "ur5"
     ik_configs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else None
+    summary_seeds = run.summary.get("seeds") or [{}] * s_count  # train.py's per-seed summary
     seeds = []
     for s in range(s_count):
         cons = metrics.unique_consecutive_mask(dist[s], threshold)
@@ -194,7 +195,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
                 distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
             )
-            best_its = (run.summary.get("seeds") or [{}] * s_count)[s].get("policy_best_iteration")
+            best_its = summary_seeds[s].get("policy_best_iteration")
             if best_its is not None:  # each policy's best-evaluated iteration (train.py's)
                 best_paths = [eval_paths[i] for i in best_its]
                 row.update(

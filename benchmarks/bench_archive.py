@@ -31,14 +31,13 @@ from nsjax.train import make_train  # noqa: E402
 THESIS = {1: 1355.0, 5: 460.0}
 
 
-def timed(compiled, state, keys, repeats):
-    state, info = compiled(state, keys)  # warm-up
-    jax.block_until_ready(info)
+def best_of(fn, repeats, *args) -> float:
+    """The fastest of ``repeats`` timed calls ``fn(*args)``, after one warm-up call."""
+    jax.block_until_ready(fn(*args))
     best = float("inf")
     for _ in range(repeats):
         t = time.perf_counter()
-        out = compiled(state, keys)
-        jax.block_until_ready(out)
+        jax.block_until_ready(fn(*args))
         best = min(best, time.perf_counter() - t)
     return best
 
@@ -75,7 +74,7 @@ def main() -> None:
                 count = jnp.full((a.seeds,), size, jnp.int32)
                 ae = state.novelty["ae"].replace(count=count)
                 state = state.replace(novelty={"ae": ae})
-            s = timed(compiled, state, keys, a.repeats)
+            s = best_of(compiled, a.repeats, state, keys)
             rows[(mode, size)] = s / a.iterations
             print(
                 f"{mode:>4} {size:>3} AEs: {s / a.iterations:.3f} s/iteration, "
@@ -92,14 +91,12 @@ def main() -> None:
     if 1 in a.sizes and max(a.sizes) > 1:
         big = max(a.sizes)
         print(f"{big} AEs / 1 AE per iteration: {rows[('ae', big)] / rows[('ae', 1)]:.2f}")
-    scoring_alone(cfg, state, a)
+    scoring_alone(trainer.terms[0], cfg, state.novelty["ae"], a)
 
 
-def scoring_alone(cfg, state, a) -> None:
-    """What limits the archive: one AE's scoring of an iteration's windows, timed alone, its
-    arithmetic (2 flops per multiply-add of the AE's layers) and the rate it reaches."""
-    ae = state.novelty["ae"]
-    term = make_train(cfg, envs.make(a.env, episode_length=episode_length(cfg))).terms[0]
+def scoring_alone(term, cfg, ae, a) -> None:
+    """What limits the archive: the archive's scoring of an iteration's windows, timed alone,
+    its arithmetic (2 flops per multiply-add of the AE's layers) and the rate it reaches."""
     features = term.module.features
     widths = [features, *cfg.archive.archive_hidden]
     widths = widths + widths[-2::-1]
@@ -109,12 +106,7 @@ def scoring_alone(cfg, state, a) -> None:
     fn = jax.jit(jax.vmap(lambda p, c, w: ar.filled_min_mse(term.module, p, c, w)))
     for size in a.sizes:
         count = jnp.full((a.seeds,), size, jnp.int32)
-        jax.block_until_ready(fn(ae.params, count, windows))
-        best = float("inf")
-        for _ in range(max(a.repeats, 3)):
-            t = time.perf_counter()
-            jax.block_until_ready(fn(ae.params, count, windows))
-            best = min(best, time.perf_counter() - t)
+        best = best_of(fn, max(a.repeats, 3), ae.params, count, windows)
         flops = 2.0 * macs * n * size
         print(
             f"scoring alone, {size} AEs: {best:.3f} s per iteration's {n:,} windows, "
@@ -123,12 +115,7 @@ def scoring_alone(cfg, state, a) -> None:
     # the same scoring of one AE in bfloat16 (does XLA's backend make it cheaper here?)
     one = jax.tree.map(lambda p: p[:, 0].astype(jnp.bfloat16), ae.params)
     fn16 = jax.jit(jax.vmap(lambda p, w: ar.window_mse(term.module, p, w.astype(jnp.bfloat16))))
-    jax.block_until_ready(fn16(one, windows))
-    best = float("inf")
-    for _ in range(max(a.repeats, 3)):
-        t = time.perf_counter()
-        jax.block_until_ready(fn16(one, windows))
-        best = min(best, time.perf_counter() - t)
+    best = best_of(fn16, max(a.repeats, 3), one, windows)
     print(f"scoring alone, 1 AE in bfloat16: {best:.3f} s")
 
 

@@ -12,26 +12,16 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
+from bench_archive import best_of  # noqa: E402  (this script's folder is on sys.path)
 
 import envs  # noqa: E402
 from nsjax.config import RunConfig, episode_length  # noqa: E402
 from nsjax.train import make_train  # noqa: E402
-
-
-def best_of(fn, repeats, *args) -> float:
-    jax.block_until_ready(fn(*args))  # compile and warm up
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best
 
 
 def main() -> None:
