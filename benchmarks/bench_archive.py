@@ -25,7 +25,7 @@ import jax.numpy as jnp  # noqa: E402
 import envs  # noqa: E402
 from nsjax.config import RunConfig, episode_length  # noqa: E402
 from nsjax.novelty import archive as ar  # noqa: E402
-from nsjax.train import make_train  # noqa: E402
+from nsjax.trainer import make_train  # noqa: E402
 
 #: the thesis's stack on this machine (SB3 PPO + PyTorch AEs scoring every step), steps/s
 THESIS = {1: 1355.0, 5: 460.0}

@@ -21,7 +21,7 @@ from bench_archive import best_of  # noqa: E402  (this script's folder is on sys
 
 import envs  # noqa: E402
 from nsjax.config import RunConfig, episode_length  # noqa: E402
-from nsjax.train import make_train  # noqa: E402
+from nsjax.trainer import make_train  # noqa: E402
 
 
 def main() -> None:

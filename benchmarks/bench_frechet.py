@@ -1,4 +1,5 @@
-"""Benchmark nsjax.frechet (thesis section 5) against plain-Python and numpy dynamic programmes.
+"""Benchmark nsjax.analysis.frechet (thesis section 5) against plain-Python and numpy dynamic
+programmes.
 
 Two workloads: the ``[10, 10]`` pairwise matrix of 10 trajectories of 512 planar steps (what
 ``eval.py`` computes per seed for 10 intermediate policies: 45 pairs, all vmapped at once, and
@@ -25,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nsjax import frechet  # noqa: E402
+from nsjax.analysis import frechet  # noqa: E402
 
 
 def python_dp(p, q) -> float:
@@ -50,7 +51,8 @@ def python_dp(p, q) -> float:
 
 
 def numpy_dp(p, q) -> float:
-    """The same anti-diagonal programme as nsjax.frechet, in numpy (one vector op a diagonal)."""
+    """The same anti-diagonal programme as nsjax.analysis.frechet, in numpy (one vector op a
+    diagonal)."""
     n, m = len(p), len(q)
     dist = np.linalg.norm(p[:, None, :] - q[None, :, :], axis=-1)
     i = np.arange(n)

@@ -20,7 +20,7 @@ import jax  # noqa: E402
 
 import envs  # noqa: E402
 from nsjax.config import LSTMConfig, RunConfig, episode_length  # noqa: E402
-from nsjax.train import make_train  # noqa: E402
+from nsjax.trainer import make_train  # noqa: E402
 
 
 def measure(env_name: str, novelty: str, seeds: int, iterations: int, repeats: int) -> dict:

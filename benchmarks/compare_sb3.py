@@ -3,7 +3,7 @@
 The thesis (sections 6 and 7) trained with Stable-Baselines3 PPO on Gymnasium envs, a PyTorch
 linear autoencoder scoring every step (between-policy novelty, section 6) and a PyTorch LSTM-AE
 in a rollout-end callback (on-policy novelty, section 7). This script rebuilds that stack with
-the same hyperparameters and times it against ``nsjax.train.make_train`` on the same envs:
+the same hyperparameters and times it against ``nsjax.trainer.make_train`` on the same envs:
 
 * SB3 PPO: 8 envs (``DummyVecEnv``), n_steps 1024, minibatch 32, 3 epochs, lr 3e-4, gamma 0.99,
   GAE 0.95, clip 0.2, separate [64, 64] tanh policy and value nets, and after every rollout a
@@ -293,7 +293,7 @@ class NSJaxRun:
 
         import envs
         from nsjax.config import RunConfig, episode_length
-        from nsjax.train import make_train, seed_keys
+        from nsjax.trainer import make_train, seed_keys
 
         policies = n_aes + 1 if novelty == "ae" else 1
         cfg = RunConfig.for_env(

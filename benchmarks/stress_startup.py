@@ -42,7 +42,7 @@ def use_lapack_init() -> None:
 def _trainer(seeds: int, n_envs: int = 8, n_steps: int = 16):
     import envs
     from nsjax.config import RunConfig
-    from nsjax.train import make_train
+    from nsjax.trainer import make_train
 
     cfg = RunConfig.for_env(
         "maze", novelty="lstm", seeds=seeds, n_envs=n_envs, n_steps=n_steps, iterations=1

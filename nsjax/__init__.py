@@ -13,19 +13,20 @@ plain functions to call on your own arrays:
 * ``frechet_matrix(trajs [K, T, d], lengths [K] | None)`` -> ``[K, K]``;
 * ``frechet_coupling(p [n, d], q [m, d])`` -> ``[n, m]`` (the heatmap of figure 8).
 
-Training: ``make_train(cfg, env)`` (``nsjax.train``), configs in ``nsjax.config``. A trained
-policy: ``load_policy(run_dir, seed=0, which="best")`` (``nsjax.policy``) gives its ``params``
+Training: ``make_train(cfg, env)`` (``nsjax.trainer``), configs in ``nsjax.config``. A trained
+policy: ``load_policy(run_dir, seed=0, which="best")`` (``nsjax.analysis.policy``) gives its
+``params``
 and a jitted deterministic ``act(obs) -> action``.
 """
 
 import jax
 
-from nsjax import frechet as _frechet
+from nsjax.analysis import frechet as _frechet
+from nsjax.analysis.policy import Policy, load_policy
 from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import archive as _archive
 from nsjax.novelty.lstm import lstm_novelty_score as _lstm_novelty_score
-from nsjax.policy import Policy, load_policy
-from nsjax.train import TrainState, make_train
+from nsjax.trainer import TrainState, make_train
 
 lstm_novelty_score = jax.jit(_lstm_novelty_score, static_argnames=("enc_hidden", "dec_hidden"))
 novelty_fn = jax.jit(_archive.novelty_fn)

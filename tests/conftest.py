@@ -36,7 +36,7 @@ TINY_AE_ARGS += ["--checkpoint-every", "2"]
 @pytest.fixture(scope="session")
 def tiny_run(tmp_path_factory):
     """A finished tiny LSTM run (read it; do not change its files)."""
-    import train
+    from nsjax.cli import train
 
     out = tmp_path_factory.mktemp("runs") / "tiny"
     assert train.main(TINY_LSTM_ARGS + ["--out", str(out)]) == 0
@@ -46,7 +46,7 @@ def tiny_run(tmp_path_factory):
 @pytest.fixture(scope="session")
 def tiny_ae_run(tmp_path_factory):
     """A finished tiny two-policy archive run (read it; do not change its files)."""
-    import train
+    from nsjax.cli import train
 
     out = tmp_path_factory.mktemp("runs") / "tiny-ae"
     assert train.main(TINY_AE_ARGS + ["--out", str(out)]) == 0
@@ -56,7 +56,7 @@ def tiny_ae_run(tmp_path_factory):
 @pytest.fixture(scope="session")
 def tiny_procs_run(tmp_path_factory):
     """``tiny_run``'s flags trained with ``--procs 2`` (one seed per process), merged."""
-    import train
+    from nsjax.cli import train
 
     out = tmp_path_factory.mktemp("runs") / "tiny-procs"
     assert train.main(TINY_LSTM_ARGS + ["--procs", "2", "--out", str(out)]) == 0

@@ -15,7 +15,7 @@ from envs.base import EpisodeWrapper
 from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import archive as ar
 from nsjax.rollout import Transition
-from nsjax.train import make_train, novelty_terms, policy0_weights
+from nsjax.trainer import make_train, novelty_terms, policy0_weights
 
 
 def test_novelty_fn_zero_at_mean_and_0462_one_sigma_above():

@@ -1,9 +1,9 @@
-"""The best-policy record carried in the training state (nsjax.train.BestPolicy)."""
+"""The best-policy record carried in the training state (nsjax.trainer.BestPolicy)."""
 
 import jax.numpy as jnp
 import numpy as np
 
-from nsjax.train import no_best, update_best
+from nsjax.trainer import no_best, update_best
 
 
 def test_best_changes_only_when_the_return_improves():

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from test_metrics import through
 
-import eval as eval_cli
 from nsjax import config as config_lib
 from nsjax import rundir
+from nsjax.cli import evaluate as eval_cli
 
 S, ITERS, N, T = 2, 6, 4, 600
 
@@ -163,7 +163,8 @@ def test_gif_flag_wiring(tmp_path, monkeypatch, capsys):
     renders it (the renderer itself is tested in test_plots.py)."""
     import types
 
-    from nsjax import plots, rollout
+    from nsjax import rollout
+    from nsjax.analysis import plots
 
     run = write_run(tmp_path / "run")
     actor = {"params": {"w": np.arange(S * 3, dtype=np.float32).reshape(S, 3)}}

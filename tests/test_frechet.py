@@ -1,4 +1,5 @@
-"""nsjax.frechet against a plain-Python dynamic programme (thesis section 5, Algorithm 2)."""
+"""nsjax.analysis.frechet against a plain-Python dynamic programme (thesis section 5, Algorithm
+2)."""
 
 from __future__ import annotations
 
@@ -9,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from nsjax import frechet
+from nsjax.analysis import frechet
 
 TOL = dict(rtol=1e-5, atol=1e-5)
 

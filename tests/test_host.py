@@ -193,7 +193,7 @@ def test_a_dying_worker_is_an_error_not_a_hang():
 
 
 def test_gait_figure(tmp_path):
-    from nsjax.plots import plot_gait
+    from nsjax.analysis.plots import plot_gait
 
     obs = np.random.default_rng(0).normal(size=(2, 50, 24))
     hull_y = np.linspace(5.0, 4.0, 100).reshape(2, 50)

@@ -8,9 +8,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import eval as eval_cli
-import train
 from nsjax import rundir
+from nsjax.cli import evaluate as eval_cli
+from nsjax.cli import train
 
 TINY = ["--iterations", "2", "--chunk", "1", "--n-envs", "2", "--n-steps", "32", "--quiet"]
 TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]

@@ -1,12 +1,12 @@
-"""nsjax.metrics: unique trajectories, Deceptive Maze paths, success (thesis 6.4, 7.2)."""
+"""nsjax.analysis.metrics: unique trajectories, Deceptive Maze paths, success (thesis 6.4, 7.2)."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from nsjax import metrics
-from nsjax.plots import DECEPTIVE_MAZE, cell_center
+from nsjax.analysis import metrics
+from nsjax.analysis.plots import DECEPTIVE_MAZE, cell_center
 
 
 def through(*points, step=0.05):

@@ -76,7 +76,7 @@ def test_native_backend_only_where_there_is_one():
 
 
 def test_cli_refuses_native_walker_in_one_line(tmp_path, capsys):
-    import train
+    from nsjax.cli import train
 
     out = tmp_path / "never"
     assert train.main(["--env", "walker", "--backend", "native", "--out", str(out)]) == 2

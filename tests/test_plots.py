@@ -1,4 +1,5 @@
-"""nsjax.plots: the figures draw and save; render_gif renders or fails with a one-line fix."""
+"""nsjax.analysis.plots: the figures draw and save; render_gif renders or fails with a one-line
+fix."""
 
 from __future__ import annotations
 
@@ -11,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from nsjax import plots
+from nsjax.analysis import plots
 
 ROOT = Path(__file__).resolve().parents[1]
 TINY_XML = """
@@ -77,7 +78,7 @@ def test_render_gif_synthetic_qpos(tmp_path):
     (tmp_path / "tiny.xml").write_text(TINY_XML)
     code = textwrap.dedent(f"""
         import numpy as np, mujoco
-        from nsjax import plots
+        from nsjax.analysis import plots
         model = mujoco.MjModel.from_xml_path({str(tmp_path / "tiny.xml")!r})
         t = np.linspace(0, 1, 12)
         qpos = np.stack([np.cos(6 * t), np.sin(6 * t)], axis=1)

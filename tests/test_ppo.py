@@ -11,7 +11,7 @@ from envs.base import EpisodeWrapper
 from nsjax import ppo
 from nsjax.config import LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import mix_rewards
-from nsjax.train import make_train
+from nsjax.trainer import make_train
 
 
 def gae_python(reward, value, next_value, terminated, done, gamma, lam):

@@ -1,4 +1,5 @@
-"""Checkpoints and resume (nsjax.checkpoint, nsjax.loop): a run killed with SIGKILL and resumed
+"""Checkpoints and resume (nsjax.driver.checkpoint, nsjax.driver.runner): a run killed with SIGKILL
+and resumed
 ends exactly as the run that was never interrupted; damaged checkpoints are refused."""
 
 import json
@@ -11,9 +12,11 @@ import numpy as np
 import pytest
 from conftest import TINY_AE_ARGS as ARGS  # the session's tiny_ae_run
 
-import train
-from nsjax import checkpoint, loop, rundir
+from nsjax import rundir
+from nsjax.cli import train
 from nsjax.config import RunConfig
+from nsjax.driver import checkpoint
+from nsjax.driver import runner as loop
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -154,7 +157,7 @@ def test_nan_loss_stops_the_run_and_keeps_the_last_good_checkpoint(tmp_path):
     from probe_env import Probe
 
     from nsjax.config import PPOConfig
-    from nsjax.train import make_train
+    from nsjax.trainer import make_train
 
     cfg = RunConfig.for_env(
         "maze",

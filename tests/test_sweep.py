@@ -1,4 +1,5 @@
-"""Seeds over processes (--procs, nsjax.sweep) and over devices (--devices, nsjax.devices): the
+"""Seeds over processes (--procs, nsjax.driver.sweep) and over devices (--devices,
+nsjax.driver.devices): the
 per-seed results equal those of one unsharded process."""
 
 import json
@@ -10,8 +11,9 @@ import numpy as np
 import pytest
 from conftest import TINY_LSTM_ARGS as ARGS  # the session's tiny_run, 1 process
 
-import train
-from nsjax import rundir, sweep
+from nsjax import rundir
+from nsjax.cli import train
+from nsjax.driver import sweep
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -78,7 +80,7 @@ def two_procs(tiny_procs_run):
 
 
 def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_path):
-    import eval as eval_cli
+    from nsjax.cli import evaluate as eval_cli
 
     out = two_procs
     parts = sweep.part_dirs(out)

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from conftest import TINY  # the tiny_run and tiny_ae_run fixtures' flags
 
-import train
 from nsjax import rundir
+from nsjax.cli import train
 from nsjax.config import RunConfig, snapshot_iterations, validate
 
 
@@ -86,8 +86,8 @@ def test_config_json_round_trips(tiny_run):
 def test_best_policy_is_kept_saved_and_reproduces_its_return(tiny_run, capsys):
     import shutil
 
-    import eval as eval_cli
     from nsjax import load_policy
+    from nsjax.cli import evaluate as eval_cli
 
     run = rundir.load(tiny_run)
     ev = run.metric("eval_return")
@@ -120,7 +120,7 @@ def test_best_policy_is_kept_saved_and_reproduces_its_return(tiny_run, capsys):
 
 
 def test_two_policies_against_the_archive(tiny_ae_run, tmp_path):
-    import eval as eval_cli
+    from nsjax.cli import evaluate as eval_cli
 
     run = rundir.load(tiny_ae_run)
     assert run.config.policies == 2 and len(run.metrics) == 2 * 4 * 2

@@ -1,4 +1,4 @@
-"""The watchdog (nsjax/watchdog.py) and the deadlock it guards against (issue 13).
+"""The watchdog (nsjax/driver/watchdog.py) and the deadlock it guards against (issue 13).
 
 * A stalled jitted step ends the process with exit code 3, the stacks in ``hang.txt`` and a
   one-line hint; a loop that keeps kicking it is never stopped.
@@ -23,8 +23,8 @@ import pytest
 import envs
 from nsjax import networks
 from nsjax.config import RunConfig
-from nsjax.train import make_train
-from nsjax.watchdog import HANG_EXIT_CODE, HANG_FILE
+from nsjax.driver.watchdog import HANG_EXIT_CODE, HANG_FILE
+from nsjax.trainer import make_train
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
@@ -45,7 +45,7 @@ def test_watchdog_ends_a_stalled_step_with_its_stacks(tmp_path):
     r = _run(
         f"""
         import time, jax, jax.numpy as jnp
-        from nsjax.watchdog import Watchdog
+        from nsjax.driver.watchdog import Watchdog
 
         def stall_forever(x):
             time.sleep(600)
@@ -71,7 +71,7 @@ def test_watchdog_leaves_a_loop_that_makes_progress(tmp_path):
     r = _run(
         f"""
         import time
-        from nsjax.watchdog import Watchdog
+        from nsjax.driver.watchdog import Watchdog
         with Watchdog(0.6, {str(tmp_path)!r}) as dog:
             for _ in range(15):
                 time.sleep(0.1)

@@ -9,7 +9,7 @@ weights of this one mix:
 * both (8.1): w_ae = 2 alpha / 3 and w_lstm = 1/3, so r gets (2/3)(1 - alpha):
   ``(2/3)[(1 - alpha) r + alpha r_ae] + (1/3) r_lstm``; for policy 0 (empty archive) the
   thesis's code trains on ``r/2 + r_lstm/2``, section 7's mix (w_lstm =
-  ``ArchiveConfig.both_lstm_first``, ``nsjax.train.policy0_weights``).
+  ``ArchiveConfig.both_lstm_first``, ``nsjax.trainer.policy0_weights``).
 """
 
 from __future__ import annotations

@@ -1,13 +1,15 @@
 """Training checkpoints: the whole state of a run, written atomically and verified on load.
 
-A checkpoint is what ``nsjax.loop`` needs to continue a stopped or killed run exactly where it
+A checkpoint is what ``nsjax.driver.runner`` needs to continue a stopped or killed run exactly
+where it
 was (every seed's ``TrainState``: parameters, optimiser states, env states, novelty-term states
 with the archive and the LSTM-AE, alpha's history, iteration counters; and the host-side record
 of the run so far: trajectories, metrics, snapshots, each finished policy). PRNG keys are not
-stored: every key derives from the config's seed and the iteration (``nsjax.train``).
+stored: every key derives from the config's seed and the iteration (``nsjax.trainer``).
 ::
 
-    checkpoints/train/step_<k>/     k = events of the run's schedule done (nsjax.loop.schedule)
+    checkpoints/train/step_<k>/     k = events of the run's schedule done
+    (nsjax.driver.runner.schedule)
         arrays/        orbax (StandardCheckpointer): {group: {name: array}}
         meta.json      counters, timings, what each finished policy reported
         manifest.json  size and sha256 of every file above; written last

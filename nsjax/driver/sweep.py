@@ -5,7 +5,7 @@ On a small CPU one JAX process free to use every core is slower than one pinned 
 (docs/BENCHMARKS.md): XLA's intra-op threads split small kernels and wait on each other. So a
 sweep gives each core its own process. Seed ``s`` of the sweep is trained by the process whose
 slice holds it, with ``first_seed`` set so that it gets the keys of seed ``s``
-(``nsjax.train.seed_keys``); per-seed results do not depend on ``P``.
+(``nsjax.trainer.seed_keys``); per-seed results do not depend on ``P``.
 ::
 
     <run>/config.json        the sweep's config (all seeds)
@@ -91,6 +91,14 @@ def prepare(cfg: config_lib.RunConfig, run_path: Path, procs: int) -> list[Path]
     return files
 
 
+def _pythonpath() -> str:
+    """The child's PYTHONPATH: this checkout's root first, so ``-m nsjax.cli.train`` runs this
+    copy of nsjax whatever the working directory and whether or not it is installed."""
+    root = str(Path(__file__).resolve().parents[2])
+    rest = os.environ.get("PYTHONPATH", "")
+    return root + (os.pathsep + rest if rest else "")
+
+
 def launch(
     run_path: Path,
     child_args: list[list[str]],
@@ -103,13 +111,21 @@ def launch(
     ``(iterations done by the slowest, total)`` as they go. ``SweepError`` (one line) when a
     process fails: the others are stopped, every file they wrote is kept."""
     pool = pin or cores()
-    script = str(Path(__file__).resolve().parent.parent / "train.py")
     logs_dir = Path(run_path) / PROCS
     children = []
     for i, args in enumerate(child_args):
         log = open(logs_dir / f"p{i}.log", "w")
-        cmd = [sys.executable, script, *args, "--pin", str(pool[i % len(pool)]), "--procs", "1"]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
+        cmd = [
+            sys.executable,
+            "-m",
+            "nsjax.cli.train",
+            *args,
+            "--pin",
+            str(pool[i % len(pool)]),
+            "--procs",
+            "1",
+        ]
+        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_pythonpath())
         children.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
     cfgs = [json.loads((logs_dir / f"p{i}.json").read_text()) for i in range(len(child_args))]
     total = config_lib.total_iterations(config_lib.from_dict(cfgs[0]))

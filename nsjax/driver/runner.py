@@ -9,7 +9,7 @@ kept; with an archive, its AE trained and added: ``Trainer.end_policy``). The ev
 functions of the state and of keys derived from the config's seed, so a run that continues from
 a checkpoint taken between two events computes exactly what the uninterrupted run computes.
 
-A checkpoint (``nsjax.checkpoint``) is taken after the first chunk that ends at least
+A checkpoint (``nsjax.driver.checkpoint``) is taken after the first chunk that ends at least
 ``checkpoint_every`` iterations after the previous one, and at the end of every policy. It holds
 the seeds' ``TrainState`` and the host-side ``record`` of the run so far (trajectories,
 metrics, snapshot and policy actors). ``resume=True`` loads the newest checkpoint that is whole,
@@ -37,11 +37,12 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from nsjax import checkpoint, rundir
 from nsjax import config as config_lib
-from nsjax import devices as devices_lib
+from nsjax import rundir
 from nsjax.config import RunConfig
-from nsjax.train import make_train, seed_keys
+from nsjax.driver import checkpoint
+from nsjax.driver import devices as devices_lib
+from nsjax.trainer import make_train, seed_keys
 
 
 class Event(NamedTuple):
@@ -177,7 +178,7 @@ def run(
 
     ``checkpoint_every``: iterations between checkpoints (0: only at the end of each policy);
     ``keep_checkpoints``: how many are kept; ``devices``: devices the seed axis is sharded over
-    (0: all that split the seeds evenly; ``nsjax.devices``); ``kick()`` is called whenever
+    (0: all that split the seeds evenly; ``nsjax.driver.devices``); ``kick()`` is called whenever
     work completes (a watchdog's), ``report(Progress)`` after every chunk, ``warn(line)`` for
     a damaged checkpoint skipped. ``trainer`` replaces ``make_train(cfg, env)`` (tests).
     """

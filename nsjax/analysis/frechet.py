@@ -3,7 +3,7 @@
 The thesis measures how different two behaviour trajectories are with the discrete Frechet
 distance of Eiter and Mannila ("Computing discrete Frechet distance", 1994) under the Euclidean
 metric, and calls a trajectory unique when its distance is above 2.5 (sections 6.4 and 7.2;
-``nsjax.metrics`` counts them). Algorithm 2 of the thesis is the memoised recursion
+``nsjax.analysis.metrics`` counts them). Algorithm 2 of the thesis is the memoised recursion
 
     ca[0, 0] = d(p_0, q_0)
     ca[i, 0] = max(ca[i - 1, 0], d(p_i, q_0))

@@ -1,7 +1,7 @@
 """The thesis's evaluation metrics: unique trajectories, maze paths, success (sections 6.4, 7.2).
 
 Unique trajectories (thesis Tables 13 and 14; docs/THESIS.md "Frechet distance and the counts of
-the tables"), with the Frechet distance of ``nsjax.frechet`` and a threshold of 2.5 m:
+the tables"), with the Frechet distance of ``nsjax.analysis.frechet`` and a threshold of 2.5 m:
 
 * ``unique_vs_all`` (between-policy novelty, Table 13): a trajectory counts when its distance
   to *every other* trajectory of the run is above the threshold.
@@ -32,7 +32,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from nsjax import frechet as frechet_lib
+from nsjax.analysis import frechet as frechet_lib
 
 #: thesis Tables 13-15: a trajectory is unique when its Frechet distance is above 2.5 (metres)
 DEFAULT_THRESHOLD = 2.5

@@ -1,0 +1,738 @@
+"""Evaluate a train.py run: ``python eval.py RUN_DIR [--threshold 2.5] [--gif] [--out DIR]``.
+
+A thin CLI over ``nsjax.analysis.metrics``, ``nsjax.analysis.frechet`` and ``nsjax.analysis.plots``
+(thesis sections 5, 6.4
+and 7.2): reads the run directory (``nsjax.rundir.load``), prints one table row per seed, and
+writes ``eval.json`` and PNG figures into the run directory (or ``--out``):
+
+* evaluation return, final and best; for the Deceptive Maze the evaluation success (final, mean
+  over iterations) and the first iteration with a success (training envs / evaluation episodes);
+* the intermediate policies' (snapshots') trajectories: Frechet distance matrix, unique ones by
+  the consecutive rule (thesis Table 14; policy 1 counts by convention) and against all (Table
+  13), threshold 2.5 by default; for a run of several policies (``--policies N``, thesis
+  section 6) the same for the final trajectory of each policy instead (``compared:
+  policies``; Tables 13 and 15 count ``unique_vs_all`` of N);
+* Deceptive Maze: which corridor (left / right) each successful snapshot (or policy) took, and
+  how many of the two paths the run found (Table 12: distinct successful paths among a run's
+  policies: their final actors, and each policy's best-evaluated iteration);
+* UR5: the IK configuration (one of 8, ``envs.ur5_kinematics.ik_configuration``) of each snapshot
+  whose deterministic episode reached the target, and how many distinct ones each run found
+  (Table 11).
+
+Figures: ``learning_curves.png``, ``trajectories.png`` (snapshots over the walls, a panel per
+seed), ``final_positions.png`` (where the training episodes ended), ``frechet.png`` (distance
+matrices), ``coupling.png`` (seed 0's first against last snapshot, thesis figure 8). ``--gif``
+renders each seed's final and best policy for MuJoCo envs (``final_seed<s>.gif``,
+``best_seed<s>.gif``).
+
+The best policy of each seed (the actor with the best deterministic evaluation return, kept by
+the training step) is reported beside the final one: its iteration, return, success and, in the
+Deceptive Maze, the path it takes; ``best_vs_final.png`` draws both trajectories. ``--rerun``
+loads the saved best and last-evaluated actors from the checkpoints, re-runs their evaluation
+episodes from the same starts, and prints the returns next to the recorded ones.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+from typing import Any
+
+
+def _headless_gl() -> None:
+    """Without a display, point MuJoCo's renderer at EGL, else OSMesa, whichever library is
+    installed (MUJOCO_GL is read when mujoco is imported, so this runs first; a MUJOCO_GL
+    already set is kept)."""
+    import ctypes.util
+
+    if os.environ.get("DISPLAY") or "MUJOCO_GL" in os.environ:
+        return
+    for backend, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if ctypes.util.find_library(lib):
+            os.environ["MUJOCO_GL"] = backend
+            return
+
+
+_headless_gl()
+
+EVAL_JSON = "eval.json"
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("run_dir", help="a finished train.py run directory")
+    p.add_argument(
+        "--threshold",
+        type=float,
+        default=2.5,
+        help="Frechet distance above which two trajectories differ (unique trajectories; "
+        "default 2.5)",
+    )
+    p.add_argument(
+        "--gif", action="store_true", help="render each seed's final and best policy (MuJoCo)"
+    )
+    p.add_argument(
+        "--rerun",
+        action="store_true",
+        help="re-run the saved best and last-evaluated actors' evaluation episodes and print "
+        "their returns next to the recorded ones",
+    )
+    p.add_argument("--no-plots", action="store_true", help="skip the PNG figures")
+    p.add_argument(
+        "--ik-sampled",
+        type=int,
+        default=0,
+        help="ur5: also count the IK configurations of this many sampled-action episodes per "
+        "snapshot",
+    )
+    p.add_argument(
+        "--out", default="", help="where eval.json and the figures go (default the run directory)"
+    )
+    return p.parse_args(argv)
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe: numpy to Python, NaN/inf to None."""
+    import numpy as np
+
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _has(a) -> bool:
+    import numpy as np
+
+    return bool(np.size(a)) and not bool(np.all(np.isnan(a)))
+
+
+def snapshot_distances(xy, lengths):
+    """``[S, K, K]`` Frechet matrices of the ``[S, K, T, 2]`` snapshot trajectories."""
+    import jax
+    import numpy as np
+
+    from nsjax.analysis import frechet
+
+    return np.asarray(jax.jit(jax.vmap(frechet.pairwise))(xy, lengths), dtype=np.float64)
+
+
+def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]:
+    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
+    ``ik_sampled``: UR5 only, sampled-action episodes per snapshot besides the deterministic
+    one whose IK configurations are counted too."""
+    import numpy as np
+
+    from nsjax import rundir
+    from nsjax.analysis import metrics
+
+    cfg, tr = run.config, run.trajectories
+    s_count = cfg.seeds
+    is_maze = cfg.env == "maze"
+    ret = run.metric("eval_return")
+    ev_succ = run.metric("eval_success")
+    tr_succ = run.metric("success_rate")
+    # train.py records whether the env has a goal; older or hand-made runs: whatever is there
+    has_success = bool(run.summary.get("has_success", _has(ev_succ) or _has(tr_succ)))
+    compared = "policies" if cfg.policies > 1 else "snapshots"
+    prefix = "policy" if cfg.policies > 1 else "snapshot"
+    if f"{prefix}_xy" not in tr:
+        raise rundir.RunDirError(f"{run.path} has no {prefix}_xy: train it again")
+    snap_iters = np.asarray(tr[f"{prefix}_iterations"], dtype=int)
+    snap_xy = np.asarray(tr[f"{prefix}_xy"], dtype=np.float32)
+    snap_len = np.asarray(tr[f"{prefix}_len"], dtype=np.int32)
+    k = snap_xy.shape[1]
+    dist = snapshot_distances(snap_xy, snap_len)
+    snap_ret = metrics.at_iterations(ret, snap_iters)
+    first_ev = metrics.first_success(ev_succ)
+    first_tr = metrics.first_success(tr_succ)
+    rate = metrics.success_rate(ev_succ)
+
+    is_ur5 = cfg.env == "ur5"
+    ik_configs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else None
+    summary_seeds = run.summary.get("seeds") or [{}] * s_count  # train.py's per-seed summary
+    seeds = []
+    for s in range(s_count):
+        cons = metrics.unique_consecutive_mask(dist[s], threshold)
+        alls = metrics.unique_vs_all_mask(dist[s], threshold)
+        row = {
+            "seed": s,
+            "eval_return_final": float(ret[s, -1]),
+            "eval_return_best": float(np.nanmax(ret[s])) if _has(ret[s]) else math.nan,
+            "snapshot_iterations": snap_iters,
+            "snapshot_eval_return": snap_ret[s],
+            "frechet": dist[s],
+            "consecutive_distances": dist[s][np.arange(1, k), np.arange(k - 1)],
+            "unique_consecutive": int(cons.sum()),
+            "unique_consecutive_mask": cons,
+            "unique_vs_all": int(alls.sum()),
+            "unique_vs_all_mask": alls,
+        }
+        if has_success:
+            row.update(
+                eval_success_final=float(ev_succ[s, -1]),
+                success_rate=float(rate[s]),
+                first_success_eval=int(first_ev[s]) if first_ev[s] >= 0 else None,
+                first_success_train=int(first_tr[s]) if first_tr[s] >= 0 else None,
+            )
+        row["best"] = _best_row(run, s, ret, ev_succ if has_success else None, is_maze)
+        if is_maze:
+            paths = metrics.maze_paths(snap_xy[s], snap_len[s])
+            eval_paths = metrics.maze_paths(tr["eval_xy"][s], tr["eval_len"][s])
+            row.update(
+                snapshot_paths=paths,
+                snapshot_success=[p != "none" for p in paths],
+                distinct_paths=metrics.distinct_successful_paths(paths),
+                eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
+                distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
+            )
+            best_its = summary_seeds[s].get("policy_best_iteration")
+            if best_its is not None:  # each policy's best-evaluated iteration (train.py's)
+                best_paths = [eval_paths[i] for i in best_its]
+                row.update(
+                    policy_best_iterations=best_its,
+                    policy_best_paths=best_paths,
+                    distinct_paths_best=metrics.distinct_successful_paths(best_paths),
+                )
+        if is_ur5:
+            det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
+            row.update(
+                ik_configurations=det,
+                distinct_ik_configurations=len({c for c in det if c is not None}),
+            )
+            if ik_sampled:
+                found = sorted({int(c) for c in ik_configs[s, :, 1:].ravel() if c >= 0})
+                row.update(
+                    ik_configurations_sampled=found,
+                    distinct_ik_configurations_sampled=len(found),
+                )
+        seeds.append(row)
+
+    agg: dict[str, Any] = {
+        "snapshots": k,
+        "compared": compared,
+        "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
+        "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
+        "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
+    }
+    if has_success:
+        agg["runs_solved_train"] = metrics.runs_solved(tr_succ)
+        agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
+    if is_maze:
+        agg["distinct_paths_mean"] = float(np.mean([r["distinct_paths"] for r in seeds]))
+        agg["distinct_paths_over_training_mean"] = float(
+            np.mean([r["distinct_paths_over_training"] for r in seeds])
+        )
+        if all("distinct_paths_best" in r for r in seeds):
+            agg["distinct_paths_best_mean"] = float(
+                np.mean([r["distinct_paths_best"] for r in seeds])
+            )
+    if is_ur5:
+        agg["distinct_ik_configurations_mean"] = float(
+            np.mean([r["distinct_ik_configurations"] for r in seeds])
+        )
+        if ik_sampled:
+            agg["distinct_ik_configurations_sampled_mean"] = float(
+                np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
+            )
+    summary = {
+        key: run.summary[key]
+        for key in ("steps_per_second", "compile_seconds")
+        if key in run.summary
+    }
+    return {
+        "run_dir": str(run.path),
+        "env": cfg.env,
+        "novelty": cfg.novelty,
+        "seeds": s_count,
+        "iterations": cfg.iterations,
+        "policies": cfg.policies,
+        "threshold": threshold,
+        "per_seed": seeds,
+        "aggregate": agg,
+        "summary": summary,
+    }
+
+
+def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None:
+    """Seed ``s``'s best policy beside its final one (None for runs without a best policy)."""
+    from nsjax import config as config_lib
+    from nsjax.analysis import metrics
+
+    seeds = run.summary.get("seeds", [])
+    if s >= len(seeds) or "best_iteration" not in seeds[s]:
+        return None
+    # the run's last iteration (of its last policy), as the best one counts over the whole run
+    it, last = int(seeds[s]["best_iteration"]), config_lib.total_iterations(run.config) - 1
+    tr = run.trajectories
+    row: dict[str, Any] = {
+        "iteration": it,
+        "eval_return": float(seeds[s]["best_eval_return"]),
+        "final_eval_return": float(ret[s, last]),
+    }
+    if ev_succ is not None:
+        row.update(eval_success=float(ev_succ[s, it]), final_eval_success=float(ev_succ[s, last]))
+    if is_maze:
+        row.update(
+            path=metrics.maze_path(tr["eval_xy"][s, it], int(tr["eval_len"][s, it])),
+            final_path=metrics.maze_path(tr["eval_xy"][s, last], int(tr["eval_len"][s, last])),
+        )
+    return row
+
+
+def print_best(result: dict[str, Any]) -> None:
+    """The best policy of each seed beside the final one."""
+    rows = [(r["seed"], r["best"]) for r in result["per_seed"]]
+    if any(b is None for _, b in rows):
+        print("no best policies in this run directory (written by an older nsjax)")
+        return
+    succ = "eval_success" in rows[0][1]
+    maze = "path" in rows[0][1]
+    head = f"{'seed':>4}  {'best it':>7}  {'best ret':>9}  {'final ret':>9}"
+    head += f"  {'best/final at goal':>18}" if succ else ""
+    head += f"  {'best/final path':>15}" if maze else ""
+    print(head)
+    yn = lambda v: "yes" if v > 0 else "no"
+    for s, b in rows:
+        line = (
+            f"{s:>4}  {b['iteration']:>7}  {b['eval_return']:>9.2f}  {b['final_eval_return']:>9.2f}"
+        )
+        if succ:
+            line += f"  {yn(b['eval_success']) + '/' + yn(b['final_eval_success']):>18}"
+        if maze:
+            line += f"  {b['path'] + '/' + b['final_path']:>15}"
+        print(line)
+    if succ:
+        n = len(rows)
+        best_ok = sum(b["eval_success"] > 0 for _, b in rows)
+        final_ok = sum(b["final_eval_success"] > 0 for _, b in rows)
+        print(
+            f"the best policy reaches the goal in {best_ok} of {n} seeds, "
+            f"the final one in {final_ok}"
+        )
+
+
+def rerun(run) -> list[dict[str, Any]]:
+    """Re-run the evaluation episodes of each seed's saved best actor and of its last-evaluated
+    actor (the last snapshot) from the starts training drew, beside the recorded returns."""
+    import jax
+
+    from nsjax import config as config_lib
+    from nsjax import ppo, rollout, rundir
+    from nsjax.analysis import policy
+    from nsjax.trainer import iteration_key, seed_keys, step_keys
+
+    cfg = run.config
+    if cfg.policies > 1:
+        raise rundir.RunDirError(
+            f"--rerun takes a single-policy run; {run.path} trained {cfg.policies} policies"
+        )
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    n, length = cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
+    evaluate = jax.jit(
+        lambda actor, key: rollout.evaluate(env, nets, ppo.Params(actor, None), key, n, length)
+    )
+    _, run_keys = seed_keys(cfg.seed, cfg.seeds)
+    last = cfg.iterations - 1
+    ret = run.metric("eval_return")
+    actors = {
+        "best": policy.load_actors(run.path, "best"),
+        "last": policy.load_actors(run.path, last),
+    }
+    out = []
+    for s in range(cfg.seeds):
+        best_it = int(run.summary["seeds"][s]["best_iteration"])
+        for which, it in (("best", best_it), ("last", last)):
+            key = step_keys(iteration_key(run_keys[s], it)).eval
+            actor = jax.tree.map(lambda x, s=s: x[s], actors[which])
+            ev = evaluate(actor, key)
+            out.append(
+                {
+                    "seed": s,
+                    "which": which,
+                    "iteration": it,
+                    "recorded_return": float(ret[s, it]),
+                    "rerun_return": float(ev.ret.mean()),
+                    "rerun_success": float(ev.success.mean()),
+                }
+            )
+    return out
+
+
+def print_rerun(rows: list[dict[str, Any]]) -> None:
+    print(f"{'seed':>4}  {'policy':>6}  {'iter':>5}  {'recorded':>10}  {'re-run':>10}  {'diff':>9}")
+    for r in rows:
+        d = r["rerun_return"] - r["recorded_return"]
+        print(
+            f"{r['seed']:>4}  {r['which']:>6}  {r['iteration']:>5}  {r['recorded_return']:>10.2f}"
+            f"  {r['rerun_return']:>10.2f}  {d:>9.2g}"
+        )
+
+
+def ur5_ik_configurations(run, sampled: int = 0) -> Any:
+    """UR5: ``[seeds, snapshots, 1 + sampled]`` IK configurations (0..7; -1 where the episode
+    did not reach the target) of the joint angles on the step each snapshot's episode reached
+    the target: episode 0 with the mean action (the UR5's reset is deterministic, so this is
+    the snapshot's reach), episodes 1.. with sampled actions."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from envs.base import ACTION_HIGH, ACTION_LOW
+    from envs.ur5_kinematics import ik_configuration
+    from nsjax import config as config_lib
+    from nsjax import ppo, rundir
+    from nsjax.rollout import _where_done
+
+    cfg = run.config
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    actors = rundir.load_params(run.path, "snapshots")  # leaves [seeds, snapshots, ...]
+    length = config_lib.episode_length(cfg)
+    scale = jnp.arange(1 + sampled) > 0  # [E]: episode 0 deterministic
+
+    def episode(actor, key, noisy):
+        key_reset, key_noise = jax.random.split(key)
+        first = env.reset(key_reset)
+
+        def body(state, key_t):
+            mean, log_std = nets.actor.apply(actor, state.obs)
+            noise = jax.random.normal(key_t, mean.shape) * noisy
+            action = mean + jnp.exp(log_std) * noise
+            nstate = env.step(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
+            out = (nstate.obs, nstate.metrics["success"], nstate.done)
+            return _where_done(nstate.done, first, nstate), out
+
+        return jax.lax.scan(body, first, jax.random.split(key_noise, length))[1]
+
+    def episodes(actor):
+        keys = jax.random.split(jax.random.key(cfg.seed), 1 + sampled)
+        return jax.vmap(episode, (None, 0, 0))(actor, keys, scale)
+
+    try:
+        obs, success, done = jax.device_get(jax.jit(jax.vmap(jax.vmap(episodes)))(actors))
+    finally:
+        env.close()
+    out = np.full(obs.shape[:3], -1, np.int32)
+    for idx in np.ndindex(*obs.shape[:3]):
+        end = int(np.argmax(done[idx] > 0))  # the first episode's last step
+        if success[idx][end] > 0:
+            out[idx] = ik_configuration(obs[idx][end, 6:12])
+    return out
+
+
+def _fmt(v: Any, spec: str = ".2f") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    return format(v, spec) if isinstance(v, float) else str(v)
+
+
+def print_table(result: dict[str, Any]) -> None:
+    """One line per seed, then the means over seeds."""
+    seeds, agg = result["per_seed"], result["aggregate"]
+    k = agg["snapshots"]
+    what = "policy" if agg.get("compared") == "policies" else "snapshot"
+    has_success = "runs_solved_train" in agg
+    is_maze = "distinct_paths_mean" in agg
+    cols = [("seed", 4), ("ret final", 10), ("ret best", 10)]
+    if has_success:
+        cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
+    cols += [(f"uniq consec/{k}", 14), (f"uniq all/{k}", 11)]
+    if is_maze:
+        cols += [(f"{what} paths L/R", 18), ("all evals L/R", 13)]
+    print(
+        f"{result['env']} / {result['novelty']}: {result['run_dir']}  "
+        f"(Frechet threshold {result['threshold']})"
+    )
+    print("  ".join(f"{name:>{w}}" for name, w in cols))
+    for r in seeds:
+        vals = [str(r["seed"]), _fmt(r["eval_return_final"]), _fmt(r["eval_return_best"])]
+        if has_success:
+            vals += [
+                _fmt(r["eval_success_final"]),
+                _fmt(r["success_rate"]),
+                f"{_fmt(r['first_success_train'])}/{_fmt(r['first_success_eval'])}",
+            ]
+        vals += [str(r["unique_consecutive"]), str(r["unique_vs_all"])]
+        if is_maze:
+            p = r["snapshot_paths"]
+            e = r["eval_paths"]
+            vals += [
+                f"{p.count('left')}/{p.count('right')} ({r['distinct_paths']} of 2)",
+                f"{e['left']}/{e['right']} ({r['distinct_paths_over_training']} of 2)",
+            ]
+        print("  ".join(f"{v:>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
+    line = (
+        f"mean over {result['seeds']} seeds: unique consecutive "
+        f"{agg['unique_consecutive_mean']:.1f}/{k}, unique vs all "
+        f"{agg['unique_vs_all_mean']:.1f}/{k}"
+    )
+    if has_success:
+        line += (
+            f"; goal reached in {agg['runs_solved_train']} of {result['seeds']} runs "
+            f"(evaluation: {agg['runs_solved_eval']})"
+        )
+    if "distinct_ik_configurations_mean" in agg:
+        for r in seeds:
+            cfgs = ["-" if c is None else str(c) for c in r["ik_configurations"]]
+            line_s = (
+                f"seed {r['seed']}: snapshots' IK configurations {' '.join(cfgs)} "
+                f"({r['distinct_ik_configurations']} distinct of 8)"
+            )
+            if "ik_configurations_sampled" in r:
+                line_s += (
+                    f"; with sampled actions {r['ik_configurations_sampled']} "
+                    f"({r['distinct_ik_configurations_sampled']} of 8)"
+                )
+            print(line_s)
+        line += f"; distinct IK configurations {agg['distinct_ik_configurations_mean']:.1f} of 8"
+    if is_maze:
+        line += (
+            f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "
+            f"{'policies' if what == 'policy' else 'snapshots'}, "
+            f"{agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
+            "iterations' evaluation episodes"
+        )
+        if what == "policy" and "distinct_paths_best_mean" in agg:
+            line += (
+                f", {agg['distinct_paths_best_mean']:.1f} of 2 among the policies' best iterations"
+            )
+    print(line)
+    sm = result["summary"]
+    if "steps_per_second" in sm:
+        print(
+            f"training: {sm['steps_per_second']:,.0f} steps/s, compile "
+            f"{sm.get('compile_seconds', math.nan):.1f} s"
+        )
+
+
+def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
+    """The PNG figures of a run; returns their file names."""
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax.analysis import frechet, plots
+
+    cfg, tr = run.config, run.trajectories
+    maze_map = plots.DECEPTIVE_MAZE if cfg.env == "maze" else None
+    prefix = "policy" if cfg.policies > 1 else "snapshot"
+    snap_iters = [int(i) for i in tr[f"{prefix}_iterations"]]
+    if cfg.policies > 1:
+        labels = [f"policy {n}" for n in range(len(snap_iters))]
+    else:
+        labels = [f"{n + 1}: it {i}" for n, i in enumerate(snap_iters)]
+    per_seed = result["per_seed"]
+    rule = "unique_vs_all" if cfg.policies > 1 else "unique_consecutive"
+    titles = [
+        f"seed {r['seed']}: {r[rule]}/{len(snap_iters)} unique ({rule.split('_', 1)[1]})"
+        for r in per_seed
+    ]
+    written = []
+
+    def save(name, fn, *a, **kw):
+        fn(*a, path=out / name, **kw)
+        written.append(name)
+
+    keys = [k for k, _ in plots.CURVES]
+    save("learning_curves.png", plots.plot_learning_curves, {k: run.metric(k) for k in keys})
+    save(
+        "trajectories.png",
+        plots.plot_trajectories,
+        tr[f"{prefix}_xy"],
+        tr[f"{prefix}_len"],
+        labels=labels,
+        maze_map=maze_map,
+        titles=titles,
+    )
+    save(
+        "final_positions.png", plots.plot_final_positions, tr["rollout_final_xy"], maze_map=maze_map
+    )
+    dist = np.stack([np.asarray(r["frechet"]) for r in per_seed])
+    save(
+        "frechet.png",
+        plots.plot_distance_matrix,
+        dist,
+        labels=[str(i) for i in snap_iters],
+        threshold=result["threshold"],
+    )
+    if all(r["best"] is not None for r in per_seed):
+        last = config_lib.total_iterations(cfg) - 1
+        its = np.array([[last, r["best"]["iteration"]] for r in per_seed])
+        rows = np.arange(len(per_seed))[:, None]
+        save(
+            "best_vs_final.png",
+            plots.plot_trajectories,
+            tr["eval_xy"][rows, its],
+            tr["eval_len"][rows, its],
+            labels=["final", "best"],
+            maze_map=maze_map,
+            titles=[
+                f"seed {r['seed']}: best at iteration {r['best']['iteration']}" for r in per_seed
+            ],
+        )
+    xy, ln = tr[f"{prefix}_xy"][0], tr[f"{prefix}_len"][0]
+    last = len(snap_iters) - 1
+    ca = frechet.coupling_matrix(xy[0], xy[last], ln[0], ln[last])
+    save(
+        "coupling.png",
+        plots.plot_coupling,
+        ca,
+        title=f"seed 0: {prefix} at iteration {snap_iters[0]} vs {snap_iters[last]}",
+        labels=(f"iteration {snap_iters[0]}", f"iteration {snap_iters[last]}"),
+    )
+    return written
+
+
+def _make_env(cfg):
+    import envs
+    from nsjax import config as config_lib
+
+    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    if getattr(cfg, "backend", "mjx") != "mjx":
+        overrides["backend"] = cfg.backend
+    return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **overrides)
+
+
+def write_gifs(run, out: Path) -> list[str]:
+    """Render one deterministic episode of each seed's final policy (``final_seed<s>.gif``) and
+    of its best one (``best_seed<s>.gif``, when the run kept one)."""
+    import jax
+
+    from nsjax import ppo, rollout, rundir
+    from nsjax.analysis import plots, policy
+
+    cfg = run.config
+    env = _make_env(cfg)
+    mj_model = getattr(env, "mj_model", None)
+    if mj_model is None:
+        print(f"note: {cfg.env} has no MuJoCo model to render; no GIFs", file=sys.stderr)
+        return []
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    final = rundir.load_params(run.path, "final")
+    written = []
+    for s in range(cfg.seeds):
+        pick = lambda x, s=s: x[s]
+        params = ppo.Params(
+            actor=jax.tree.map(pick, final["actor"]), critic=jax.tree.map(pick, final["critic"])
+        )
+        qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
+        name = f"final_seed{s}.gif"
+        plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
+        written.append(name)
+    if (run.path / rundir.CHECKPOINTS / "best").exists():
+        best = policy.load_actors(run.path, "best")
+        for s in range(cfg.seeds):
+            params = ppo.Params(actor=jax.tree.map(lambda x, s=s: x[s], best), critic=None)
+            qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
+            name = f"best_seed{s}.gif"
+            plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
+            written.append(name)
+    return written
+
+
+def write_gaits(run, out: Path) -> list[str]:
+    """Walker: one deterministic episode of each seed's final policy, its hull height and joint
+    angles over time (``gait.png``)."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from envs.base import ACTION_HIGH, ACTION_LOW
+    from nsjax import config as config_lib
+    from nsjax import ppo, rundir
+    from nsjax.analysis import plots
+    from nsjax.rollout import _where_done
+
+    cfg = run.config
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    actors = rundir.load_params(run.path, "final")["actor"]  # leaves [seeds, ...]
+    length = config_lib.episode_length(cfg)
+
+    def episode(actor, key):
+        first = env.reset(key)
+
+        def body(state, _):
+            mean, _ = nets.actor.apply(actor, state.obs)
+            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
+            out = (nstate.obs, env.behavior(nstate), nstate.done)
+            return _where_done(nstate.done, first, nstate), out  # a host env ends with its episode
+
+        return jax.lax.scan(body, first, None, length=length)[1]
+
+    keys = jax.vmap(lambda s: jax.random.key(cfg.seed + s))(np.arange(cfg.seeds))
+    try:
+        obs, xy, done = jax.device_get(jax.jit(jax.vmap(episode))(actors, keys))
+    finally:
+        env.close()
+    ends = np.where(done.any(axis=1), np.argmax(done > 0, axis=1) + 1, length)
+    titles = [
+        f"seed {s}: {int(ends[s])} steps, x {xy[s, ends[s] - 1, 0]:.1f}" for s in range(len(ends))
+    ]
+    plots.plot_gait(xy[..., 1], obs, ends, titles, out / "gait.png")
+    return ["gait.png"]
+
+
+def write_json(result: dict[str, Any], out: Path) -> Path:
+    """Write ``eval.json`` (NaN as null) into ``out``."""
+    path = out / EVAL_JSON
+    path.write_text(json.dumps(_clean(result), indent=1) + "\n")
+    return path
+
+
+def _checkpoints_read(path: Path, ns: argparse.Namespace) -> list[str]:
+    """The checkpoints ``--gif`` and ``--rerun`` will restore (``best`` where the run has one)."""
+    from nsjax import rundir
+
+    best = ["best"] if (path / rundir.CHECKPOINTS / "best").exists() else []
+    return (["final"] + best if ns.gif else []) + (best + ["snapshots"] if ns.rerun else [])
+
+
+def main(argv: list[str] | None = None) -> int:
+    ns = parse_args(argv)
+    from nsjax import rundir
+    from nsjax.analysis.plots import RenderError
+
+    try:
+        run = rundir.load(ns.run_dir)
+        for name in _checkpoints_read(run.path, ns):  # refused before anything is written
+            rundir.load_params(run.path, name)
+        out = Path(ns.out) if ns.out else run.path
+        out.mkdir(parents=True, exist_ok=True)
+        result = evaluate(run, ns.threshold, ns.ik_sampled)
+        print_table(result)
+        print_best(result)
+        if ns.rerun:
+            result["rerun"] = rerun(run)
+            print_rerun(result["rerun"])
+        result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
+        if run.config.env == "walker" and not ns.no_plots:
+            result["figures"] += write_gaits(run, out)
+        write_json(result, out)
+        if ns.gif:
+            result["figures"] += write_gifs(run, out)
+            write_json(result, out)
+    except rundir.RunDirError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except RenderError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 3
+    print(f"wrote {out / EVAL_JSON} and {len(result['figures'])} figures to {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

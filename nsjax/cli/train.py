@@ -1,0 +1,486 @@
+"""Train PPO with novelty search: ``python train.py --env maze --novelty lstm``.
+
+A thin CLI over ``nsjax.trainer.make_train``: parse the typed config, build the env and the
+trainer, compile one vmapped chunk of iterations, run the chunks with a progress bar, and
+write the run directory (``nsjax.rundir``). All seeds train side by side in one program.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from datetime import datetime
+from pathlib import Path
+
+
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    import envs
+    from nsjax import config as config_lib
+
+    # every help text states its own default, once (the config fields' come from config.py)
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument(
+        "--env", default="maze", help=f"environment: {', '.join(envs.names())} (default maze)"
+    )
+    p.add_argument(
+        "--novelty",
+        default="lstm",
+        help=f"novelty mode: {', '.join(config_lib.NOVELTY_MODES)} (default lstm)",
+    )
+    p.add_argument(
+        "--out",
+        default="",
+        help="run directory, which must not exist yet (default runs/<env>-<novelty>-<time>)",
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument(
+        "--pin",
+        type=int,
+        nargs="+",
+        default=None,
+        metavar="CPU",
+        help="run on these CPU cores only (like taskset -c); on small CPUs one core is faster "
+        "than XLA's threading (docs/BENCHMARKS.md)",
+    )
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=1800.0,
+        metavar="SECONDS",
+        help="end the run with every thread's stack (written to <run>/hang.txt) when the "
+        "compile or a chunk takes longer than this; 0 turns it off (default 1800)",
+    )
+    p.add_argument(
+        "--resume",
+        default="",
+        metavar="RUN_DIR",
+        help="continue a stopped or killed run from its newest whole checkpoint, with its own "
+        "config.json (a --procs run: each process from its own)",
+    )
+    p.add_argument(
+        "--config",
+        default="",
+        metavar="FILE",
+        help="train the config of this file (the config.json of a run) instead of the flags; "
+        "--out may still be given",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=10,
+        metavar="K",
+        help="checkpoint the whole training state after the chunk that ends K or more "
+        "iterations after the last checkpoint, and at the end of each policy; 0: only at the "
+        "end of each policy (default 10)",
+    )
+    p.add_argument(
+        "--keep-checkpoints",
+        type=int,
+        default=3,
+        metavar="N",
+        help="keep the newest N training checkpoints (default 3)",
+    )
+    p.add_argument(
+        "--procs",
+        type=int,
+        default=None,
+        metavar="P",
+        help="train the seeds in P processes, each pinned to its own core with its share of "
+        "the seeds, merged into one run directory (default: one per available core on a CPU, "
+        "at most one per seed; 1 on an accelerator)",
+    )
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=0,
+        metavar="D",
+        help="shard the seeds over D devices of this process (0: all the devices that split "
+        "the seeds evenly; default 0)",
+    )
+    p.add_argument(
+        "--distributed",
+        action="store_true",
+        help="join a multi-process JAX run first (jax.distributed.initialize: set "
+        "NSJAX_COORDINATOR, NSJAX_NUM_PROCESSES, NSJAX_PROCESS_ID, or let JAX detect the "
+        "cluster); the seeds are sharded over every process's devices (README)",
+    )
+    config_lib.add_arguments(p)
+    return p.parse_args(argv)
+
+
+#: flags that --resume and --config accept: they change how a run goes, not what it trains
+RUN_FLAGS = {
+    "--resume",
+    "--config",
+    "--out",
+    "--quiet",
+    "--pin",
+    "--watchdog",
+    "--procs",
+    "--devices",
+    "--distributed",
+    "--checkpoint-every",
+    "--keep-checkpoints",
+    "--host-workers",
+}
+
+
+def _config_flags(argv: list[str]) -> list[str]:
+    """The flags of ``argv`` that would change a run's config."""
+    given = [a.split("=")[0] for a in argv if a.startswith("--")]
+    return [a for a in given if a not in RUN_FLAGS]
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    ns = parse_args(argv)
+    if ns.pin:
+        try:
+            os.sched_setaffinity(0, set(ns.pin))
+        except (OSError, ValueError) as e:
+            print(f"error: --pin {' '.join(map(str, ns.pin))}: {e}", file=sys.stderr)
+            return 2
+    if ns.distributed:
+        from nsjax.driver import devices
+
+        devices.initialize_distributed()
+    from nsjax import rundir
+    from nsjax.driver import checkpoint, sweep
+    from nsjax.driver import runner as loop
+
+    if ns.resume:
+        return _resume(ns, argv)
+    try:
+        cfg = config_from(ns, argv)
+        procs = _procs(ns, cfg)
+        if procs == 1:  # a bad --devices is refused before anything is written
+            import envs
+            from nsjax.driver import devices
+
+            devices.choose(cfg.seeds, ns.devices, envs.is_host(cfg.env, cfg.backend))
+        env = None if procs > 1 else make_env(cfg)
+        if _writes_files(ns):
+            run_path = rundir.create(cfg.out)
+        else:  # a later process of a --distributed run: process 0 makes the directory
+            run_path = Path(cfg.out)
+    except ValueError as e:  # RunDirError and CheckpointError included
+        if os.environ.get("NSJAX_TRACEBACK"):
+            raise
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        if procs > 1:
+            result = _sweep(ns, cfg, run_path, procs)
+        else:
+            result = train(cfg, env, run_path, **_loop_options(ns))
+    except loop.Diverged as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 4
+    except (sweep.SweepError, checkpoint.CheckpointError) as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    if result:  # a later process of a --distributed run has nothing to print
+        print_summary(result, run_path)
+    return 0
+
+
+def config_from(ns: argparse.Namespace, argv: list[str]):
+    """The run's config: from ``--config FILE`` (a run's config.json), else from the flags."""
+    import envs
+    from nsjax import config as config_lib
+    from nsjax import rundir
+
+    if ns.config:
+        extra = _config_flags(argv)
+        if extra:
+            raise ValueError(
+                f"--config takes every setting from {ns.config}; {extra[0]} cannot change it "
+                "(edit a copy of the file instead)"
+            )
+        path = Path(ns.config)
+        if not path.is_file():
+            raise ValueError(f"--config {path}: no such file; pass the config.json of a run")
+        cfg = rundir.read_config_file(path)
+        if ns.out:
+            cfg = config_lib.dataclasses.replace(cfg, out=ns.out)
+    else:
+        if ns.env not in envs.names():
+            raise ValueError(f"unknown env {ns.env!r}; choose one of: {', '.join(envs.names())}")
+        out = ns.out or os.path.join(
+            "runs", f"{ns.env}-{ns.novelty}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+        )
+        cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
+    config_lib.validate(cfg)
+    if ns.checkpoint_every < 0 or ns.keep_checkpoints < 1:
+        raise ValueError("--checkpoint-every must be >= 0 and --keep-checkpoints >= 1")
+    return cfg
+
+
+def make_env(cfg):
+    """The env of ``cfg`` (``envs.make`` with the config's episode length and options)."""
+    import envs
+    from nsjax import config as config_lib
+
+    if cfg.env not in envs.names():
+        raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
+    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    if envs.is_host(cfg.env, cfg.backend):
+        overrides["workers"] = cfg.host_workers
+    backend = {"backend": cfg.backend} if cfg.backend != "mjx" else {}
+    return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **backend, **overrides)
+
+
+def _procs(ns: argparse.Namespace, cfg) -> int:
+    import jax
+
+    from nsjax.driver import sweep
+
+    if ns.procs is None:
+        if ns.distributed:
+            return 1
+        return sweep.default_procs(cfg.seeds, jax.default_backend())
+    if ns.distributed and ns.procs != 1:
+        raise ValueError("--distributed runs one process per host: drop --procs")
+    if not 1 <= ns.procs <= cfg.seeds:
+        raise ValueError(f"--procs {ns.procs} must be between 1 and --seeds ({cfg.seeds})")
+    return ns.procs
+
+
+def _writes_files(ns: argparse.Namespace) -> bool:
+    """Whether this process writes the run directory (not a later process of --distributed)."""
+    if not ns.distributed:
+        return True
+    from nsjax.driver import devices
+
+    return devices.writes_files()
+
+
+def _loop_options(ns: argparse.Namespace) -> dict:
+    return {
+        "progress": not ns.quiet,
+        "watchdog_s": ns.watchdog,
+        "checkpoint_every": ns.checkpoint_every,
+        "keep_checkpoints": ns.keep_checkpoints,
+        "devices": ns.devices,
+    }
+
+
+def _child_flags(ns: argparse.Namespace) -> list[str]:
+    return [
+        "--quiet",
+        "--watchdog",
+        str(ns.watchdog),
+        "--checkpoint-every",
+        str(ns.checkpoint_every),
+        "--keep-checkpoints",
+        str(ns.keep_checkpoints),
+    ]
+
+
+def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool = False):
+    """Train ``cfg`` in ``procs`` pinned processes (``nsjax.driver.sweep``) and merge their runs."""
+    import shutil
+
+    from nsjax import rundir
+    from nsjax.driver import checkpoint, sweep
+
+    if not resume:
+        rundir.write_config(run_path, cfg)
+        sweep.prepare(cfg, run_path, procs)
+    args = []
+    for i in range(procs):
+        part_cfg = run_path / sweep.PROCS / f"p{i}.json"
+        part = run_path / sweep.PROCS / f"p{i}"
+        if (part / rundir.SUMMARY).is_file():
+            continue  # finished before the interruption
+        if resume and checkpoint.steps(part):
+            args.append(["--resume", str(part)])
+        else:  # not started, or stopped before its first checkpoint: start it over
+            shutil.rmtree(part, ignore_errors=True)
+            args.append(["--config", str(part_cfg), "--out", str(part)])
+        args[-1] += _child_flags(ns)
+    bar = _bar(ns, cfg)
+    last = [0]
+
+    def report(done: int, total: int) -> None:
+        if done > last[0]:
+            bar.update(done - last[0])
+            last[0] = done
+            _log_line(ns, bar, done, total, {"procs": str(procs)})
+
+    if args:
+        sweep.launch(run_path, args, pin=ns.pin, report=report)
+    bar.close()
+    return sweep.merge(run_path)
+
+
+def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
+    from nsjax import rundir
+    from nsjax.driver import checkpoint, sweep
+    from nsjax.driver import runner as loop
+
+    extra = [a for a in _config_flags(argv) if a != "--out"]
+    if extra or "--out" in [a.split("=")[0] for a in argv]:
+        bad = extra[0] if extra else "--out"
+        print(
+            f"error: --resume continues {ns.resume} with its own config.json; {bad} cannot change "
+            "it (drop it, or train a new run with another --out)",
+            file=sys.stderr,
+        )
+        return 2
+    run_path = Path(ns.resume)
+    try:
+        if not (run_path / rundir.CONFIG).is_file():
+            raise rundir.RunDirError(
+                f"{run_path} is not a run directory (no {rundir.CONFIG}); pass the --out of a "
+                "train.py run"
+            )
+        if (run_path / rundir.SUMMARY).is_file():
+            raise rundir.RunDirError(
+                f"{run_path} is finished ({rundir.SUMMARY} is written): nothing to resume"
+            )
+        cfg = rundir.read_config(run_path)
+        parts = sweep.part_dirs(run_path)
+        procs = (
+            len(list((run_path / sweep.PROCS).glob("p*.json")))
+            if parts or (run_path / sweep.PROCS).is_dir()
+            else 1
+        )
+        if procs <= 1:
+            env = make_env(cfg)
+            if not checkpoint.steps(run_path):
+                raise checkpoint.CheckpointError(
+                    f"{run_path} has no training checkpoint to resume from (it stopped before "
+                    "its first one); train it again with a new --out"
+                )
+    except ValueError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    try:
+        if procs > 1:
+            result = _sweep(ns, cfg, run_path, procs, resume=True)
+        else:
+            result = train(cfg, env, run_path, resume=True, **_loop_options(ns))
+    except loop.Diverged as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 4
+    except checkpoint.CheckpointError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 2
+    except sweep.SweepError as e:
+        print(f"error: {e}", file=sys.stderr)
+        return 1
+    if result:  # a later process of a --distributed run has nothing to print
+        print_summary(result, run_path)
+    return 0
+
+
+def _bar(ns: argparse.Namespace, cfg):
+    from tqdm import tqdm
+
+    from nsjax import config as config_lib
+
+    return tqdm(
+        total=config_lib.total_iterations(cfg),
+        disable=not (not ns.quiet and sys.stderr.isatty()),
+        unit="it",
+        desc=f"{cfg.env}/{cfg.novelty}",
+    )
+
+
+def _log_line(ns, bar, done: int, total: int, status: dict) -> None:
+    bar.set_postfix(status)
+    if not ns.quiet and not sys.stderr.isatty():  # a log file: one plain line per chunk
+        line = " ".join(f"{k}={v}" for k, v in status.items())
+        print(f"iteration {done}/{total} {line}", flush=True)
+
+
+def train(
+    cfg,
+    env,
+    run_path: Path,
+    progress: bool = True,
+    watchdog_s: float = 0.0,
+    resume: bool = False,
+    checkpoint_every: int = 10,
+    keep_checkpoints: int = 3,
+    devices: int = 0,
+) -> dict:
+    """Train ``cfg.seeds`` seeds in one vmapped program into ``run_path``
+    (``nsjax.driver.runner.run``,
+    with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
+    process (``nsjax.driver.watchdog``)."""
+    from nsjax import rundir
+    from nsjax.driver import devices as devices_lib
+    from nsjax.driver import runner as loop
+    from nsjax.driver.watchdog import Watchdog
+
+    if not resume and devices_lib.writes_files():
+        rundir.write_config(run_path, cfg)
+    quiet = argparse.Namespace(quiet=not progress)
+    bar = _bar(quiet, cfg)
+
+    def report(p: loop.Progress) -> None:
+        bar.n = p.iteration
+        bar.refresh()
+        _log_line(quiet, bar, p.iteration, p.total, p.status)
+
+    try:
+        with Watchdog(watchdog_s, run_path) as dog:
+            return loop.run(
+                cfg,
+                env,
+                run_path,
+                resume=resume,
+                checkpoint_every=checkpoint_every,
+                keep_checkpoints=keep_checkpoints,
+                devices=devices,
+                kick=dog.kick,
+                report=report,
+            )
+    finally:
+        bar.close()
+
+
+def print_summary(summary: dict, run_path: Path) -> None:
+    print(f"\nrun directory: {run_path}")
+    if summary.get("policies", 1) > 1:
+        print(f"{summary['policies']} policies of {summary['iterations']} iterations each")
+    print(
+        f"{summary['env_steps']:,} training env steps in {summary['run_seconds']:.1f} s: "
+        f"{summary['steps_per_second']:,.0f} steps/s (compile {summary['compile_seconds']:.1f} s, "
+        "excluded)"
+    )
+    succ = summary["has_success"]
+    head = f"{'seed':>4}  {'final eval':>11}  {'best eval':>10}  {'at iter':>7}"
+    if succ:
+        head += f"  {'best at goal':>12}  {'first success (train / eval)':>29}"
+    print(head)
+    dash = lambda v: "-" if v is None else str(v)
+    for s in summary["seeds"]:
+        line = (
+            f"{s['seed']:>4}  {s['final_eval_return']:>11.2f}  {s['best_eval_return']:>10.2f}"
+            f"  {s['best_iteration']:>7}"
+        )
+        if succ:
+            at_goal = "yes" if s["best_eval_success"] > 0 else "no"
+            a, b = dash(s["first_success_iteration"]), dash(s["first_eval_success_iteration"])
+            line += f"  {at_goal:>12}  {a:>14} / {b:<12}"
+        if summary.get("policies", 1) > 1:
+            line += "  per policy: " + " ".join(f"{r:.1f}" for r in s["policy_eval_return"])
+        print(line)
+    if succ:
+        n = len(summary["seeds"])
+        solved = sum(s["first_success_iteration"] is not None for s in summary["seeds"])
+        best_ok = sum(s["best_eval_success"] > 0 for s in summary["seeds"])
+        final_ok = sum(s["final_eval_success"] > 0 for s in summary["seeds"])
+        print(f"goal reached during training in {solved} of {n} seeds")
+        print(
+            f"the best policy reaches the goal in {best_ok} of {n} seeds "
+            f"(the final one in {final_ok})"
+        )
+
+
+if __name__ == "__main__":
+    sys.exit(main())
