@@ -10,16 +10,44 @@ for path in (ROOT, os.path.join(ROOT, "tests")):
 
 # One persistent XLA compilation cache for the session (and the train.py subprocesses the
 # tests start): a program compiled by one test (a resumed run, a --procs child) loads in
-# seconds in the next. A fresh folder per session, so no test depends on an earlier session.
+# seconds in the next. A fresh folder per session, so no test depends on an earlier session;
+# under pytest-xdist (`-n 2`, the default) one folder for all the workers of the run.
 import tempfile  # noqa: E402
 
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", tempfile.mkdtemp(prefix="nsjax-xla-cache-"))
+
+def _cache_dir() -> str:
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if not run:
+        return tempfile.mkdtemp(prefix="nsjax-xla-cache-")
+    path = os.path.join(tempfile.gettempdir(), f"nsjax-xla-cache-{run}")
+    os.makedirs(path, exist_ok=True)
+    return path
+
+
+os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache_dir())
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 
 # --- the tiny train.py runs several test files read (each trained once per session) --------
 import pytest  # noqa: E402
+
+#: the session fixtures below -> their xdist group: under pytest-xdist (``--dist loadgroup``)
+#: the tests that read a group's runs run on one worker, so each tiny run is trained once, not
+#: once per worker (the --procs run is compared with the one-process run: one group)
+SHARED_RUNS = {"tiny_run": "lstm-runs", "tiny_procs_run": "lstm-runs", "tiny_ae_run": "ae-run"}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
+        groups = [
+            g
+            for f, g in SHARED_RUNS.items()
+            if f in defs and defs[f][-1].func.__module__ == __name__  # these, not a namesake
+        ]
+        if groups:
+            item.add_marker(pytest.mark.xdist_group(groups[0]))
 
 TINY = ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--quiet"]
 TINY += ["--procs", "1"]  # in this process (test_sweep tests --procs)
