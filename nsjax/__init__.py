@@ -6,7 +6,8 @@ plain functions to call on your own arrays:
 * ``lstm_novelty_score(params, obs [T, N, d], starts [T, N] | None, iteration)`` -> ``[T, N]``
   (thesis section 7);
 * ``novelty_fn(x, mu, sigma)`` -> same shape: thesis eq. 15, elementwise (section 6.2);
-* ``archive_window_mse(params [C, ...], mask [C], windows [..., W, d], hidden=...)`` -> ``[...]``:
+* ``archive_window_mse(params [C, ...], mask [C], windows [..., W, d], hidden=..., precision=
+  "float32")`` -> ``[...]``:
   the lowest reconstruction error over an archive of linear AEs (section 6; feed it to
   ``novelty_fn``);
 * ``frechet_distance(p [n, d], q [m, d], len_p=None, len_q=None)`` -> ``[]`` (section 5);
@@ -30,7 +31,7 @@ from nsjax.trainer import TrainState, make_train
 
 lstm_novelty_score = jax.jit(_lstm_novelty_score, static_argnames=("enc_hidden", "dec_hidden"))
 novelty_fn = jax.jit(_archive.novelty_fn)
-archive_window_mse = jax.jit(_archive.archive_window_mse, static_argnames=("hidden",))
+archive_window_mse = jax.jit(_archive.archive_window_mse, static_argnames=("hidden", "precision"))
 frechet_distance = jax.jit(_frechet.frechet)
 frechet_matrix = jax.jit(_frechet.pairwise, static_argnames=("batch_size",))
 frechet_coupling = jax.jit(_frechet.coupling_matrix)

@@ -89,6 +89,12 @@ class ArchiveConfig:
         "train the AE on shuffled windows (--no-archive-shuffle: in collection order, actor "
         "after actor, as the thesis's code)",
     )
+    archive_precision: str = _f(
+        "float32",
+        "the archive's scoring matmuls: float32, or bfloat16 (bfloat16 operands, float32 "
+        "accumulation, bias, ReLU and error; several times faster on a CPU with AMX or "
+        "AVX512-BF16; metric ae_precision_error_sigma)",
+    )
     both_lstm_first: float = _f(
         0.5,
         "--novelty both: the LSTM-AE's weight while the archive is empty (policy 0); 0.5 is the "
@@ -240,6 +246,11 @@ def validate(cfg: RunConfig) -> None:
             "alpha must satisfy 0 < --alpha-min < --alpha-init < --alpha-max < 1",
         ),
         (cfg.archive.alpha_history >= 1, "--alpha-history must be at least 1"),
+        (
+            cfg.archive.archive_precision in ("float32", "bfloat16"),
+            "--archive-precision must be float32 or bfloat16, not "
+            f"{cfg.archive.archive_precision!r}",
+        ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
     ]
     for ok, msg in checks:

@@ -351,3 +351,106 @@ def test_linear_ae_init_is_pytorchs_default():
             assert float(jnp.abs(leaf).max()) <= bound
         assert float(jnp.abs(layer["kernel"]).max()) > 0.9 * bound
         fan_in = w
+
+
+# --- the archive's scoring precision (issue 21) ---------------------------------------------
+
+
+def _maze_windows(window=32, episodes=8, steps=96):
+    """Sliding windows ``[K, window * 4]`` of random-action Deceptive Maze episodes (the
+    Gymnasium PointMaze the native backend runs: the maze's own ``[x, y, vx, vy]``), no JIT."""
+    pytest.importorskip("gymnasium_robotics")
+    from envs.maze import DECEPTIVE_MAP
+    from envs.native import make_point_maze
+
+    env = make_point_maze(DECEPTIVE_MAP)
+    rng = np.random.default_rng(0)
+    seqs = []
+    for ep in range(episodes):
+        env.reset(seed=ep)
+        seqs.append([env.step(rng.uniform(-1, 1, 2))[0] for _ in range(steps)])
+    env.close()
+    obs = np.asarray(seqs, np.float32)  # [episodes, steps, 4]
+    idx = np.arange(0, steps - window + 1, 2)[:, None] + np.arange(window)[None, :]
+    return obs, jnp.asarray(obs[:, idx].reshape(-1, window * 4))
+
+
+@pytest.fixture(scope="module")
+def maze_archive():
+    """Three AEs of the thesis's topology, each trained a little on real maze windows."""
+    obs, windows = _maze_windows()
+    module = ar.make_module(windows.shape[-1])
+    keys = jax.random.split(jax.random.key(7), 3)
+
+    @jax.jit
+    def fit(key):
+        key_init, key_train = jax.random.split(key)
+        params = ar.torch_linear_params(module, key_init)
+
+        def one(p, k):
+            return ar.train_autoencoder(module, p, windows, k, 4, 64, 3e-3)[0], None
+
+        return jax.lax.scan(one, params, jax.random.split(key_train, 30))[0]
+
+    return module, obs, windows, jax.vmap(fit)(keys)
+
+
+def test_bfloat16_scoring_error_is_small_in_sigma(maze_archive):
+    module, _, windows, params = maze_archive
+    score = jax.jit(
+        lambda p, c, w, prec: ar.filled_min_mse(module, p, c, w, prec), static_argnums=3
+    )
+    exact = np.asarray(score(params, jnp.int32(3), windows, "float32"))
+    low = np.asarray(score(params, jnp.int32(3), windows, "bfloat16"))
+    np.testing.assert_allclose(
+        exact, np.asarray(ar.archive_min_mse(module, params, jnp.ones(3, bool), windows)), 1e-5
+    )
+    sigma = exact.std()
+    err = np.abs(low - exact) / sigma
+    assert 0.0 < err.max() < 0.05, err.max()  # bf16 differs, by a few hundredths of sigma at most
+    assert err.mean() < 0.01
+    # the public scorer takes the precision too
+    public = nsjax.archive_window_mse(params, jnp.ones(3, bool), windows, precision="bfloat16")
+    np.testing.assert_allclose(public, low, rtol=1e-6)
+
+
+def test_bfloat16_term_reports_its_error(maze_archive):
+    module, obs, _, params = maze_archive
+    cfg = ArchiveConfig(archive_precision="bfloat16")
+    term = ar.ArchiveNovelty(cfg, obs_size=4, n_envs=obs.shape[0], capacity=3)
+    state = term.init(jax.random.key(0)).replace(params=params, count=jnp.int32(3))
+    state = state.replace(stats=jnp.array([100.0, 0.1, 100.0 * 0.05**2]))  # sigma 0.05
+    states = jnp.swapaxes(jnp.asarray(obs), 0, 1)  # [T, N, 4]
+    zeros = jnp.zeros(states.shape[:2])
+    tr = Transition(
+        obs=states,
+        action=states[..., :2],
+        log_prob=zeros,
+        reward=zeros,
+        done=zeros,
+        terminated=zeros,
+        next_obs=states,
+        xy=states[..., :2],
+        success=zeros,
+    )
+    _, score, _, m = jax.jit(term.score)(state, tr, jnp.int32(0))
+    err = float(m["ae_precision_error_sigma"])
+    assert 0.0 < err < 0.05
+    # the metric is the sample's error: the same windows scored exactly give it back
+    windows, valid, _, _ = ar.sliding_windows(state.buffer, state.filled, states, zeros)
+    flat, valid = windows.reshape(-1, windows.shape[-1]), valid.reshape(-1)
+    sample = np.linspace(0, flat.shape[0] - 1, ar.PRECISION_SAMPLE).astype(np.int32)
+    exact = ar.filled_min_mse(module, params, jnp.int32(3), flat[sample])
+    low = ar.filled_min_mse(module, params, jnp.int32(3), flat[sample], "bfloat16")
+    want = np.max(np.where(valid[sample], np.abs(low - exact), 0.0)) / 0.05
+    assert err == pytest.approx(float(want), rel=1e-4)
+    # a float32 term has no such metric
+    f32 = ar.ArchiveNovelty(ArchiveConfig(), obs_size=4, n_envs=obs.shape[0], capacity=3)
+    assert "ae_precision_error_sigma" not in jax.eval_shape(f32.score, state, tr, 0)[3]
+
+
+def test_archive_precision_is_validated():
+    from nsjax.config import validate
+
+    with pytest.raises(ValueError, match="--archive-precision must be float32 or bfloat16"):
+        validate(RunConfig(archive=ArchiveConfig(archive_precision="float16")))

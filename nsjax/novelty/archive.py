@@ -47,39 +47,107 @@ def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) ->
     return 2.0 * jax.nn.sigmoid((x - mu) / (sigma + 1e-8)) - 1.0
 
 
-def window_mse(module: LinearAutoencoder, params: Any, windows: jax.Array) -> jax.Array:
-    """One AE's mean-squared reconstruction error per window: ``[..., F] -> [...]``."""
-    return jnp.mean((module.apply(params, windows) - windows) ** 2, axis=-1)
+#: the archive's scoring precisions (``ArchiveConfig.archive_precision``)
+PRECISIONS = ("float32", "bfloat16")
+#: windows of each rollout (evenly spaced) on which a non-float32 precision's error is measured
+PRECISION_SAMPLE = 64
+
+
+def ae_apply(
+    module: LinearAutoencoder, params: Any, windows: jax.Array, precision: str = "float32"
+) -> jax.Array:
+    """One AE's reconstruction ``[..., F] -> [..., F]`` (float32).
+
+    ``precision="bfloat16"``: every matmul takes bfloat16 operands (the windows, the kernels,
+    each layer's ReLU output) and accumulates in float32 (``preferred_element_type``); the
+    biases, the ReLUs and the output stay float32. On a CPU with AMX/AVX512-BF16 XLA runs such
+    a matmul several times faster than a float32 one (docs/BENCHMARKS.md "The archive at the
+    roofline"); a bfloat16 *output* would not be (XLA converts back and multiplies in float32).
+    """
+    if precision == "float32":
+        return module.apply(params, windows)
+    if precision != "bfloat16":
+        raise ValueError(f"precision must be one of {', '.join(PRECISIONS)}, not {precision!r}")
+    layers = params["params"]
+    names = sorted(layers, key=lambda n: int(n.rsplit("_", 1)[1]))  # Dense_0 .. Dense_k
+    h = windows.astype(jnp.bfloat16)
+    for j, name in enumerate(names):
+        kernel = layers[name]["kernel"].astype(jnp.bfloat16)
+        y = jnp.matmul(h, kernel, preferred_element_type=jnp.float32) + layers[name]["bias"]
+        if j < len(names) - 1:
+            h = jax.nn.relu(y).astype(jnp.bfloat16)
+    return y
+
+
+def window_mse(
+    module: LinearAutoencoder, params: Any, windows: jax.Array, precision: str = "float32"
+) -> jax.Array:
+    """One AE's mean-squared reconstruction error per window: ``[..., F] -> [...]`` (the
+    error in float32 against the float32 windows, whatever the matmuls' ``precision``)."""
+    return jnp.mean((ae_apply(module, params, windows, precision) - windows) ** 2, axis=-1)
 
 
 def archive_min_mse(
-    module: LinearAutoencoder, params: Any, mask: jax.Array, windows: jax.Array
+    module: LinearAutoencoder,
+    params: Any,
+    mask: jax.Array,
+    windows: jax.Array,
+    precision: str = "float32",
 ) -> jax.Array:
     """The lowest MSE over the archive's filled slots: ``windows [..., F] -> [...]``.
 
     ``params``: stacked AE parameters ``[C, ...]``; ``mask [C]``: the filled slots (an empty
     slot never wins; with no filled slot the result is ``inf``). Scores every slot.
     """
-    mse = jax.vmap(window_mse, in_axes=(None, 0, None))(module, params, windows)  # [C, ...]
+    mse = jax.vmap(window_mse, in_axes=(None, 0, None, None))(module, params, windows, precision)
     mask = jnp.reshape(mask, mask.shape + (1,) * (mse.ndim - 1))
     return jnp.min(jnp.where(mask, mse, jnp.inf), axis=0)
 
 
 def filled_min_mse(
-    module: LinearAutoencoder, params: Any, count: jax.Array, windows: jax.Array
+    module: LinearAutoencoder,
+    params: Any,
+    count: jax.Array,
+    windows: jax.Array,
+    precision: str = "float32",
 ) -> jax.Array:
     """``archive_min_mse`` of an archive whose first ``count`` slots are filled, computing
-    only those (a ``while_loop``): ``windows [..., F] -> [...]`` (``inf`` when ``count`` is 0)."""
+    only those (a ``while_loop``): ``windows [..., F] -> [...]`` (``inf`` when ``count`` is 0).
+
+    Under ``vmap`` over seeds ``count`` is batched: the loop then runs to the largest count
+    and selects each seed's running minimum, so with the seeds' archives filled in lockstep
+    (one policy after another in every seed) it still scores only the filled slots
+    (``tests/test_archive.py``, docs/BENCHMARKS.md).
+    """
 
     def body(i, best):
         slot = jax.tree.map(lambda p: jax.lax.dynamic_index_in_dim(p, i, keepdims=False), params)
         # tie the slot to the loop index: with one slot, XLA would otherwise hoist its (then
         # loop-invariant) forward pass out of the loop and compute it even when count is 0
         slot, _ = jax.lax.optimization_barrier((slot, i))
-        return jnp.minimum(best, window_mse(module, slot, windows))
+        return jnp.minimum(best, window_mse(module, slot, windows, precision))
 
     init = jnp.full(windows.shape[:-1], jnp.inf, windows.dtype)
     return jax.lax.fori_loop(0, count, body, init)
+
+
+def precision_error(
+    module: LinearAutoencoder,
+    params: Any,
+    count: jax.Array,
+    windows: jax.Array,
+    valid: jax.Array,
+    sigma: jax.Array,
+    precision: str,
+) -> jax.Array:
+    """What ``precision`` costs the score: the largest ``|x_precision - x_float32| / sigma``
+    over the valid ones of ``windows [S, F]`` (``valid [S]``), x the archive's lowest MSE
+    (``filled_min_mse``) and sigma the term's running standard deviation of x; 0 when no
+    window is valid or the archive is empty."""
+    exact = filled_min_mse(module, params, count, windows)
+    low = filled_min_mse(module, params, count, windows, precision)
+    err = jnp.where(valid & (count > 0), jnp.abs(low - exact), 0.0)
+    return jnp.max(err) / (sigma + 1e-8)
 
 
 def sliding_windows(
@@ -325,7 +393,9 @@ class ArchiveNovelty:
             state.buffer, state.filled, tr.next_obs, tr.done
         )
         t_len, n = valid.shape
-        x = filled_min_mse(self.module, state.params, state.count, windows.reshape(t_len * n, -1))
+        flat = windows.reshape(t_len * n, -1)
+        precision = self.cfg.archive_precision
+        x = filled_min_mse(self.module, state.params, state.count, flat, precision)
         x = x.reshape(t_len, n)
         has_archive = state.count > 0
         valid = valid & has_archive
@@ -341,6 +411,18 @@ class ArchiveNovelty:
             "ae_sigma": sigma,
             "ae_archive_size": state.count.astype(jnp.float32),
         }
+        if precision != "float32":  # its error in sigma on a fixed sample of the windows
+            sample = jnp.linspace(0, t_len * n - 1, min(PRECISION_SAMPLE, t_len * n))
+            sample = sample.astype(jnp.int32)
+            metrics["ae_precision_error_sigma"] = precision_error(
+                self.module,
+                state.params,
+                state.count,
+                flat[sample],
+                valid.reshape(-1)[sample],
+                sigma,
+                precision,
+            )
         new = state.replace(
             buffer=buffer, filled=filled, stats=running_stats(state.stats, x, valid)
         )
@@ -412,15 +494,17 @@ def archive_window_mse(
     mask: jax.Array,
     windows: jax.Array,
     hidden: tuple[int, ...] = (512, 256, 128, 64, 32),
+    precision: str = "float32",
 ) -> jax.Array:
     """A user's windows against an archive: ``windows [..., W, d]`` (or ``[..., W * d]``) and
     stacked AE ``params`` ``[C, ...]`` with ``mask [C]`` -> the lowest MSE ``[...]``.
 
-    Feed the result to ``novelty_fn(x, mu, sigma)`` for the score. Jit with ``hidden`` static.
+    Feed the result to ``novelty_fn(x, mu, sigma)`` for the score. Jit with ``hidden`` and
+    ``precision`` (``PRECISIONS``) static.
     """
     features = _input_size(params)
     flat = windows if windows.shape[-1] == features else windows.reshape(*windows.shape[:-2], -1)
-    return archive_min_mse(make_module(features, hidden), params, mask, flat)
+    return archive_min_mse(make_module(features, hidden), params, mask, flat, precision)
 
 
 def _input_size(params: Any) -> int:
@@ -431,11 +515,14 @@ def _input_size(params: Any) -> int:
 __all__ = [
     "ArchiveNovelty",
     "ArchiveState",
+    "PRECISIONS",
+    "ae_apply",
     "archive_min_mse",
     "archive_window_mse",
     "collect_windows",
     "filled_min_mse",
     "novelty_fn",
+    "precision_error",
     "sliding_windows",
     "train_autoencoder",
     "update_alpha",
