@@ -133,10 +133,98 @@ def _torch_uniform(hidden: int):
     return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -k, k)
 
 
+#: scan unrolling of the LSTM recurrences (fewer loop trips; the same arithmetic)
+LSTM_UNROLL = 8
+
+
+def _gates(z: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The activated gates ``(i, f, g, o)`` of pre-activations ``z [..., 4h]`` (eq. 18)."""
+    i, f, g, o = jnp.split(z, 4, axis=-1)
+    return jax.nn.sigmoid(i), jax.nn.sigmoid(f), jnp.tanh(g), jax.nn.sigmoid(o)
+
+
+def _lstm_forward(x_proj: jax.Array, w_h: jax.Array, keep: jax.Array):
+    """The recurrence and what its backward pass needs: ``(ys, cs, gates [T, 4h])``."""
+    h = w_h.shape[0]
+
+    def body(carry, inp):
+        c, y = carry
+        xt, kt = inp
+        c, y = c * kt, y * kt
+        i, f, g, o = _gates(xt + y @ w_h)
+        c = f * c + i * g
+        y = o * jnp.tanh(c)
+        return (c, y), (y, c, jnp.concatenate([i, f, g, o], axis=-1))
+
+    zeros = jnp.zeros((h,), x_proj.dtype)
+    _, out = jax.lax.scan(body, (zeros, zeros), (x_proj, keep), unroll=LSTM_UNROLL)
+    return out
+
+
+@jax.custom_vjp
+def lstm_recurrence(x_proj: jax.Array, w_h: jax.Array, keep: jax.Array) -> jax.Array:
+    """One LSTM layer's recurrence (thesis eq. 18) over precomputed input projections.
+
+    ``x_proj [T, 4h]`` (the input's matmul and bias, gates in the order i, f, g, o), the
+    recurrent kernel ``w_h [h, 4h]`` and ``keep [T]`` (0 where an episode starts: the carry is
+    zeroed before that step) -> the outputs ``ys [T, h]``.
+
+    Its gradient is hand-written (``custom_vjp``): the reverse scan carries only ``(dy, dc)``
+    and does one small matmul a step; the recurrent kernel's gradient is one matmul over all
+    T steps afterwards. Autodiff of the forward scan instead takes about twice the kernels a
+    step (docs/BENCHMARKS.md "The LSTM-AE's training"). Exact to float32 rounding
+    (``tests/test_lstm.py`` checks it against autodiff and against float64).
+    """
+    return _lstm_forward(x_proj, w_h, keep)[0]
+
+
+def _lstm_fwd(x_proj, w_h, keep):
+    ys, cs, gates = _lstm_forward(x_proj, w_h, keep)
+    return ys, (ys, cs, gates, w_h, keep)
+
+
+def _lstm_bwd(res, dys):
+    ys, cs, gates, w_h, keep = res
+    h = w_h.shape[0]
+    zeros = jnp.zeros((1, h), ys.dtype)
+    # the carry each step started from (zeroed at an episode's start)
+    c_prev = jnp.concatenate([zeros, cs[:-1]], axis=0) * keep[:, None]
+    y_prev = jnp.concatenate([zeros, ys[:-1]], axis=0) * keep[:, None]
+    w_t = w_h.T
+
+    def body(carry, inp):
+        dy_next, dc_next = carry
+        dy_t, c_t, c_p, gate, k = inp
+        i, f, g, o = jnp.split(gate, 4, axis=-1)
+        dy = dy_t + dy_next
+        tc = jnp.tanh(c_t)
+        dc = dc_next + dy * o * (1.0 - tc * tc)
+        dz = jnp.concatenate(
+            [
+                dc * g * i * (1.0 - i),
+                dc * c_p * f * (1.0 - f),
+                dc * i * (1.0 - g * g),
+                dy * tc * o * (1.0 - o),
+            ],
+            axis=-1,
+        )
+        return ((dz @ w_t) * k, dc * f * k), dz
+
+    init = (jnp.zeros((h,), ys.dtype), jnp.zeros((h,), ys.dtype))
+    _, dz = jax.lax.scan(
+        body, init, (dys, cs, c_prev, gates, keep), reverse=True, unroll=LSTM_UNROLL
+    )
+    return dz, y_prev.T @ dz, jnp.zeros_like(keep)
+
+
+lstm_recurrence.defvjp(_lstm_fwd, _lstm_bwd)
+
+
 class _SegmentLSTM(nn.Module):
     """One LSTM layer (gates as thesis eq. 18) over ``x [T, d]``; the carry is zeroed where
     ``starts [T]`` is 1. The input projection of all T steps is one matmul outside the
-    recurrence, so each sequential step is one small matmul and the gates."""
+    recurrence, so each sequential step is one small matmul and the gates
+    (``lstm_recurrence``)."""
 
     features: int
 
@@ -146,20 +234,7 @@ class _SegmentLSTM(nn.Module):
         init = _torch_uniform(h)
         x_proj = nn.Dense(4 * h, kernel_init=init, bias_init=init, name="input")(x)  # [T, 4h]
         w_h = self.param("recurrent", init, (h, 4 * h))
-
-        def body(carry, inp):
-            c, y = carry
-            xt, st = inp
-            keep = 1.0 - st
-            c, y = c * keep, y * keep
-            i, f, g, o = jnp.split(xt + y @ w_h, 4, axis=-1)
-            c = nn.sigmoid(f) * c + nn.sigmoid(i) * jnp.tanh(g)
-            y = nn.sigmoid(o) * jnp.tanh(c)
-            return (c, y), y
-
-        zeros = jnp.zeros(x.shape[:-2] + (h,), x.dtype)
-        _, ys = jax.lax.scan(body, (zeros, zeros), (x_proj, starts.astype(x.dtype)[..., None]))
-        return ys
+        return lstm_recurrence(x_proj, w_h, 1.0 - starts.astype(x_proj.dtype))
 
 
 def segment_ends(starts: jax.Array) -> jax.Array:
@@ -167,17 +242,19 @@ def segment_ends(starts: jax.Array) -> jax.Array:
     return jnp.concatenate([starts[1:], jnp.ones_like(starts[:1])]).astype(bool)
 
 
+def segment_last(starts: jax.Array) -> jax.Array:
+    """``[T]`` int32: the index of the last step of each step's episode segment (a reverse
+    running minimum of the end indices: no sequential loop)."""
+    t_len = starts.shape[0]
+    steps = jnp.arange(t_len, dtype=jnp.int32)
+    ends = jnp.where(segment_ends(starts), steps, t_len)
+    return jax.lax.cummin(ends, axis=0, reverse=True)
+
+
 def broadcast_segment_last(y: jax.Array, starts: jax.Array) -> jax.Array:
-    """Give every step the value ``y [T, d]`` had at the last step of its episode segment."""
-    ends = segment_ends(starts)
-
-    def back(nxt, inp):
-        yt, end = inp
-        cur = jnp.where(end, yt, nxt)
-        return cur, cur
-
-    _, out = jax.lax.scan(back, y[-1], (y, ends), reverse=True)
-    return out
+    """Give every step the value ``y [T, d]`` had at the last step of its episode segment
+    (a gather; its gradient a scatter-add)."""
+    return jnp.take(y, segment_last(starts), axis=0)
 
 
 class LSTMAutoencoder(nn.Module):

@@ -1,5 +1,6 @@
 """LSTM-AE novelty (thesis section 7): normalisation, epsilon, training, episode masking."""
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -122,3 +123,114 @@ def test_per_env_training_takes_steps_env_by_env():
     before = float(per_env.loss(state.params, obs, episode_starts(tr.done)))
     after = float(per_env.loss(new_state.params, obs, episode_starts(tr.done)))
     assert after < before
+
+
+# --- the restructured LSTM-AE against the layer it replaced (issue 21) ------------------------
+
+
+class _ReferenceLSTM(nn.Module):
+    """The LSTM layer before issue 21: autodiff through a scan of the gates."""
+
+    features: int
+
+    @nn.compact
+    def __call__(self, x, starts):
+        h = self.features
+        init = lambda key, shape, dtype=jnp.float32: jnp.zeros(shape, dtype)
+        x_proj = nn.Dense(4 * h, kernel_init=init, bias_init=init, name="input")(x)
+        w_h = self.param("recurrent", init, (h, 4 * h))
+
+        def body(carry, inp):
+            c, y = carry
+            xt, st = inp
+            keep = 1.0 - st
+            c, y = c * keep, y * keep
+            i, f, g, o = jnp.split(xt + y @ w_h, 4, axis=-1)
+            c = nn.sigmoid(f) * c + nn.sigmoid(i) * jnp.tanh(g)
+            y = nn.sigmoid(o) * jnp.tanh(c)
+            return (c, y), y
+
+        zeros = jnp.zeros(x.shape[:-2] + (h,), x.dtype)
+        _, ys = jax.lax.scan(body, (zeros, zeros), (x_proj, starts.astype(x.dtype)[..., None]))
+        return ys
+
+
+def _reference_segment_last(y, starts):
+    """The copy-back scan the gather replaced."""
+    ends = jnp.concatenate([starts[1:], jnp.ones_like(starts[:1])]).astype(bool)
+
+    def back(nxt, inp):
+        cur = jnp.where(inp[1], inp[0], nxt)
+        return cur, cur
+
+    return jax.lax.scan(back, y[-1], (y, ends), reverse=True)[1]
+
+
+class _ReferenceAE(nn.Module):
+    obs_dim: int
+    enc_hidden: int = 8
+    dec_hidden: int = 16
+
+    @nn.compact
+    def __call__(self, x, starts):
+        starts = starts.astype(bool).at[0].set(True)
+        enc = _ReferenceLSTM(self.enc_hidden, name="encoder")(x, starts)
+        code = _reference_segment_last(enc, starts)
+        dec = _ReferenceLSTM(self.dec_hidden, name="decoder")(code, starts)
+        return nn.Dense(self.obs_dim, name="output")(dec)
+
+
+def _grads(module, params, obs, starts):
+    """The LSTM-AE's loss and gradient on ``obs [T, N, d]`` (``LSTMNovelty.loss``'s form)."""
+
+    def loss(p):
+        rec = jax.vmap(module.apply, in_axes=(None, 1, 1), out_axes=1)(p, obs, starts)
+        return jnp.mean((rec - obs) ** 2)
+
+    return jax.jit(jax.value_and_grad(loss))(params)
+
+
+@pytest.fixture(scope="module")
+def lstm_case():
+    """Two envs of 40 steps, env 0 with episodes starting at steps 0, 13 and 30."""
+    obs = _sequence(t_len=40, n=2, d=4, seed=3)
+    starts = jnp.zeros((40, 2)).at[0].set(1.0).at[13, 0].set(1.0).at[30, 0].set(1.0)
+    params = LSTMAutoencoder(4).init(jax.random.key(5), obs[:, 0], starts[:, 0])
+    return obs, starts, params
+
+
+def test_segment_last_gather_matches_the_copy_back_scan(lstm_case):
+    _, starts, _ = lstm_case
+    y = jax.random.normal(jax.random.key(0), (40, 3))
+    for s in (starts[:, 0], starts[:, 1], jnp.ones(40), jnp.zeros(40).at[39].set(1.0)):
+        np.testing.assert_array_equal(
+            broadcast_segment_last(y, s), _reference_segment_last(y, s.astype(bool))
+        )
+
+
+def test_restructured_lstm_gradient_matches_autodiff_of_the_old_layer(lstm_case):
+    obs, starts, params = lstm_case
+    loss_new, g_new = _grads(LSTMAutoencoder(4), params, obs, starts)
+    loss_ref, g_ref = _grads(_ReferenceAE(4), params, obs, starts)
+    assert float(loss_new) == pytest.approx(float(loss_ref), rel=1e-6)
+    flat_new, flat_ref = jax.tree.leaves(g_new), jax.tree.leaves(g_ref)
+    assert len(flat_new) == 8  # 3 per LSTM (input kernel and bias, recurrent), 2 the output
+    for a, b in zip(flat_new, flat_ref, strict=True):
+        np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
+        assert float(jnp.abs(b).max()) > 0.0
+
+
+def test_restructured_lstm_gradient_matches_float64(lstm_case):
+    """The float32 gradient is as close to the float64 one as the old layer's was."""
+    obs, starts, params = lstm_case
+    _, g32 = _grads(LSTMAutoencoder(4), params, obs, starts)
+    _, g_ref = _grads(_ReferenceAE(4), params, obs, starts)
+    with jax.enable_x64(True):
+        p64 = jax.tree.map(lambda p: jnp.asarray(p, jnp.float64), params)
+        _, g64 = _grads(LSTMAutoencoder(4), p64, jnp.asarray(obs, jnp.float64), jnp.asarray(starts))
+        assert jax.tree.leaves(g64)[0].dtype == jnp.float64
+        g64 = jax.tree.map(np.asarray, g64)
+    for a, r, e in zip(*map(jax.tree.leaves, (g32, g_ref, g64)), strict=True):
+        scale = np.abs(e).max()
+        np.testing.assert_allclose(a, e, rtol=1e-4, atol=1e-6 * scale)
+        assert np.abs(a - e).max() <= 4 * np.abs(np.asarray(r) - e).max() + 1e-7 * scale
