@@ -133,10 +133,6 @@ def _torch_uniform(hidden: int):
     return lambda key, shape, dtype=jnp.float32: jax.random.uniform(key, shape, dtype, -k, k)
 
 
-#: scan unrolling of the LSTM recurrences (fewer loop trips; the same arithmetic)
-LSTM_UNROLL = 8
-
-
 def _gates(z: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
     """The activated gates ``(i, f, g, o)`` of pre-activations ``z [..., 4h]`` (eq. 18)."""
     i, f, g, o = jnp.split(z, 4, axis=-1)
@@ -144,7 +140,7 @@ def _gates(z: jax.Array) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
 
 
 def _lstm_forward(x_proj: jax.Array, w_h: jax.Array, keep: jax.Array):
-    """The recurrence and what its backward pass needs: ``(ys, cs, gates [T, 4h])``."""
+    """The recurrence: its outputs and cell states ``(ys [T, h], cs [T, h])``."""
     h = w_h.shape[0]
 
     def body(carry, inp):
@@ -154,10 +150,10 @@ def _lstm_forward(x_proj: jax.Array, w_h: jax.Array, keep: jax.Array):
         i, f, g, o = _gates(xt + y @ w_h)
         c = f * c + i * g
         y = o * jnp.tanh(c)
-        return (c, y), (y, c, jnp.concatenate([i, f, g, o], axis=-1))
+        return (c, y), (y, c)
 
     zeros = jnp.zeros((h,), x_proj.dtype)
-    _, out = jax.lax.scan(body, (zeros, zeros), (x_proj, keep), unroll=LSTM_UNROLL)
+    _, out = jax.lax.scan(body, (zeros, zeros), (x_proj, keep))
     return out
 
 
@@ -169,51 +165,52 @@ def lstm_recurrence(x_proj: jax.Array, w_h: jax.Array, keep: jax.Array) -> jax.A
     recurrent kernel ``w_h [h, 4h]`` and ``keep [T]`` (0 where an episode starts: the carry is
     zeroed before that step) -> the outputs ``ys [T, h]``.
 
-    Its gradient is hand-written (``custom_vjp``): the reverse scan carries only ``(dy, dc)``
-    and does one small matmul a step; the recurrent kernel's gradient is one matmul over all
-    T steps afterwards. Autodiff of the forward scan instead takes about twice the kernels a
+    Its gradient is hand-written (``custom_vjp``). The forward scan keeps only ``ys`` and the
+    cell states; the backward pass recomputes every step's gates at once (one ``[T, h] x
+    [h, 4h]`` matmul), so its reverse scan carries ``(dy, dc)`` and does one small matvec and
+    a few multiplies a step; the gates' and the recurrent kernel's gradients are then formed
+    for all T steps at once. Autodiff of the scan instead runs about twice the kernels a
     step (docs/BENCHMARKS.md "The LSTM-AE's training"). Exact to float32 rounding
-    (``tests/test_lstm.py`` checks it against autodiff and against float64).
+    (``tests/test_lstm.py`` checks it against autodiff of the old layer and against float64).
     """
     return _lstm_forward(x_proj, w_h, keep)[0]
 
 
 def _lstm_fwd(x_proj, w_h, keep):
-    ys, cs, gates = _lstm_forward(x_proj, w_h, keep)
-    return ys, (ys, cs, gates, w_h, keep)
+    ys, cs = _lstm_forward(x_proj, w_h, keep)
+    return ys, (x_proj, ys, cs, w_h, keep)
 
 
 def _lstm_bwd(res, dys):
-    ys, cs, gates, w_h, keep = res
+    x_proj, ys, cs, w_h, keep = res
     h = w_h.shape[0]
     zeros = jnp.zeros((1, h), ys.dtype)
-    # the carry each step started from (zeroed at an episode's start)
-    c_prev = jnp.concatenate([zeros, cs[:-1]], axis=0) * keep[:, None]
-    y_prev = jnp.concatenate([zeros, ys[:-1]], axis=0) * keep[:, None]
+    k = keep[:, None]
+    # the carry each step started from (zeroed at an episode's start) and its gates, at once
+    c_prev = jnp.concatenate([zeros, cs[:-1]], axis=0) * k
+    y_prev = jnp.concatenate([zeros, ys[:-1]], axis=0) * k
+    i, f, g, o = _gates(x_proj + y_prev @ w_h)
+    tc = jnp.tanh(cs)
+    dc_from_dy = o * (1.0 - tc * tc)  # dc += dy * this
+    dz_coef = jnp.concatenate(  # dz = [dc, dc, dc, dy] * this
+        [g * i * (1.0 - i), c_prev * f * (1.0 - f), i * (1.0 - g * g), tc * o * (1.0 - o)],
+        axis=-1,
+    )
     w_t = w_h.T
+    carry_f = f * k
 
     def body(carry, inp):
         dy_next, dc_next = carry
-        dy_t, c_t, c_p, gate, k = inp
-        i, f, g, o = jnp.split(gate, 4, axis=-1)
+        dy_t, a_t, coef, f_t, k_t = inp
         dy = dy_t + dy_next
-        tc = jnp.tanh(c_t)
-        dc = dc_next + dy * o * (1.0 - tc * tc)
-        dz = jnp.concatenate(
-            [
-                dc * g * i * (1.0 - i),
-                dc * c_p * f * (1.0 - f),
-                dc * i * (1.0 - g * g),
-                dy * tc * o * (1.0 - o),
-            ],
-            axis=-1,
-        )
-        return ((dz @ w_t) * k, dc * f * k), dz
+        dc = dc_next + dy * a_t
+        dz = jnp.concatenate([dc, dc, dc, dy], axis=-1) * coef
+        return ((dz @ w_t) * k_t, dc * f_t), (dy, dc)
 
     init = (jnp.zeros((h,), ys.dtype), jnp.zeros((h,), ys.dtype))
-    _, dz = jax.lax.scan(
-        body, init, (dys, cs, c_prev, gates, keep), reverse=True, unroll=LSTM_UNROLL
-    )
+    xs = (dys, dc_from_dy, dz_coef, carry_f, keep)
+    _, (dy, dc) = jax.lax.scan(body, init, xs, reverse=True)
+    dz = jnp.concatenate([dc, dc, dc, dy], axis=-1) * dz_coef
     return dz, y_prev.T @ dz, jnp.zeros_like(keep)
 
 
