@@ -8,6 +8,10 @@ speed against the thesis's stack on this machine (measured for this project: 1,3
 PyTorch linear AE, 460 with five).
 
     taskset -c 1 python benchmarks/bench_archive.py --env maze --iterations 2 --sizes 1 5 10
+
+``--precisions float32 bfloat16`` times the ``ae`` step once per ``--archive-precision`` in the
+same process. Every scoring figure stands beside this core's roofline: the matmul peak of one
+big ``jnp.dot`` in that precision (``matmul_peak``; bfloat16 operands, float32 accumulation).
 """
 
 from __future__ import annotations
@@ -23,7 +27,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 
 import envs  # noqa: E402
-from nsjax.config import RunConfig, episode_length  # noqa: E402
+from nsjax.config import ArchiveConfig, RunConfig, episode_length  # noqa: E402
 from nsjax.novelty import archive as ar  # noqa: E402
 from nsjax.trainer import make_train  # noqa: E402
 
@@ -42,6 +46,17 @@ def best_of(fn, repeats, *args) -> float:
     return best
 
 
+def matmul_peak(precision: str, n: int = 2048, repeats: int = 5) -> float:
+    """This core's matmul rate in GFLOP/s: the best of ``repeats`` ``[n, n] x [n, n]`` dots
+    (``bfloat16``: bfloat16 operands, float32 accumulation, as the archive's scoring)."""
+    a = jax.random.normal(jax.random.key(0), (n, n))
+    b = jax.random.normal(jax.random.key(1), (n, n))
+    if precision == "bfloat16":
+        a, b = a.astype(jnp.bfloat16), b.astype(jnp.bfloat16)
+    fn = jax.jit(lambda x, y: jnp.dot(x, y, preferred_element_type=jnp.float32))
+    return 2.0 * n**3 / best_of(fn, repeats, a, b) / 1e9
+
+
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--env", default="maze")
@@ -49,17 +64,22 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=2, help="timed calls (best is kept)")
     p.add_argument("--seeds", type=int, default=1)
     p.add_argument("--sizes", type=int, nargs="+", default=[1, 5, 10])
+    p.add_argument("--precisions", nargs="+", default=["float32"], choices=ar.PRECISIONS)
     a = p.parse_args()
     print(f"env {a.env}, jax {jax.__version__}, {jax.devices()[0]}, {os.cpu_count()} cpus")
+    peak = {prec: matmul_peak(prec) for prec in a.precisions}
+    for prec, rate in peak.items():
+        print(f"matmul peak, {prec}: {rate:.0f} GFLOP/s (2048^3 jnp.dot, best of 5)")
     keys = jax.random.split(jax.random.key(0), a.seeds)
     rows = {}
-    for mode in ("none", "ae"):
+    for mode in ["none"] + [f"ae-{prec}" for prec in a.precisions]:
         cfg = RunConfig.for_env(
             a.env,
-            novelty=mode,
+            novelty=mode[:2] if mode != "none" else mode,
             seeds=a.seeds,
             iterations=a.iterations,
-            policies=max(a.sizes) + 1 if mode == "ae" else 1,
+            policies=max(a.sizes) + 1 if mode != "none" else 1,
+            archive=ArchiveConfig(archive_precision=mode[3:] if mode != "none" else "float32"),
         )
         env = envs.make(a.env, episode_length=episode_length(cfg))
         trainer = make_train(cfg, env)
@@ -70,7 +90,7 @@ def main() -> None:
         print(f"{mode}: compile {time.perf_counter() - t:.1f} s", flush=True)
         steps = a.seeds * a.iterations * cfg.n_envs * cfg.n_steps
         for size in [0] if mode == "none" else a.sizes:
-            if mode == "ae":  # fill the first `size` slots (random AEs cost what trained ones do)
+            if mode != "none":  # fill the first `size` slots (random AEs cost what trained ones do)
                 count = jnp.full((a.seeds,), size, jnp.int32)
                 ae = state.novelty["ae"].replace(count=count)
                 state = state.replace(novelty={"ae": ae})
@@ -83,18 +103,22 @@ def main() -> None:
             )
     base = rows[("none", 0)]
     sps = lambda sec: cfg.n_envs * cfg.n_steps * a.seeds / sec
-    for size in a.sizes:
-        line = f"{size} AEs: {rows[('ae', size)] / base:.2f} x the plain iteration"
-        if size in THESIS:
-            line += f", {sps(rows[('ae', size)]) / THESIS[size]:.1f} x the thesis's stack"
-        print(line)
-    if 1 in a.sizes and max(a.sizes) > 1:
-        big = max(a.sizes)
-        print(f"{big} AEs / 1 AE per iteration: {rows[('ae', big)] / rows[('ae', 1)]:.2f}")
-    scoring_alone(trainer.terms[0], cfg, state.novelty["ae"], a)
+    for prec in a.precisions:
+        mode = f"ae-{prec}"
+        for size in a.sizes:
+            line = f"{prec}, {size} AEs: {rows[(mode, size)] / base:.2f} x the plain iteration"
+            if size in THESIS:
+                line += f", {sps(rows[(mode, size)]) / THESIS[size]:.1f} x the thesis's stack"
+            print(line)
+        if 1 in a.sizes and max(a.sizes) > 1:
+            big = max(a.sizes)
+            ratio = rows[(mode, big)] / rows[(mode, 1)]
+            print(f"{prec}, {big} AEs / 1 AE per iteration: {ratio:.2f}")
+    for prec in a.precisions:
+        scoring_alone(trainer.terms[0], cfg, state.novelty["ae"], a, prec, peak[prec])
 
 
-def scoring_alone(term, cfg, ae, a) -> None:
+def scoring_alone(term, cfg, ae, a, precision="float32", peak=None) -> None:
     """What limits the archive: the archive's scoring of an iteration's windows, timed alone,
     its arithmetic (2 flops per multiply-add of the AE's layers) and the rate it reaches."""
     features = term.module.features
@@ -103,20 +127,20 @@ def scoring_alone(term, cfg, ae, a) -> None:
     macs = sum(i * o for i, o in zip(widths[:-1], widths[1:], strict=True))
     n = a.seeds * cfg.n_envs * cfg.n_steps
     windows = jax.random.normal(jax.random.key(1), (a.seeds, cfg.n_envs * cfg.n_steps, features))
-    fn = jax.jit(jax.vmap(lambda p, c, w: ar.filled_min_mse(term.module, p, c, w)))
-    for size in a.sizes:
+    fn = jax.jit(jax.vmap(lambda p, c, w: ar.filled_min_mse(term.module, p, c, w, precision)))
+    for size in [0, *a.sizes]:
         count = jnp.full((a.seeds,), size, jnp.int32)
         best = best_of(fn, max(a.repeats, 3), ae.params, count, windows)
         flops = 2.0 * macs * n * size
-        print(
-            f"scoring alone, {size} AEs: {best:.3f} s per iteration's {n:,} windows, "
-            f"{flops / 1e9:.1f} GFLOP, {flops / max(best, 1e-9) / 1e9:.0f} GFLOP/s"
+        rate = flops / max(best, 1e-9) / 1e9
+        line = (
+            f"scoring alone, {precision}, {size} AEs: {best:.3f} s per iteration's {n:,} "
+            f"windows, {flops / 1e9:.1f} GFLOP, {rate:.0f} GFLOP/s"
         )
-    # the same scoring of one AE in bfloat16 (does XLA's backend make it cheaper here?)
-    one = jax.tree.map(lambda p: p[:, 0].astype(jnp.bfloat16), ae.params)
-    fn16 = jax.jit(jax.vmap(lambda p, w: ar.window_mse(term.module, p, w.astype(jnp.bfloat16))))
-    best = best_of(fn16, max(a.repeats, 3), one, windows)
-    print(f"scoring alone, 1 AE in bfloat16: {best:.3f} s")
+        if peak and size:
+            roof = flops / peak / 1e9
+            line += f"; roofline {roof:.3f} s ({peak:.0f} GFLOP/s), {best / roof:.2f} x it"
+        print(line, flush=True)
 
 
 if __name__ == "__main__":
