@@ -18,6 +18,11 @@ from typing import Any
 NOVELTY_MODES = ("none", "lstm", "ae", "both")
 #: modes that train several policies against an archive of linear AEs (thesis sections 6, 8)
 ARCHIVE_NOVELTY = ("ae", "both")
+#: the archive's alpha reset rule, alpha's fitness, and eq. 15's statistics (docs/THESIS.md
+#: "Linear AE novelty": the thesis's text and code side by side)
+ALPHA_RESETS = ("early", "code")
+ALPHA_FITNESS = ("task", "mixed")
+NOVELTY_STATS = ("pooled", "per-env")
 
 
 def _f(default: Any, help: str, **kw) -> Any:
@@ -79,6 +84,27 @@ class ArchiveConfig:
     alpha_min: float = _f(0.1, "alpha resets to alpha_init when a step would reach this")
     alpha_max: float = _f(0.9, "alpha resets to alpha_init when a step would reach this")
     alpha_history: int = _f(5, "fitness is compared with the mean of this many previous values")
+    alpha_reset: str = _f(
+        "early",
+        "when alpha resets to alpha_init: early (a step that would reach alpha_min or alpha_max "
+        "resets instead; range 0.15-0.85) or code (eq. 17 as printed and the thesis's code: an "
+        "alpha at a limit resets on the next update; with the code's float drift 0.1 is passed, "
+        "so the range is 0.05-0.9)",
+        choices=ALPHA_RESETS,
+    )
+    alpha_fitness: str = _f(
+        "task",
+        "the fitness alpha compares: task (the evaluation episodes' task return) or mixed (their "
+        "return of (1 - alpha) r + alpha r_nov, the archive scoring their windows, as the "
+        "thesis's code's Monitor-wrapped training envs saw it)",
+        choices=ALPHA_FITNESS,
+    )
+    novelty_stats: str = _f(
+        "pooled",
+        "mu and sigma of eq. 15: pooled (over the training envs' windows) or per-env (each env's "
+        "own, the evaluation episodes' windows included, as the thesis's env wrapper kept them)",
+        choices=NOVELTY_STATS,
+    )
     archive_sampled: bool = _f(
         True,
         "collect the AE's windows with sampled actions, as section 6.3 says (--no-archive-sampled: "
@@ -240,6 +266,21 @@ def validate(cfg: RunConfig) -> None:
             "alpha must satisfy 0 < --alpha-min < --alpha-init < --alpha-max < 1",
         ),
         (cfg.archive.alpha_history >= 1, "--alpha-history must be at least 1"),
+        (
+            cfg.archive.alpha_reset in ALPHA_RESETS,
+            f"--alpha-reset must be one of {', '.join(ALPHA_RESETS)}, "
+            f"not {cfg.archive.alpha_reset}",
+        ),
+        (
+            cfg.archive.alpha_fitness in ALPHA_FITNESS,
+            f"--alpha-fitness must be one of {', '.join(ALPHA_FITNESS)}, "
+            f"not {cfg.archive.alpha_fitness}",
+        ),
+        (
+            cfg.archive.novelty_stats in NOVELTY_STATS,
+            f"--novelty-stats must be one of {', '.join(NOVELTY_STATS)}, "
+            f"not {cfg.archive.novelty_stats}",
+        ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
     ]
     for ok, msg in checks:
@@ -284,6 +325,7 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any) -> No
                 dest=f.name,
                 type=kind,
                 default=None,
+                choices=f.metadata.get("choices"),
                 help=f"{f.metadata['help']} (default {default})",
             )
 

@@ -121,11 +121,17 @@ class EvalResult(NamedTuple):
     xy: jax.Array  # [T, 2] behaviour trajectory of episode 0 (frozen after it ends)
 
 
+def first_episode(done: jax.Array) -> jax.Array:
+    """``[T, E]`` 1.0 at the steps of each env's first episode in ``done [T, E]`` (its last
+    step, the one that ends it, included), 0.0 after."""
+    alive = jnp.cumprod(1.0 - done, axis=0)
+    return jnp.concatenate([jnp.ones_like(alive[:1]), alive[:-1]], axis=0)  # before step t
+
+
 def summarize_episodes(tr: Transition) -> EvalResult:
     """The first episode of each of E envs in ``tr`` (fields ``[T, E, ...]``): steps after its
     end do not count."""
-    alive = jnp.cumprod(1.0 - tr.done, axis=0)
-    alive = jnp.concatenate([jnp.ones_like(alive[:1]), alive[:-1]], axis=0)  # before step t
+    alive = first_episode(tr.done)
     length = alive.sum(axis=0)
     t = tr.done.shape[0]
     idx = jnp.minimum(jnp.arange(t), length[0].astype(jnp.int32) - 1)
@@ -137,15 +143,23 @@ def summarize_episodes(tr: Transition) -> EvalResult:
     )
 
 
+def evaluate_transitions(
+    env: Any, nets: Networks, params: Params, key: jax.Array, n_episodes: int, length: int
+) -> Transition:
+    """``evaluate``'s episodes before ``summarize_episodes``: ``Transition [length, E, ...]``
+    (each env's first episode, then whatever follows its end)."""
+    state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
+    sample = jnp.zeros((n_episodes,), jnp.float32)
+    _, tr = _scan(env, nets, params, state, state, key, length, sample)
+    return tr
+
+
 def evaluate(
     env: Any, nets: Networks, params: Params, key: jax.Array, n_episodes: int, length: int
 ) -> EvalResult:
     """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action; episode e
     starts from ``env.reset(jax.random.split(key, n_episodes)[e])``."""
-    state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
-    sample = jnp.zeros((n_episodes,), jnp.float32)
-    _, tr = _scan(env, nets, params, state, state, key, length, sample)
-    return summarize_episodes(tr)
+    return summarize_episodes(evaluate_transitions(env, nets, params, key, n_episodes, length))
 
 
 def rollout_and_evaluate(
@@ -165,6 +179,26 @@ def rollout_and_evaluate(
     Returns the N envs' state after the rollout, their ``Transition [n_steps, N, ...]`` and the
     evaluation of the E episodes' first ``eval_length`` steps.
     """
+    state, train, ev = rollout_and_evaluate_transitions(
+        env, nets, params, env_state, reset_state, eval_state, key, n_steps, eval_length
+    )
+    return state, train, summarize_episodes(ev)
+
+
+def rollout_and_evaluate_transitions(
+    env: Any,
+    nets: Networks,
+    params: Params,
+    env_state: State,
+    reset_state: State,
+    eval_state: State,
+    key: jax.Array,
+    n_steps: int,
+    eval_length: int,
+) -> tuple[State, Transition, Transition]:
+    """``rollout_and_evaluate`` with the evaluation episodes before ``summarize_episodes``:
+    ``(state [N], train Transition [n_steps, N, ...], eval Transition [eval_length, E, ...])``
+    (the archive scores the evaluation episodes' windows, ``--alpha-fitness mixed``)."""
     n, e = env_state.obs.shape[0], eval_state.obs.shape[0]
     cat = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
     sample = jnp.concatenate([jnp.ones((n,)), jnp.zeros((e,))]).astype(jnp.float32)
@@ -180,7 +214,7 @@ def rollout_and_evaluate(
     )
     train = jax.tree.map(lambda x: x[:, :n], tr)
     ev = jax.tree.map(lambda x: x[:eval_length, n:], tr)
-    return jax.tree.map(lambda x: x[:n], state), train, summarize_episodes(ev)
+    return jax.tree.map(lambda x: x[:n], state), train, ev
 
 
 def episode_qpos(env: Any, nets: Networks, params: Params, key: jax.Array) -> np.ndarray:

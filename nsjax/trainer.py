@@ -41,7 +41,13 @@ from nsjax import ppo
 from nsjax.config import RunConfig
 from nsjax.novelty import ArchiveNovelty, LSTMNovelty, NoveltyTerm, mix_rewards
 from nsjax.novelty.archive import collect_windows
-from nsjax.rollout import Transition, evaluate, rollout, rollout_and_evaluate
+from nsjax.rollout import (
+    Transition,
+    evaluate_transitions,
+    rollout,
+    rollout_and_evaluate_transitions,
+    summarize_episodes,
+)
 
 
 @flax.struct.dataclass
@@ -214,7 +220,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         reset_state = reset_batch(jax.random.split(key_reset, cfg.n_envs))
         if fused_eval:
             eval_state = reset_batch(jax.random.split(key_eval, cfg.ppo.n_eval_episodes))
-            env_state, tr, ev = rollout_and_evaluate(
+            env_state, tr, ev_tr = rollout_and_evaluate_transitions(
                 env,
                 nets,
                 state.params,
@@ -229,7 +235,10 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             env_state, tr = rollout(
                 env, nets, state.params, state.env_state, reset_state, key_roll, cfg.n_steps
             )
-            ev = evaluate(env, nets, state.params, key_eval, cfg.ppo.n_eval_episodes, ep_len)
+            ev_tr = evaluate_transitions(
+                env, nets, state.params, key_eval, cfg.ppo.n_eval_episodes, ep_len
+            )
+        ev = summarize_episodes(ev_tr)
 
         # 2. novelty scores, mixed into the rewards before GAE: the one place
         metrics: dict[str, jax.Array] = {}
@@ -264,7 +273,11 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         # 4. the novelty terms train on the rollout they just scored (alpha: on the fitness)
         fitness = ev.ret.mean()
         for term, k in zip(terms, jax.random.split(key_terms, max(len(terms), 1)), strict=False):
-            novelty[term.name], m = term.update(novelty[term.name], tr, k, fitness)
+            f = fitness
+            if getattr(term, "scores_evaluation", False):  # --alpha-fitness mixed, per-env stats
+                novelty[term.name], f, m = term.score_evaluation(novelty[term.name], ev_tr, f)
+                metrics.update(m)
+            novelty[term.name], m = term.update(novelty[term.name], tr, k, f)
             metrics.update(m)
 
         # episode bookkeeping: task return of the episodes that finished in this rollout

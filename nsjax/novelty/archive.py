@@ -36,7 +36,7 @@ import optax
 from nsjax.config import ArchiveConfig
 from nsjax.networks import LinearAutoencoder
 from nsjax.ppo import Params
-from nsjax.rollout import Transition, rollout
+from nsjax.rollout import Transition, first_episode, rollout
 
 
 def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) -> jax.Array:
@@ -124,11 +124,26 @@ def running_stats(stats: jax.Array, x: jax.Array, valid: jax.Array) -> jax.Array
     return jnp.stack([n, mean, m2])
 
 
+def running_stats_per_env(stats: jax.Array, x: jax.Array, valid: jax.Array) -> jax.Array:
+    """Fold ``x [T, E]`` (``valid [T, E]``) into per-env ``stats [N, 3]``: column e into row
+    ``e % N`` (the evaluation episodes run on the training envs, one each, as the thesis's
+    callback ran them; E = N gives column e to env e)."""
+    n = stats.shape[0]
+    t_len, e = x.shape
+    k = -(-e // n)
+    pad = ((0, 0), (0, k * n - e))
+    # column j * N + i -> row i: [T, k, N] -> [T * k, N]
+    x = jnp.pad(x, pad).reshape(t_len * k, n)
+    valid = jnp.pad(valid, pad).reshape(t_len * k, n)
+    return jax.vmap(running_stats, in_axes=(0, 1, 1))(stats, x, valid)
+
+
 def mu_sigma(stats: jax.Array) -> tuple[jax.Array, jax.Array]:
-    """``(mu, sigma)`` of ``stats [3]``: mean and standard deviation, ``(0, 1)`` before any x."""
-    seen = stats[0] > 0
-    mu = jnp.where(seen, stats[1], 0.0)
-    sigma = jnp.where(seen, jnp.sqrt(stats[2] / jnp.maximum(stats[0], 1.0)), 1.0)
+    """``(mu, sigma)`` of ``stats [..., 3]``: mean and standard deviation, ``(0, 1)`` before
+    any x (``[...]`` each: per env for ``[N, 3]``)."""
+    seen = stats[..., 0] > 0
+    mu = jnp.where(seen, stats[..., 1], 0.0)
+    sigma = jnp.where(seen, jnp.sqrt(stats[..., 2] / jnp.maximum(stats[..., 0], 1.0)), 1.0)
     return mu, sigma
 
 
@@ -142,20 +157,33 @@ def update_alpha(
     """The dynamic alpha of thesis section 6.2 after one iteration's evaluation ``fitness``.
 
     ``history [K]``: the K previous fitness values (latest last), ``n_history`` of them real.
-    Fitness below their mean: alpha += c (more novelty); above: alpha -= c (more fitness); a
-    step that would reach or pass ``alpha_min`` or ``alpha_max`` resets alpha to
-    ``alpha_init``; no change until K previous values exist. (Eq. 17 prints the two signs
-    swapped; the prose of 6.2 and the thesis's code agree with this.) Returns the new
-    ``(alpha, history, n_history)``.
+    Fitness below their mean: alpha += c (more novelty); above: alpha -= c (more fitness); no
+    change until K previous values exist. (Eq. 17 prints the two signs swapped; the prose of
+    6.2 and the thesis's code agree with this.) The reset to ``alpha_init``
+    (``cfg.alpha_reset``):
+
+    * ``early``: a step that would reach or pass ``alpha_min`` or ``alpha_max`` resets instead
+      (alpha stays in 0.15-0.85 at the defaults);
+    * ``code``: eq. 17 as printed and the thesis's code: an alpha that is at or past a limit
+      resets on the next update (instead of stepping). The code sums float64 steps, whose drift
+      leaves ``0.5 - 8 x 0.05`` just above 0.1 and ``0.5 + 8 x 0.05`` just above 0.9 on every
+      path of +-0.05 steps, so the upper limit counts when reached and the lower one only once
+      passed: alpha spans 0.05-0.9.
+
+    Returns the new ``(alpha, history, n_history)``.
     """
     k = history.shape[0]
     prev = history.mean()
     step = jnp.where(fitness < prev, cfg.alpha_step, jnp.where(fitness > prev, -cfg.alpha_step, 0))
     step = jnp.where(n_history >= k, step, 0.0)
-    new = alpha + step
     tol = 1e-6  # alpha + n c is not exact in float32: 0.5 + 8 x 0.05 must "reach" 0.9
-    hit = (new >= cfg.alpha_max - tol) | (new <= cfg.alpha_min + tol)
-    new = jnp.where(hit, cfg.alpha_init, new)
+    if cfg.alpha_reset == "code":
+        at_limit = (alpha >= cfg.alpha_max - tol) | (alpha < cfg.alpha_min - tol)
+        new = jnp.where(at_limit, cfg.alpha_init, alpha + step)
+    else:
+        new = alpha + step
+        hit = (new >= cfg.alpha_max - tol) | (new <= cfg.alpha_min + tol)
+        new = jnp.where(hit, cfg.alpha_init, new)
     history = jnp.concatenate([history[1:], jnp.reshape(fitness, (1,)).astype(history.dtype)])
     return new.astype(jnp.float32), history, jnp.minimum(n_history + 1, k)
 
@@ -257,7 +285,8 @@ class ArchiveState:
     count: jax.Array  # [] int32: slots 0 .. count - 1 are filled
     buffer: jax.Array  # [window, n_envs, obs_dim] each env's latest states
     filled: jax.Array  # [n_envs] int32: how many of them are of the env's running episode
-    stats: jax.Array  # [3] (count, mean, M2) of the x seen while training this policy
+    stats: jax.Array  # [3] (count, mean, M2) of the x seen while training this policy; [N, 3]
+    # per env with --novelty-stats per-env
     alpha: jax.Array  # [] the novelty weight of the next rollout
     history: jax.Array  # [alpha_history] the previous evaluation fitness values, latest last
     n_history: jax.Array  # [] int32: how many of them are real
@@ -292,6 +321,22 @@ class ArchiveNovelty:
         self.share = share
         self.module = make_module(cfg.window * obs_size, cfg.archive_hidden)
 
+    @property
+    def per_env(self) -> bool:
+        """mu and sigma of eq. 15 per training env (``--novelty-stats per-env``)."""
+        return self.cfg.novelty_stats == "per-env"
+
+    @property
+    def stats_shape(self) -> tuple[int, ...]:
+        return (self.n_envs, 3) if self.per_env else (3,)
+
+    @property
+    def scores_evaluation(self) -> bool:
+        """Whether the step hands this term the evaluation episodes (``score_evaluation``):
+        for ``--alpha-fitness mixed`` and for per-env statistics (which include their
+        windows)."""
+        return self.cfg.alpha_fitness == "mixed" or self.per_env
+
     def new_params(self, key: jax.Array) -> Any:
         """Freshly initialised parameters of one linear AE: PyTorch's ``nn.Linear`` default,
         every kernel and bias U(-1/sqrt(fan_in), 1/sqrt(fan_in)) (as ``LinearAutoencoder``'s
@@ -307,7 +352,7 @@ class ArchiveNovelty:
             count=jnp.int32(0),
             buffer=jnp.zeros((self.cfg.window, self.n_envs, self.obs_size), jnp.float32),
             filled=jnp.zeros((self.n_envs,), jnp.int32),
-            stats=jnp.zeros((3,), jnp.float32),
+            stats=jnp.zeros(self.stats_shape, jnp.float32),
             alpha=jnp.float32(self.cfg.alpha_init),
             history=jnp.zeros((k,), jnp.float32),
             n_history=jnp.int32(0),
@@ -330,22 +375,65 @@ class ArchiveNovelty:
         has_archive = state.count > 0
         valid = valid & has_archive
         x = jnp.where(valid, x, 0.0)
-        mu, sigma = mu_sigma(state.stats)
+        mu, sigma = mu_sigma(state.stats)  # [] pooled, [N] per env
         score = jnp.where(valid, novelty_fn(x, mu, sigma), 0.0)
         n_valid = jnp.maximum(valid.sum(), 1)
         metrics = {
             "alpha": state.alpha,
             "ae_score_mean": score.sum() / n_valid,
             "ae_mse_mean": x.sum() / n_valid,
-            "ae_mu": mu,
-            "ae_sigma": sigma,
+            "ae_mu": jnp.mean(mu),
+            "ae_sigma": jnp.mean(sigma),
             "ae_archive_size": state.count.astype(jnp.float32),
         }
-        new = state.replace(
-            buffer=buffer, filled=filled, stats=running_stats(state.stats, x, valid)
-        )
+        fold = running_stats_per_env if self.per_env else running_stats
+        new = state.replace(buffer=buffer, filled=filled, stats=fold(state.stats, x, valid))
         weight = jnp.where(has_archive, self.share * state.alpha, 0.0)
         return new, score, weight, metrics
+
+    def score_evaluation(
+        self, state: ArchiveState, ev: Transition, fitness: jax.Array
+    ) -> tuple[ArchiveState, jax.Array, dict[str, jax.Array]]:
+        """The evaluation episodes ``ev [L, E, ...]`` (each env's first episode counts) as the
+        thesis's code saw them: it ran them on its training envs, inside the wrapper that
+        scores windows and keeps mu and sigma.
+
+        Each episode's windows (from an empty buffer: the episode starts fresh) get eq. 15's
+        score ``r_nov`` with the current mu and sigma (episode e with env ``e % N``'s when per
+        env). Per-env statistics then fold the episodes' x in (``--novelty-stats per-env``).
+        Returns ``(state, fitness, metrics)``: with ``--alpha-fitness mixed`` the fitness is
+        the mean over the episodes of their return of ``(1 - alpha) r + alpha r_nov`` (eq. 16;
+        ``r`` alone while the archive is empty), else the given task ``fitness []``.
+        """
+        t_len, e = ev.done.shape
+        d = ev.next_obs.shape[-1]
+        windows, valid, _, _ = sliding_windows(
+            jnp.zeros((self.cfg.window, e, d), jnp.float32),
+            jnp.zeros((e,), jnp.int32),
+            ev.next_obs,
+            ev.done,
+        )
+        alive = first_episode(ev.done)  # [L, E]
+        x = filled_min_mse(self.module, state.params, state.count, windows.reshape(t_len * e, -1))
+        has_archive = state.count > 0
+        valid = valid & (alive > 0) & has_archive
+        x = jnp.where(valid, x.reshape(t_len, e), 0.0)
+        mu, sigma = mu_sigma(state.stats)
+        if self.per_env:
+            env_of = jnp.arange(e) % self.n_envs
+            mu, sigma = mu[env_of], sigma[env_of]
+        score = jnp.where(valid, novelty_fn(x, mu, sigma), 0.0)
+        w = jnp.where(has_archive, state.alpha, 0.0)
+        mixed = jnp.sum(alive * ((1.0 - w) * ev.reward + w * score), axis=0)  # [E]
+        if self.per_env:
+            state = state.replace(stats=running_stats_per_env(state.stats, x, valid))
+        metrics = {
+            "eval_mixed_return": mixed.mean(),
+            "eval_ae_score_mean": score.sum() / jnp.maximum(valid.sum(), 1),
+        }
+        if self.cfg.alpha_fitness == "mixed":
+            fitness = mixed.mean()
+        return state, fitness, metrics
 
     def update(
         self, state: ArchiveState, tr: Transition, key: jax.Array, fitness: jax.Array
@@ -436,6 +524,7 @@ __all__ = [
     "collect_windows",
     "filled_min_mse",
     "novelty_fn",
+    "running_stats_per_env",
     "sliding_windows",
     "train_autoencoder",
     "update_alpha",
