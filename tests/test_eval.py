@@ -121,6 +121,16 @@ def test_eval_json(evaluated, capsys):
     assert agg["unique_consecutive_mean"] == 2.5 and agg["distinct_paths_mean"] == 1.5
     assert s0["policy_best_paths"] == ["left"] and s1["policy_best_paths"] == ["none"]
     assert agg["distinct_paths_best_mean"] == 0.5
+    # the thesis's way: seed 0's final (5, right), best (3, left), fastest and last
+    # goal-reaching (3 or 5, 5); seed 1's final, fastest and last are its one success (5, left)
+    (m0,), (m1,) = s0["thesis_models"], s1["thesis_models"]
+    assert m0["final"] == 5 and m0["best"] == 3 and m0["fastest"] in (3, 5) and m0["last"] == 5
+    assert m1 == {"final": 5, "best": 1, "fastest": 5, "last": 5}
+    assert s0["distinct_paths_thesis"] == 2 and s1["distinct_paths_thesis"] == 1
+    assert s1["thesis_model_paths"] == ["left", "none", "left", "left"]
+    assert agg["distinct_paths_thesis_mean"] == 1.5
+    iv = agg["intervals"]["distinct_paths_thesis"]
+    assert iv["mean"] == 1.5 and iv["low"] == 1.0 and iv["high"] == 2.0 and iv["n"] == 2
     assert agg["runs_solved_train"] == 1 and agg["runs_solved_eval"] == 2
     assert res["summary"] == {"steps_per_second": 1234.0, "compile_seconds": 5.0}
     for name in (
@@ -142,6 +152,82 @@ def test_eval_writes_into_run_dir_and_prints_table(tmp_path, capsys):
     res = json.loads((run / "eval.json").read_text())
     assert res["threshold"] == 100 and res["figures"] == []
     assert [r["unique_consecutive"] for r in res["per_seed"]] == [1, 1]
+
+
+# a run of 2 policies x 4 iterations, 1 seed: the paths of each iteration's evaluation
+POLICY_PLAN = ["left", "right", "left", "none", "none", "none", "none", "none"]
+
+
+def write_policies_run(path: Path, best=(3, 5)) -> Path:
+    cfg = config_lib.RunConfig.for_env(
+        "maze",
+        novelty="ae",
+        seeds=1,
+        policies=2,
+        iterations=4,
+        n_envs=N,
+        n_steps=T,
+        n_snapshots=2,
+        out=str(path),
+    )
+    rundir.create(path)
+    rundir.write_config(path, cfg)
+    n_it = len(POLICY_PLAN)
+    eval_xy = np.zeros((1, n_it, T, 2), np.float32)
+    eval_len = np.zeros((1, n_it), np.int32)
+    rows = []
+    for it, name in enumerate(POLICY_PLAN):
+        eval_xy[0, it], eval_len[0, it] = padded(name)
+        rows.append(
+            {
+                "iteration": it,
+                "seed": 0,
+                "policy": it // 4,
+                "eval_return": 1.0,
+                "eval_success": float(name != "none"),
+                "train_return": 0.0,
+                "success_rate": 0.0,
+            }
+        )
+    rundir.append_metrics(path, rows)
+    snap = np.asarray(config_lib.snapshot_iterations(cfg))
+    pol = np.asarray([3, 7])
+    rundir.write_trajectories(
+        path,
+        eval_xy=eval_xy,
+        eval_len=eval_len,
+        rollout_final_xy=np.zeros((1, n_it, N, 2), np.float32),
+        snapshot_iterations=snap,
+        snapshot_xy=eval_xy[:, snap],
+        snapshot_len=eval_len[:, snap],
+        policy_iterations=pol,
+        policy_xy=eval_xy[:, pol],
+        policy_len=eval_len[:, pol],
+    )
+    rundir.write_summary(path, {"seeds": [{"seed": 0, "policy_best_iteration": list(best)}]})
+    return path
+
+
+def test_thesis_way_counts_the_fastest_and_last_goal_reaching_models(tmp_path, capsys):
+    """Policy 0 reaches the goal left (iterations 0, 2) and right (1); its final and best
+    iterations (3) do not, nor does anything of policy 1: the final and best policies count no
+    path, the thesis's models (fastest 0 and last 2, both left) one, all evaluations two."""
+    run = write_policies_run(tmp_path / "run")
+    assert eval_cli.main([str(run), "--no-plots"]) == 0
+    text = capsys.readouterr().out
+    assert "thesis" in text and "95% bootstrap interval" in text
+    (r,) = json.loads((run / "eval.json").read_text())["per_seed"]
+    assert r["thesis_models"] == [
+        {"final": 3, "best": 3, "fastest": 0, "last": 2},
+        {"final": 7, "best": 5, "fastest": None, "last": None},
+    ]
+    assert r["distinct_paths"] == 0 and r["distinct_paths_best"] == 0
+    assert r["distinct_paths_thesis"] == 1 and r["distinct_paths_over_training"] == 2
+    # the best iteration 1 (right) adds the other path
+    run2 = write_policies_run(tmp_path / "run2", best=(1, 5))
+    assert eval_cli.main([str(run2), "--no-plots"]) == 0
+    (r2,) = json.loads((run2 / "eval.json").read_text())["per_seed"]
+    assert r2["distinct_paths_best"] == 1 and r2["distinct_paths_thesis"] == 2
 
 
 def test_missing_run_dir(tmp_path, capsys):

@@ -190,6 +190,59 @@ def distinct_successful_paths(paths: Sequence[str]) -> int:
     return len({p for p in paths if p in PATHS})
 
 
+#: the models the thesis's code saved of each policy and the thesis compared (Table 12)
+THESIS_MODELS = ("final", "best", "fastest", "last")
+
+
+def thesis_models(
+    paths: Sequence[str],
+    lengths,
+    success,
+    best_iterations: Sequence[int],
+    iterations: int,
+) -> list[dict[str, int | None]]:
+    """The iterations of the models the thesis's code kept of each policy of a run.
+
+    Args:
+      paths: ``[P * I]`` ``maze_path`` of each iteration's deterministic evaluation episode.
+      lengths: ``[P * I]`` its length (the goal ends it, so a goal-reaching episode's length is
+        its time to the goal).
+      success: ``[P * I]`` the evaluation success of the iteration (``eval_success``).
+      best_iterations: ``[P]`` each policy's best-evaluated iteration (of the whole run).
+      iterations: I, iterations per policy.
+    Returns one dict per policy: ``final`` (its last iteration), ``best``, ``fastest`` (the
+    goal-reaching iteration with the shortest episode, the first of equals) and ``last`` (its
+    last goal-reaching iteration); ``fastest`` and ``last`` are None when the policy's
+    evaluation never reached the goal. A goal-reaching iteration is one with ``success > 0``
+    whose episode's path is named (the Deceptive Maze's start has no noise: its 8 evaluation
+    episodes are the same episode).
+    """
+    lengths = np.asarray(lengths)
+    success = np.nan_to_num(np.asarray(success, dtype=np.float64), nan=0.0)
+    out = []
+    for p, best in enumerate(best_iterations):
+        its = np.arange(p * iterations, (p + 1) * iterations)
+        goal = [int(i) for i in its if success[i] > 0 and paths[i] in PATHS]
+        fastest = min(goal, key=lambda i: (int(lengths[i]), i)) if goal else None
+        out.append(
+            {
+                "final": int(its[-1]),
+                "best": int(best),
+                "fastest": fastest,
+                "last": goal[-1] if goal else None,
+            }
+        )
+    return out
+
+
+def thesis_model_paths(paths: Sequence[str], models: Sequence[dict]) -> list[str]:
+    """The paths of every model of ``thesis_models`` (policy by policy, ``THESIS_MODELS``'s
+    order; 'none' for a missing one): a path counts for the run when any of them took it."""
+    return [
+        paths[m[name]] if m[name] is not None else "none" for m in models for name in THESIS_MODELS
+    ]
+
+
 # --- success over training -------------------------------------------------------------------
 
 

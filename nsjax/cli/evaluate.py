@@ -135,7 +135,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     import numpy as np
 
     from nsjax import rundir
-    from nsjax.analysis import metrics
+    from nsjax.analysis import metrics, stats
 
     cfg, tr = run.config, run.trajectories
     s_count = cfg.seeds
@@ -200,10 +200,18 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             best_its = summary_seeds[s].get("policy_best_iteration")
             if best_its is not None:  # each policy's best-evaluated iteration (train.py's)
                 best_paths = [eval_paths[i] for i in best_its]
+                # the thesis's way: final, best, fastest and last goal-reaching model of each
+                models = metrics.thesis_models(
+                    eval_paths, tr["eval_len"][s], ev_succ[s], best_its, cfg.iterations
+                )
+                model_paths = metrics.thesis_model_paths(eval_paths, models)
                 row.update(
                     policy_best_iterations=best_its,
                     policy_best_paths=best_paths,
                     distinct_paths_best=metrics.distinct_successful_paths(best_paths),
+                    thesis_models=models,
+                    thesis_model_paths=model_paths,
+                    distinct_paths_thesis=metrics.distinct_successful_paths(model_paths),
                 )
         if is_ur5:
             det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
@@ -238,6 +246,20 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             agg["distinct_paths_best_mean"] = float(
                 np.mean([r["distinct_paths_best"] for r in seeds])
             )
+            agg["distinct_paths_thesis_mean"] = float(
+                np.mean([r["distinct_paths_thesis"] for r in seeds])
+            )
+        # each count's mean over seeds with its 95% bootstrap interval (docs/RESULTS.md)
+        agg["intervals"] = {
+            name: stats.as_dict(stats.bootstrap_mean([r[name] for r in seeds]))
+            for name in (
+                "distinct_paths",
+                "distinct_paths_best",
+                "distinct_paths_thesis",
+                "distinct_paths_over_training",
+            )
+            if all(name in r for r in seeds)
+        }
     if is_ur5:
         agg["distinct_ik_configurations_mean"] = float(
             np.mean([r["distinct_ik_configurations"] for r in seeds])
@@ -510,12 +532,35 @@ def print_table(result: dict[str, Any]) -> None:
                 f", {agg['distinct_paths_best_mean']:.1f} of 2 among the policies' best iterations"
             )
     print(line)
+    if is_maze and "distinct_paths_thesis_mean" in agg:
+        print_thesis_paths(result)
     sm = result["summary"]
     if "steps_per_second" in sm:
         print(
             f"training: {sm['steps_per_second']:,.0f} steps/s, compile "
             f"{sm.get('compile_seconds', math.nan):.1f} s"
         )
+
+
+def print_thesis_paths(result: dict[str, Any]) -> None:
+    """Table 12 counted four ways per seed, then each mean with its 95% bootstrap interval over
+    seeds: the final policies, each policy's best iteration, the thesis's way (any of each
+    policy's final, best, fastest and last goal-reaching models took the path), and all
+    evaluation episodes."""
+    names = (
+        ("final", "distinct_paths"),
+        ("best", "distinct_paths_best"),
+        ("thesis", "distinct_paths_thesis"),
+        ("all evals", "distinct_paths_over_training"),
+    )
+    w = 12
+    print(f"{'distinct successful paths':<26}" + "".join(f"{n:>{w}}" for n, _ in names))
+    for r in result["per_seed"]:
+        print(f"{'  seed ' + str(r['seed']):<26}" + "".join(f"{r[k]:>{w}}" for _, k in names))
+    iv = result["aggregate"]["intervals"]
+    print(f"{'  mean over seeds':<26}" + "".join(f"{iv[k]['mean']:>{w}.2f}" for _, k in names))
+    cell = lambda d: f"[{d['low']:.1f}, {d['high']:.1f}]"
+    print(f"{'  95% bootstrap interval':<26}" + "".join(f"{cell(iv[k]):>{w}}" for _, k in names))
 
 
 def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
