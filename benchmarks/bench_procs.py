@@ -12,6 +12,7 @@ per second (compile excluded, from summary.json) and the ratios.
 from __future__ import annotations
 
 import argparse
+import glob
 import json
 import os
 import subprocess
@@ -24,14 +25,19 @@ ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 def run(args: list[str], out: str) -> dict:
     cmd = [sys.executable, os.path.join(ROOT, "train.py"), *args, "--quiet", "--out", out]
+    # no inherited cache: the sweep makes its own, cold, under <run>/procs/xla-cache (its
+    # process 0 compiles, the others load), the one process compiles as train.py does
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_COMPILATION_CACHE")}
     t = time.perf_counter()
-    proc = subprocess.run(cmd, capture_output=True, text=True)
+    proc = subprocess.run(cmd, capture_output=True, text=True, env=env)
     wall = time.perf_counter() - t
     if proc.returncode:
         sys.exit(f"error: {' '.join(cmd)} failed ({proc.returncode}): {proc.stderr[-500:]}")
     with open(os.path.join(out, "summary.json")) as fh:
         summary = json.load(fh)
+    parts = sorted(glob.glob(os.path.join(out, "procs", "p*", "summary.json")))
     return {
+        "parts_compile_s": [json.load(open(f))["compile_seconds"] for f in parts],
         "wall_s": wall,
         "sps": summary["steps_per_second"],
         "compile_s": summary["compile_seconds"],
@@ -59,6 +65,8 @@ def main(argv=None) -> None:
     print(f"{'':24} {'wall s':>8} {'train steps/s':>14} {'compile s':>10}")
     for name, r in ((f"--procs {n_procs} (pinned)", sweep), ("--procs 1 (unpinned)", one)):
         print(f"{name:24} {r['wall_s']:8.1f} {r['sps']:14,.0f} {r['compile_s']:10.1f}")
+    compiles = ", ".join(f"{c:.1f}" for c in sweep["parts_compile_s"])
+    print(f"compile s of each sweep process (process 0 first, the others load it): {compiles}")
     print(
         f"ratio (procs / one process): wall {one['wall_s'] / sweep['wall_s']:.2f}x faster, "
         f"training steps/s {sweep['sps'] / one['sps']:.2f}x"

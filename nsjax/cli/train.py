@@ -428,6 +428,7 @@ def train(
 
     try:
         with Watchdog(watchdog_s, run_path) as dog:
+            kick = _compiled_marker(dog.kick)
             return loop.run(
                 cfg,
                 env,
@@ -436,11 +437,29 @@ def train(
                 checkpoint_every=checkpoint_every,
                 keep_checkpoints=keep_checkpoints,
                 devices=devices,
-                kick=dog.kick,
+                kick=kick,
                 report=report,
             )
     finally:
         bar.close()
+
+
+def _compiled_marker(kick):
+    """``kick``, which also touches the file named by ``$NSJAX_COMPILED_MARKER`` on its first
+    call (the runner's first kick comes when every program is compiled): a ``--procs`` sweep
+    starts its other processes then, to load the programs from the compilation cache."""
+    marker = os.environ.get("NSJAX_COMPILED_MARKER")
+    if not marker:
+        return kick
+    first = [True]
+
+    def kick_and_mark() -> None:
+        if first[0]:
+            first[0] = False
+            Path(marker).touch()
+        kick()
+
+    return kick_and_mark
 
 
 def print_summary(summary: dict, run_path: Path) -> None:

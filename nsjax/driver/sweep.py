@@ -45,6 +45,11 @@ LOG = "log.txt"
 #: trajectories.npz arrays without a seed axis
 UNSTACKED = ("snapshot_iterations", "policy_iterations")
 PARAMS = ("final", "best", "snapshots", "policies", "archive")
+#: the sweep's persistent XLA compilation cache, ``procs/xla-cache`` (unless
+#: JAX_COMPILATION_CACHE_DIR names one): process 0 compiles, the others load its programs
+CACHE = "xla-cache"
+#: the file a train.py process touches once its programs are compiled (``nsjax.cli.train``)
+COMPILED_ENV = "NSJAX_COMPILED_MARKER"
 
 
 def cores() -> list[int]:
@@ -107,31 +112,45 @@ def launch(
     poll_s: float = 1.0,
 ) -> None:
     """Run ``train.py`` once per entry of ``child_args`` (each pinned to one core of ``pin``,
-    default every available core, in turn), stdout and stderr to ``procs/p<i>.log``; report
+    default every available core, in turn), stdout and stderr to ``procs/p<i>.log``. Compiles
+    are paid once: every process uses one persistent XLA compilation cache (``CACHE``), and the
+    processes with process 0's number of seeds (the same programs) start once process 0 has
+    compiled (it touches ``procs/p0.compiled``), so they load its programs instead. Report
     ``(iterations done by the slowest, total)`` as they go. ``SweepError`` (one line) when a
     process fails: the others are stopped, every file they wrote is kept."""
     pool = pin or cores()
     logs_dir = Path(run_path) / PROCS
-    children = []
-    for i, args in enumerate(child_args):
-        log = open(logs_dir / f"p{i}.log", "w")
-        cmd = [
-            sys.executable,
-            "-m",
-            "nsjax.cli.train",
-            *args,
-            "--pin",
-            str(pool[i % len(pool)]),
-            "--procs",
-            "1",
-        ]
-        env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_pythonpath())
-        children.append((subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=env), log))
     cfgs = [json.loads((logs_dir / f"p{i}.json").read_text()) for i in range(len(child_args))]
     total = config_lib.total_iterations(config_lib.from_dict(cfgs[0]))
+    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_pythonpath())
+    env.setdefault("JAX_COMPILATION_CACHE_DIR", str((logs_dir / CACHE).absolute()))
+    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+    env.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+    marker = logs_dir / "p0.compiled"
+    marker.unlink(missing_ok=True)
+    children: list = [None] * len(child_args)
+
+    def start(i: int) -> None:
+        log = open(logs_dir / f"p{i}.log", "w")
+        cmd = [sys.executable, "-m", "nsjax.cli.train", *child_args[i]]
+        cmd += ["--pin", str(pool[i % len(pool)]), "--procs", "1"]
+        child_env = dict(env, **({COMPILED_ENV: str(marker)} if i == 0 else {}))
+        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
+        children[i] = (proc, log)
+
+    # process 0 compiles first; those of its shape wait for it and load its programs from the
+    # cache, the others (an uneven split: another program) start at once
+    waiting = [i for i in range(1, len(cfgs)) if cfgs[i]["seeds"] == cfgs[0]["seeds"]]
+    for i in range(len(cfgs)):
+        if i not in waiting:
+            start(i)
     try:
         while True:
-            codes = [c.poll() for c, _ in children]
+            if waiting and (marker.exists() or children[0][0].poll() == 0):
+                for i in waiting:
+                    start(i)
+                waiting = []
+            codes = [c[0].poll() if c else None for c in children]
             for i, code in enumerate(codes):
                 if code not in (None, 0):
                     c = cfgs[i]
@@ -144,11 +163,11 @@ def launch(
                     )
             done = min(_rows(Path(c["out"])) // c["seeds"] for c in cfgs)
             report(done, total)
-            if all(code == 0 for code in codes):
+            if not waiting and all(code == 0 for code in codes):
                 return
             time.sleep(poll_s)
     finally:
-        for c, log in children:
+        for c, log in filter(None, children):
             if c.poll() is None:
                 c.terminate()
                 try:
