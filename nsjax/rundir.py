@@ -132,9 +132,15 @@ def checkpointer():
 
 
 def save_params(path: Path, name: str, tree: Any) -> None:
-    """Save a parameter pytree with orbax under ``checkpoints/<name>``."""
+    """Save a parameter pytree with orbax under ``checkpoints/<name>``, replacing one a run
+    killed between its results and ``summary.json`` left there (``--resume`` writes them
+    again)."""
 
     target = (path / CHECKPOINTS / name).absolute()
+    if target.exists():
+        import shutil
+
+        shutil.rmtree(target)
     with checkpointer() as ckptr:
         ckptr.save(target, tree)
 

@@ -1,0 +1,201 @@
+"""``python -m nsjax.reproduce`` end to end on the tests' sizes (``--tiny``): the report's rows
+against the run directories, reuse, resume of a cut run, a damaged run redone, bad input; and
+``nsjax.analysis.stats.bootstrap_mean``.
+
+The suite runs two Open Maze experiments of two tables: Table 14's LSTM-AE + fitness row and
+Table 13's archive + fitness row, at the sizes of ``tiny_run`` and ``tiny_ae_run``: the same
+programs, which the session's compilation cache then loads instead of compiling again.
+"""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from nsjax import rundir
+from nsjax.analysis import stats
+from nsjax.cli import evaluate as eval_cli
+from nsjax.cli import reproduce
+
+ONLY = ["open-lstm-fit", "open-ae-fit-p10"]
+KEY = {"open-lstm-fit": "unique_consecutive", "open-ae-fit-p10": "unique_vs_all"}
+THESIS = {"open-lstm-fit": 5.4, "open-ae-fit-p10": 9.6}
+
+
+def _suite(out, report, *extra) -> int:
+    argv = ["--tiny", "--only", *ONLY, "--procs", "1", "--out", str(out), "--report", str(report)]
+    return reproduce.main(argv + list(extra))
+
+
+def _read(report):
+    return json.loads(report.with_suffix(".json").read_text())
+
+
+@pytest.fixture(scope="module")
+def suite(tmp_path_factory):
+    """The suite run once: (out, report path, the report's JSON)."""
+    d = tmp_path_factory.mktemp("reproduce")
+    out, report = d / "runs", d / "REPRODUCTION.md"
+    assert _suite(out, report) == 0
+    return out, report, _read(report)
+
+
+def _copy(suite, tmp_path):
+    out = tmp_path / "runs"
+    shutil.copytree(suite[0], out)
+    return out, tmp_path / "R.md"
+
+
+def test_report_rows_match_the_run_directories(suite):
+    out, report, rep = suite
+    assert rep["profile"] == "tiny" and rep["runs_trained"] == 2 and rep["runs_failed"] == []
+    assert len(rep["commit"]["commit"]) == 40 and rep["machine"]["cores_available"] >= 1
+    exps = {e.name: e for e in reproduce.EXPERIMENTS}
+    assert [r["experiment"] for r in rep["rows"]] == ONLY  # one figure each
+    for row in rep["rows"]:
+        run = rundir.load(row["run_dir"])
+        cfg, summary = run.config, run.summary
+        assert (row["runs"], row["seeds"], row["base_seed"]) == (2, [0, 1], 0)
+        assert cfg.seeds == 2 and cfg.iterations == 4 and cfg.env == "open-maze"
+        assert cfg.policies == (2 if row["experiment"] == "open-ae-fit-p10" else 1)
+        assert row["wall_s"] == pytest.approx(summary["compile_seconds"] + summary["run_seconds"])
+        # the figure recomputed from eval.py's own evaluation of the run directory
+        result = eval_cli.evaluate(run, exps[row["experiment"]].threshold)
+        key = KEY[row["experiment"]]
+        values = [float(r[key]) for r in result["per_seed"]]
+        assert row["per_seed"] == values
+        assert row["mean"] == pytest.approx(np.mean(values))
+        assert row["ci_low"] <= row["mean"] <= row["ci_high"]
+        assert row["thesis"] == THESIS[row["experiment"]]
+        assert row["figure"].startswith(
+            {
+                "open-lstm-fit": "unique trajectories of 2 snapshots",
+                "open-ae-fit-p10": "unique final trajectories of 2 policies",
+            }[row["experiment"]]
+        )
+        written = json.loads((run.path / "eval.json").read_text())
+        assert [r[key] for r in written["per_seed"]] == values
+        assert row["figures"] and all(
+            f.startswith(str(run.path)) and (run.path / f.split("/")[-1]).is_file()
+            for f in row["figures"]
+        )
+    md = report.read_text()
+    assert (
+        "Profile `tiny`" in md
+        and "Table 14" in md
+        and "Tables 13, 15" in md
+        and rep["commit"]["commit"][:12] in md
+    )
+    for row in rep["rows"]:
+        assert row["run_dir"] in md and row["command"] in md
+
+
+def test_a_second_invocation_trains_nothing(suite, tmp_path, monkeypatch):
+    out, report = _copy(suite, tmp_path)
+
+    def no_training(job):
+        raise AssertionError(f"{job.exp.name} was trained again")
+
+    monkeypatch.setattr(reproduce, "_train_here", no_training)
+    assert _suite(out, report, "--no-plots") == 0
+    rep = _read(report)
+    assert rep["runs_trained"] == 0 and rep["runs_reused"] == 2
+    assert [r["per_seed"] for r in rep["rows"]] == [r["per_seed"] for r in suite[2]["rows"]]
+
+
+def test_a_damaged_run_is_redone_and_a_cut_one_resumed(suite, tmp_path, capsys):
+    out, report = _copy(suite, tmp_path)
+    (out / "open-lstm-fit" / "summary.json").write_text('{"seeds": [')  # unreadable
+    (out / "open-ae-fit-p10" / "summary.json").unlink()  # killed before its summary
+    assert _suite(out, report, "--no-plots") == 0
+    err = capsys.readouterr().err
+    assert "open-lstm-fit" in err and "is damaged" in err and "open-lstm-fit.old0" in err
+    assert "open-ae-fit-p10 was cut short" in err and "resuming it" in err
+    assert (out / "open-lstm-fit.old0" / "summary.json").read_text() == '{"seeds": ['  # kept
+    rep = _read(report)
+    assert rep["runs_trained"] == 2
+    # redone and resumed, the figures are those of the first suite (training is deterministic)
+    assert [r["per_seed"] for r in rep["rows"]] == [r["per_seed"] for r in suite[2]["rows"]]
+    for name in ONLY:
+        rundir.load(out / name)
+
+
+def test_another_config_in_the_directory_is_moved_aside(suite, tmp_path):
+    out, report = _copy(suite, tmp_path)
+    cfg_file = out / "open-lstm-fit" / "config.json"
+    cfg = json.loads(cfg_file.read_text())
+    cfg["iterations"] = 3
+    cfg_file.write_text(json.dumps(cfg))
+    exp = next(e for e in reproduce.EXPERIMENTS if e.name == "open-lstm-fit")
+    flags = reproduce.train_flags(exp, "tiny", None, 0)
+    job = reproduce.Job(
+        exp, out / exp.name, flags, reproduce.expected_config(flags, out / exp.name)
+    )
+    assert reproduce.inspect(job)[0] == "stale"
+    assert "iterations 3 (expected 4)" in reproduce.inspect(job)[1]
+    reproduce.settle(job, lambda line: None)  # moved aside (kept), to be trained again
+    assert job.state == "new" and not job.path.exists()
+    assert json.loads((out / "open-lstm-fit.old0" / "config.json").read_text())["iterations"] == 3
+
+
+@pytest.mark.parametrize(
+    "argv, what",
+    [
+        (["--only", "table-99"], "--only table-99: no such table"),
+        (["--seeds", "0"], "--seeds 0"),
+        (["--procs", "0"], "--procs 0"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(argv, what, tmp_path, capsys):
+    out = tmp_path / "runs"
+    assert reproduce.main(argv + ["--out", str(out), "--report", str(tmp_path / "R.md")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and what in err and err.startswith("error: ")
+    assert not out.exists() and not (tmp_path / "R.md").exists()
+
+
+def test_every_table_and_profile_makes_valid_configs(tmp_path):
+    """Each experiment's flags, in each profile, make a config train.py accepts; --only and
+    the tables cover the thesis's list."""
+    assert set(reproduce.TABLES) == {e.table for e in reproduce.EXPERIMENTS}
+    for exp in reproduce.EXPERIMENTS:
+        for profile in ("full", "quick", "tiny"):
+            cfg = reproduce.expected_config(
+                reproduce.train_flags(exp, profile, None, 0), tmp_path / exp.name
+            )
+            assert cfg["seeds"] == (exp.seeds if profile == "full" else exp.quick_seeds)
+            if profile == "full":  # the thesis's sizes (Table 10)
+                assert (
+                    cfg["iterations"]
+                    == {"maze": 100, "open-maze": 100, "swimmer": 200, "walker": 200, "ur5": 250}[
+                        cfg["env"]
+                    ]
+                )
+        assert exp.figures and all(f.source for f in exp.figures)
+
+
+def test_bootstrap_mean():
+    one = stats.bootstrap_mean([3.0, 3.0, 3.0])
+    assert one == stats.Interval(3.0, 3.0, 3.0, 3)
+    x = [0.0, 1.0, 1.0, 2.0, 10.0]
+    a, b = stats.bootstrap_mean(x), stats.bootstrap_mean(x)
+    assert a == b  # a fixed RNG seed: the same interval every time
+    assert a.mean == pytest.approx(2.8) and 0.0 <= a.low < a.mean < a.high <= 10.0 and a.n == 5
+    wide, narrow = stats.bootstrap_mean(x, level=0.99), stats.bootstrap_mean(x, level=0.5)
+    assert wide.low <= a.low and wide.high >= a.high and narrow.high - narrow.low < a.high - a.low
+    left_out = stats.bootstrap_mean([1.0, None, float("nan"), 3.0])
+    assert left_out.n == 2 and left_out.mean == 2.0
+    assert np.isnan(stats.bootstrap_mean([None]).mean) and stats.bootstrap_mean([]).n == 0
+    with pytest.raises(ValueError):
+        stats.bootstrap_mean(x, level=1.0)
+
+
+def test_a_sweep_starts_its_other_processes_once_process_0_compiled(tiny_procs_run):
+    """``--procs``: process 0 marks its compile done; process 1 (the same program) starts
+    after it: the config.json it writes first is younger than the mark."""
+    procs = tiny_procs_run / "procs"
+    marker = procs / "p0.compiled"
+    assert marker.is_file()
+    assert (procs / "p1" / "config.json").stat().st_mtime >= marker.stat().st_mtime
+    assert (procs / "p0" / "config.json").stat().st_mtime <= marker.stat().st_mtime
