@@ -17,5 +17,7 @@ def test_bootstrap_mean_interval():
     assert tuple(stats.bootstrap_mean([2.0, 2.0, np.nan])) == (2.0, 2.0, 2.0, 2)
     assert str(stats.bootstrap_mean([1.0])) == "1.00 [1.00, 1.00]"
     assert stats.as_dict(ci)["high"] == ci.high
-    with pytest.raises(ValueError, match="at least one"):
-        stats.bootstrap_mean([np.nan])
+    empty = stats.bootstrap_mean([np.nan])  # no value: NaNs, n = 0 (a report shows a dash)
+    assert empty.n == 0 and np.isnan(empty.mean)
+    with pytest.raises(ValueError, match="level"):
+        stats.bootstrap_mean([1.0], level=1.0)
