@@ -21,7 +21,15 @@ On top of Brax's ``Env`` an nsjax env (``NSEnv``) declares:
 * ``has_success``: whether ``metrics['success']`` is meaningful;
 * ``behavior(state) -> [2]``: the planar position used for trajectories, Frechet distances and
   plots (the ball's (x, y) in the mazes, the Swimmer's front tip);
-* ``mj_model``: the ``mujoco.MjModel`` for rendering, or ``None`` for host envs.
+* ``mj_model``: the ``mujoco.MjModel`` for rendering, or ``None`` for host envs;
+* ``release(state)``: called on a batched state that the caller drops before its episodes end
+  (the evaluation lanes after their scan, the AE's collection lanes, a policy's old training
+  envs); an env whose state names outside resources (a host env's simulator) frees them. A
+  no-op for pure-JAX envs (nothing is traced). ``envs.base.release(env, state)`` calls it
+  through wrappers and on envs without one;
+* ``park(state)``: the state a finished evaluation lane continues from (its steps no longer
+  count). The state itself by default (the lane restarts: free on a vectorised simulator); a
+  host env returns a state whose steps touch no simulator. ``envs.base.park(env, state)``.
 
 All actions live in ``[-1, 1]^action_size``; the trainer clips sampled actions to these bounds
 before the env sees them.
@@ -36,7 +44,7 @@ import jax
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper
 
-__all__ = ["Env", "State", "Wrapper", "EpisodeWrapper", "NSEnv", "terminated"]
+__all__ = ["Env", "State", "Wrapper", "EpisodeWrapper", "NSEnv", "park", "release", "terminated"]
 
 ACTION_LOW = -1.0
 ACTION_HIGH = 1.0
@@ -59,6 +67,27 @@ class NSEnv(Env, abc.ABC):
     @property
     def backend(self) -> str:
         return "mjx"
+
+    def park(self, state: State) -> State:
+        """The state a finished evaluation lane continues from: ``state`` (a restart)."""
+        return state
+
+    def release(self, state: State) -> None:
+        """Free what the dropped batched ``state`` holds outside JAX (nothing here)."""
+        del state
+
+
+def park(env: Env, state: State) -> State:
+    """``env.park(state)`` (found through wrappers); ``state`` for an env without one."""
+    fn = getattr(env, "park", None)
+    return state if fn is None else fn(state)
+
+
+def release(env: Env, state: State) -> None:
+    """``env.release(state)`` (found through wrappers); nothing for an env without one."""
+    fn = getattr(env, "release", None)
+    if fn is not None:
+        fn(state)
 
 
 def terminated(state: State) -> jax.Array:

@@ -24,10 +24,20 @@ How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state
   not match (stepped twice, or an old copy) is refused with a clear error, never stepped.
 * an episode that ends (terminated, truncated by the env, or reaching the time limit set by
   ``envs.make``) frees its host env. Distinct lanes are distinct envs, so seeds never share
-  an env. A state dropped in mid-episode keeps its env bound (the pool cannot know it is
-  gone): the trainer drops none while training when ``episode_length == n_steps`` (the
-  default); with shorter evaluation episodes each rollout leaves its evaluation envs' second
-  episodes bound, so the pool grows by ``n_eval_episodes`` envs per iteration and seed.
+  an env.
+* a state dropped in mid-episode is released by whoever drops it: ``release(state)`` (the
+  env contract's, ``envs.base``) frees the envs a batched state binds, through one ordered
+  io_callback after every step before it. The rollout releases its evaluation lanes (some
+  restarted and are mid-episode when the scan ends), ``collect_windows`` every collection lane
+  at the end of its pass, the trainer the old training states at ``start_policy`` and
+  ``restart_envs``. A freed env is reset with the next binding's seed and reused, so the pool
+  never holds more envs than lanes were ever bound at once: (training + evaluation lanes) x
+  seeds in a run (``HostPool.n_envs``; ``n_live`` counts the bound ones).
+* releasing a state that is unbound, or whose episode already ended (its env perhaps bound
+  again since), does nothing; stepping a released state is refused like any stale copy.
+* ``park(state)`` marks a lane parked (``env = PARKED``): its steps touch no host env (same
+  observation, reward 0, ``done`` 1). The rollout continues a finished evaluation episode from
+  its parked start, so evaluation lanes are not stepped after their (first, counted) episode.
 
 Host envs may run in ``workers`` processes (forked from multiprocessing's fork server; each owns
 a share of the envs; a batched step is split between them), so that both cores of a small CPU
@@ -43,6 +53,8 @@ from __future__ import annotations
 import atexit
 import dataclasses
 import multiprocessing as mp
+import os
+import signal
 import traceback
 from collections.abc import Callable
 from typing import Any
@@ -55,11 +67,38 @@ from jax.experimental import io_callback
 
 from envs.base import NSEnv, State
 
-__all__ = ["GymSpec", "HostEnv", "HostEnvError", "HostHandle", "HostPool", "host_seed"]
+__all__ = [
+    "GymSpec",
+    "HostEnv",
+    "HostEnvError",
+    "HostHandle",
+    "HostPool",
+    "host_error",
+    "host_seed",
+]
+
+#: tests set this to N: each host env worker SIGKILLs itself when its N-th batch of steps
+#: arrives (a real kill at a known point, as ``nsjax.driver.runner.KILL_AFTER_EVENT``)
+KILL_WORKER_AT = "NSJAX_FAULT_KILL_WORKER_AT"
+
+
+#: ``HostHandle.env`` of a parked lane (``HostEnv.park``): stepping it touches no host env
+PARKED = -2
 
 
 class HostEnvError(RuntimeError):
     """A host env raised, a worker died, or a state did not match its host env."""
+
+
+def host_error(e: BaseException) -> str | None:
+    """``"HostEnvError: <first line of its message>"`` when ``e`` is a ``HostEnvError`` or the
+    runtime error JAX raises for one raised in a host callback (which carries its message);
+    else ``None``."""
+    text = f"HostEnvError: {e}" if isinstance(e, HostEnvError) else str(e)
+    at = text.find("HostEnvError: ")
+    if at < 0:
+        return None
+    return text[at:].splitlines()[0].strip()
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +190,7 @@ class _Envs:
 def _worker_main(conn, spec: GymSpec) -> None:
     """A worker process: answer ``("run", jobs)`` / ``("close",)`` messages until closed."""
     envs = _Envs(spec)
+    kill_at, n_batches = int(os.environ.get(KILL_WORKER_AT) or 0), 0
     while True:
         try:
             msg = conn.recv()
@@ -158,6 +198,9 @@ def _worker_main(conn, spec: GymSpec) -> None:
             break
         if msg[0] == "close":
             break
+        n_batches += 1
+        if n_batches == kill_at:
+            os.kill(os.getpid(), signal.SIGKILL)
         try:
             result = ("ok", envs.run(msg[1]))
         except BaseException as e:  # report, keep serving: the parent decides to stop
@@ -244,6 +287,7 @@ class HostPool:
         self.owner: list[tuple[bytes, int] | None] = []  # env handle -> (key, t) or free
         self.free: list[int] = []
         self.time_limit: int | None = None
+        self.lanes_stepped = 0  # host env steps taken (parked lanes not counted)
         self.closed = False
         atexit.register(self.close)
 
@@ -286,6 +330,10 @@ class HostPool:
         handles, resets = [], []
         for i in range(m):
             h, ti = int(env[i]), int(t[i])
+            if h == PARKED:  # a finished evaluation lane: not stepped
+                handles.append(h)
+                resets.append(None)
+                continue
             if h < 0:
                 if ti != 0:
                     raise HostEnvError(f"lane {i}: an unbound host env state must have t = 0")
@@ -302,14 +350,23 @@ class HostPool:
                 resets.append(None)
             handles.append(h)
             self.owner[h] = (ids[i], -1)  # busy until stepped
-        if len(set(handles)) != m:
+        live = [h for h in handles if h != PARKED]
+        if len(set(live)) != len(live):
             raise HostEnvError("two lanes of one call hold the same host env state")
+        self.lanes_stepped += len(live)
 
         jobs: dict[int, list] = {}
         for i, h in enumerate(handles):
+            if h == PARKED:
+                continue
             w, j = self.where[h]
             jobs.setdefault(w, []).append((i, (j, resets[i], action[i])))
-        results: list[Any] = [None] * m
+        results: list[Any] = [
+            (obs[i], 0.0, True, False, np.zeros(2, np.float32), False, None)
+            if h == PARKED
+            else None
+            for i, h in enumerate(handles)
+        ]
         if self.local is not None:
             try:
                 done_jobs = self.local.run([job for _, job in jobs.get(0, [])])
@@ -333,6 +390,8 @@ class HostPool:
         success = np.asarray([r[5] for r in results], np.float32)
         t_new = np.asarray(t, np.int32) + 1
         for i, h in enumerate(handles):
+            if h == PARKED:
+                continue
             if resets[i] is not None and not np.array_equal(results[i][6], obs[i]):
                 raise HostEnvError(
                     f"host env reset(seed={resets[i]}) gave another observation than the first "
@@ -347,9 +406,29 @@ class HostPool:
                 self.owner[h] = (ids[i], int(t_new[i]))
         return out_obs, reward, done, xy, success, np.asarray(handles, np.int32), t_new
 
+    def release(self, key_data, env, t) -> tuple[np.ndarray]:
+        """Free the host envs of M dropped states: ``key_data [M, k]``, ``env [M]``, ``t [M]``
+        as in ``step``. A lane whose env is still at that episode and step is freed (its env
+        goes back to the free list, to be reset and reused by a later binding); an unbound
+        lane, or one whose episode already ended (its env freed, maybe bound again since), is
+        left alone. Returns ``released [M]`` int32 (1 where an env was freed)."""
+        out = np.zeros(len(env), np.int32)
+        key_data = np.ascontiguousarray(key_data)
+        for i in range(len(env)):
+            h = int(env[i])
+            if 0 <= h < len(self.owner) and self.owner[h] == (key_data[i].tobytes(), int(t[i])):
+                self.owner[h] = None
+                self.free.append(h)
+                out[i] = 1
+        return (out,)
+
     def n_envs(self) -> int:
-        """Host envs created so far (bound or free)."""
+        """Host envs created so far (bound or free): the most that were ever bound at once."""
         return len(self.owner)
+
+    def n_live(self) -> int:
+        """Host envs bound to a state now."""
+        return sum(o is not None for o in self.owner)
 
     def close(self) -> None:
         if self.closed:
@@ -439,6 +518,7 @@ class HostEnv(NSEnv):
             (1, 0, 0, 1, 1),
             (obs, scalar(f32), scalar(f32), two, scalar(f32), scalar(i32), scalar(i32)),
         )
+        self._release_call = _batched_callback(self.pool.release, (1, 0, 0), (scalar(i32),))
         self._key_words = k
 
     def _host_step(self, key, env, t, obs, action):
@@ -484,6 +564,7 @@ class HostEnv(NSEnv):
         obs, reward, done, xy, success, env, t = self._step_call(
             h.key, h.env, h.t, state.obs, action.astype(jnp.float32)
         )
+        xy = jnp.where(h.env == PARKED, h.xy, xy)
         return state.replace(
             pipeline_state=HostHandle(key=h.key, env=env, t=t, xy=xy),
             obs=obs,
@@ -494,6 +575,20 @@ class HostEnv(NSEnv):
 
     def behavior(self, state: State) -> jax.Array:
         return state.pipeline_state.xy
+
+    def park(self, state: State) -> State:
+        """``state`` (any batch shape) as a parked lane: a step of it touches no host env and
+        gives the same observation and behaviour, reward 0 and ``done`` 1 (so an auto-reset to
+        it stays parked). The rollout continues a finished evaluation lane from it."""
+        h = state.pipeline_state
+        return state.replace(pipeline_state=h.replace(env=jnp.full_like(h.env, PARKED)))
+
+    def release(self, state: State) -> None:
+        """Free the host envs bound by ``state`` (any batch shape: ``[...]`` lanes), which the
+        caller drops: one ordered io_callback, after every step before it. Lanes that are
+        unbound or whose episode ended are left alone (``HostPool.release``)."""
+        h = state.pipeline_state
+        self._release_call(h.key, h.env, h.t)
 
     def close(self) -> None:
         """Stop the workers and close the host envs."""

@@ -105,6 +105,9 @@ class UR5Reach(gym.Env):
             from pybullet_utils import bullet_client
 
             self.p = bullet_client.BulletClient(connection_mode=pybullet.DIRECT)
+        # the hot path calls the pybullet module with the client id (``self.p`` wraps every
+        # call in a Python partial that adds it)
+        self.pb, self.cid = pybullet, self.p._client
         urdf, share = ur5_urdf_path()
         self.p.setAdditionalSearchPath(share)
         self.p.setTimeStep(timestep)
@@ -132,48 +135,63 @@ class UR5Reach(gym.Env):
         self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12,), np.float32)
         self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
         self.d_prev = 0.0
+        self.q, self.pos, self.quat = NEUTRAL.copy(), np.zeros(3), np.array([0.0, 0, 0, 1])
 
     def joint_angles(self) -> np.ndarray:
-        return np.asarray([s[0] for s in self.p.getJointStates(self.robot, self.joints)])
+        """The six joint angles ``[6]`` (read from PyBullet)."""
+        states = self.pb.getJointStates(self.robot, self.joints, physicsClientId=self.cid)
+        return np.asarray([s[0] for s in states])
 
     def ee_pose(self) -> tuple[np.ndarray, np.ndarray]:
         """The flange's world position ``[3]`` and quaternion ``[4]`` (x, y, z, w)."""
-        s = self.p.getLinkState(self.robot, self.ee, computeForwardKinematics=True)
+        s = self.pb.getLinkState(
+            self.robot, self.ee, computeForwardKinematics=True, physicsClientId=self.cid
+        )
         return np.asarray(s[4]), np.asarray(s[5])
 
-    def _obs(self, pos, quat) -> np.ndarray:
-        euler = self.p.getEulerFromQuaternion(quat)
-        return np.concatenate([pos, euler, self.joint_angles()]).astype(np.float32)
+    def observe(self) -> np.ndarray:
+        """Read the arm once (joint states, one link-state query), keep what ``step`` and
+        ``ee_xy`` reuse until the physics steps again, and return the observation. ``reset``
+        and ``step`` call it; call it after changing the arm's state by hand."""
+        self.q = self.joint_angles()
+        self.pos, self.quat = self.ee_pose()
+        euler = self.pb.getEulerFromQuaternion(self.quat, physicsClientId=self.cid)
+        return np.concatenate([self.pos, euler, self.q]).astype(np.float32)
+
+    def _drive(self, target) -> None:
+        self.pb.setJointMotorControlArray(
+            self.robot,
+            self.joints,
+            self.pb.POSITION_CONTROL,
+            targetPositions=list(target),
+            forces=self.forces,
+            physicsClientId=self.cid,
+        )
 
     def reset(self, *, seed=None, options=None):
         super().reset(seed=seed)
         for j, q in zip(self.joints, NEUTRAL, strict=True):
-            self.p.resetJointState(self.robot, j, q, 0.0)
-        self.p.setJointMotorControlArray(
-            self.robot, self.joints, self.p.POSITION_CONTROL, list(NEUTRAL), forces=self.forces
-        )
-        pos, quat = self.ee_pose()
-        self.d_prev = float(np.linalg.norm(pos - self.target_pos))
-        return self._obs(pos, quat), {}
+            self.pb.resetJointState(self.robot, j, q, 0.0, physicsClientId=self.cid)
+        self._drive(NEUTRAL)
+        obs = self.observe()
+        self.d_prev = float(np.linalg.norm(self.pos - self.target_pos))
+        return obs, {}
 
     def step(self, action):
         a = np.clip(np.asarray(action, np.float64), -1.0, 1.0)
-        target = self.joint_angles() + self.action_scale * a
-        self.p.setJointMotorControlArray(
-            self.robot, self.joints, self.p.POSITION_CONTROL, list(target), forces=self.forces
-        )
+        self._drive(self.q + self.action_scale * a)  # the angles read after the last step
         for _ in range(self.substeps):
-            self.p.stepSimulation()
-        pos, quat = self.ee_pose()
-        d = float(np.linalg.norm(pos - self.target_pos))
-        o = orientation_angle(quat, self.target_quat)
+            self.pb.stepSimulation(physicsClientId=self.cid)
+        obs = self.observe()
+        d = float(np.linalg.norm(self.pos - self.target_pos))
+        o = orientation_angle(self.quat, self.target_quat)
         reward = np.exp(-d) - self.orientation_weight * o + self.progress_weight * (self.d_prev - d)
         self.d_prev = d
         success = d < self.success_distance and o < self.success_angle
         if success:
             reward += self.success_bonus
         info = {"success": success, "distance": d, "orientation_error": o}
-        return self._obs(pos, quat), float(reward), success, False, info
+        return obs, float(reward), success, False, info
 
     def close(self):
         if self.p is not None:
@@ -182,9 +200,8 @@ class UR5Reach(gym.Env):
 
 
 def ee_xy(env: UR5Reach) -> np.ndarray:
-    """The EE's (x, y) of an unwrapped ``UR5Reach``: ``[2]``."""
-    pos, _ = env.ee_pose()
-    return pos[:2].astype(np.float32)
+    """The EE's (x, y) of an unwrapped ``UR5Reach`` after its last reset or step: ``[2]``."""
+    return env.pos[:2].astype(np.float32)
 
 
 def reach_success(info: dict) -> bool:

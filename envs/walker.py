@@ -6,15 +6,31 @@ readings), action ``[4]`` joint torques in ``[-1, 1]``, reward as Gymnasium's (f
 minus torque and hull-angle costs, -100 when the hull touches the ground, which ends the
 episode). Episodes of 1536 steps in training (thesis Table 10); Gymnasium's own 1600-step limit is
 removed (``envs.make`` sets the limit). Behaviour: the hull's (x, y) in Box2D's world units.
+
+Every reset builds a new Box2D world (``FreshWorldWalker``): Gymnasium's env keeps one world
+for its life and only replaces the bodies, and the world's history (its broad-phase tree, its
+contacts) changes the next episode in the last bits. With a fresh world an episode depends on
+its seed alone, so a host env that the adapter reuses gives the episode of a new env.
 """
 
 from __future__ import annotations
 
+import Box2D
 import numpy as np
+from gymnasium.envs.box2d.bipedal_walker import BipedalWalker
 
 from envs.host import GymSpec, HostEnv
 
-__all__ = ["Walker", "hull_xy"]
+__all__ = ["FreshWorldWalker", "Walker", "hull_xy"]
+
+
+class FreshWorldWalker(BipedalWalker):
+    """Gymnasium's ``BipedalWalker`` (v3) whose every reset starts from a new Box2D world."""
+
+    def reset(self, *, seed=None, options=None):
+        self._destroy()  # the old bodies go with their world
+        self.world = Box2D.b2World()
+        return super().reset(seed=seed, options=options)
 
 
 def hull_xy(env) -> np.ndarray:
@@ -31,4 +47,4 @@ class Walker(HostEnv):
 
     def __init__(self, workers: int = 0, hardcore: bool = False):
         kwargs = {"hardcore": True} if hardcore else {}
-        super().__init__(GymSpec(make="BipedalWalker-v3", behavior=hull_xy, kwargs=kwargs), workers)
+        super().__init__(GymSpec(make=FreshWorldWalker, behavior=hull_xy, kwargs=kwargs), workers)

@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import ACTION_HIGH, ACTION_LOW, State, terminated
+from envs.base import ACTION_HIGH, ACTION_LOW, State, park, release, terminated
 from nsjax.networks import gaussian_log_prob
 from nsjax.ppo import Networks, Params
 
@@ -62,17 +62,23 @@ def _scan(
     key: jax.Array,
     n_steps: int,
     sample: jax.Array,
+    noise: jax.Array | None = None,
 ) -> tuple[State, Transition]:
     """``n_steps`` of B envs; env b samples its action where ``sample [B]`` is 1, else takes the
     mean. Actions are clipped to the action bounds for the env; an env whose episode ends is
-    replaced by its ``reset_state`` (the transition keeps the true final observation)."""
+    replaced by its ``reset_state`` (the transition keeps the true final observation).
+
+    The standard-normal noise of step t is ``normal(split(key, n_steps)[t], [B, act_dim])``,
+    or, when given, ``noise [n_steps, B, act_dim]`` (``key`` unused): drawn up front, so lanes
+    can be rolled out in passes with the same numbers."""
     step_fn = jax.vmap(env.step)
     behavior = jax.vmap(env.behavior)
 
-    def body(state, key_t):
+    def body(state, x_t):
         mean, log_std = nets.actor.apply(params.actor, state.obs)
-        noise = jax.random.normal(key_t, mean.shape) * sample[:, None]
-        action = mean + jnp.exp(log_std) * noise
+        z = jax.random.normal(x_t, mean.shape) if noise is None else x_t
+        noise_t = z * sample[:, None]
+        action = mean + jnp.exp(log_std) * noise_t
         log_prob = gaussian_log_prob(action, mean, log_std)
         nstate = step_fn(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
         tr = Transition(
@@ -88,7 +94,8 @@ def _scan(
         )
         return _where_done(nstate.done, reset_state, nstate), tr
 
-    return jax.lax.scan(body, state, jax.random.split(key, n_steps))
+    xs = jax.random.split(key, n_steps) if noise is None else noise
+    return jax.lax.scan(body, state, xs)
 
 
 def rollout(
@@ -110,6 +117,51 @@ def rollout(
     """
     sample = jnp.full((env_state.obs.shape[0],), 0.0 if deterministic else 1.0, jnp.float32)
     return _scan(env, nets, params, env_state, reset_state, key, n_steps, sample)
+
+
+def rollout_in_passes(
+    env: Any,
+    nets: Networks,
+    params: Params,
+    start: State,
+    key: jax.Array,
+    n_steps: int,
+    lanes: int,
+    deterministic: bool = False,
+) -> Transition:
+    """The ``Transition [n_steps, B, ...]`` of ``rollout(env, nets, params, start, start, key,
+    n_steps, deterministic)``, stepping at most ``lanes`` of the B envs at a time.
+
+    The B lanes (``start [B]``) run in ``P = ceil(B / lanes)`` passes of ``ceil(B / P)`` lanes,
+    one after the other (a ``lax.scan``); each pass's final state is released
+    (``envs.base.release``), so a host env serves one lane of every pass. The action noise of
+    all B lanes is drawn up front (the values ``rollout`` draws), so the result does not depend
+    on ``lanes`` to the bit; it may differ from ``rollout``'s in the last bit, where XLA fuses
+    the in-scan draw with the action's arithmetic. The few lanes that pad the last pass are
+    stepped and dropped.
+    """
+    b = start.obs.shape[0]
+    n_passes = -(-b // max(lanes, 1))
+    width = -(-b // n_passes)
+    pad = n_passes * width
+    act = env.action_size
+    draw = lambda k: jax.random.normal(k, (b, act))  # rollout's draw of one step, [B, act]
+    noise = jax.vmap(draw)(jax.random.split(key, n_steps))  # [T, B, act]
+    noise = jnp.concatenate([noise, jnp.zeros((n_steps, pad - b, act), noise.dtype)], axis=1)
+    noise = jnp.swapaxes(noise.reshape(n_steps, n_passes, width, act), 0, 1)  # [P, T, w, act]
+    lane = jnp.arange(pad) % b  # the padding lanes repeat the first starts
+    starts = jax.tree.map(lambda x: x[lane].reshape((n_passes, width) + x.shape[1:]), start)
+    sample = jnp.full((width,), 0.0 if deterministic else 1.0, jnp.float32)
+
+    def one_pass(carry, xs):
+        s0, z = xs
+        final, tr = _scan(env, nets, params, s0, s0, key, n_steps, sample, noise=z)
+        release(env, final)
+        return carry, tr
+
+    _, tr = jax.lax.scan(one_pass, None, (starts, noise))  # leaves [P, T, w, ...]
+    merge = lambda x: jnp.swapaxes(x, 0, 1).reshape((n_steps, pad) + x.shape[3:])[:, :b]
+    return jax.tree.map(merge, tr)
 
 
 class EvalResult(NamedTuple):
@@ -141,10 +193,12 @@ def evaluate(
     env: Any, nets: Networks, params: Params, key: jax.Array, n_episodes: int, length: int
 ) -> EvalResult:
     """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action; episode e
-    starts from ``env.reset(jax.random.split(key, n_episodes)[e])``."""
+    starts from ``env.reset(jax.random.split(key, n_episodes)[e])``. Lanes still in an episode
+    at the end are released (``envs.base.release``)."""
     state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
     sample = jnp.zeros((n_episodes,), jnp.float32)
-    _, tr = _scan(env, nets, params, state, state, key, length, sample)
+    final, tr = _scan(env, nets, params, state, park(env, state), key, length, sample)
+    release(env, final)
     return summarize_episodes(tr)
 
 
@@ -163,7 +217,8 @@ def rollout_and_evaluate(
     policy in one scan, so the two share each sequential step (``eval_length <= n_steps``).
 
     Returns the N envs' state after the rollout, their ``Transition [n_steps, N, ...]`` and the
-    evaluation of the E episodes' first ``eval_length`` steps.
+    evaluation of the E episodes' first ``eval_length`` steps. The E lanes' final states are
+    released (``envs.base.release``: an evaluation lane that restarted is mid-episode).
     """
     n, e = env_state.obs.shape[0], eval_state.obs.shape[0]
     cat = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
@@ -173,13 +228,14 @@ def rollout_and_evaluate(
         nets,
         params,
         cat(env_state, eval_state),
-        cat(reset_state, eval_state),
+        cat(reset_state, park(env, eval_state)),  # a finished evaluation lane is parked
         key,
         n_steps,
         sample,
     )
     train = jax.tree.map(lambda x: x[:, :n], tr)
     ev = jax.tree.map(lambda x: x[:eval_length, n:], tr)
+    release(env, jax.tree.map(lambda x: x[n:], state))
     return jax.tree.map(lambda x: x[:n], state), train, summarize_episodes(ev)
 
 

@@ -14,6 +14,8 @@
   Algorithm 3): a fresh ``init`` (PPO parameters, optimiser, envs, iteration count, best
   actor), each novelty term restarted by its ``start_policy`` (the archive kept);
 * ``restart_envs(state, key) -> TrainState``: fresh training episodes (a resumed host-env run);
+* ``start_policy`` and ``restart_envs`` release the training states they drop
+  (``envs.base.release``: a host env's simulator is freed for reuse);
 * ``end_policy(state, actors, key) -> (state, metrics)``: after a policy, collect state windows
   with its last actors (stacked ``[A, ...]``), train a linear AE on them and add it to the
   archive (thesis section 6.3), all in one compiled function.
@@ -36,6 +38,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from envs.base import release
 from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
@@ -311,6 +314,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         return jax.lax.scan(body, state, None, length=n)
 
     def start_policy(state: TrainState, key: jax.Array) -> TrainState:
+        release(env, state.env_state)  # the old policy's training episodes are dropped
         fresh = init(key)
         novelty = {
             t.name: t.start_policy(state.novelty[t.name], fresh.novelty[t.name]) for t in terms
@@ -318,6 +322,9 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         return fresh.replace(novelty=novelty)
 
     archive_terms = [t for t in terms if isinstance(t, ArchiveNovelty)]
+    # host envs: the AE's windows are collected in passes of as many lanes as the evaluation
+    # has, so no more host envs live than training and evaluation use (MJX: all at once)
+    collect_lanes = cfg.ppo.n_eval_episodes if env.backend == "host" else None
 
     def end_policy(
         state: TrainState, actors: Any, key: jax.Array
@@ -335,6 +342,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             cfg.archive.window,
             ep_len,
             cfg.archive.archive_sampled,
+            collect_lanes,
         )
         novelty = dict(state.novelty)
         novelty[term.name], metrics = term.add(novelty[term.name], windows, key_train)
@@ -343,7 +351,8 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
 
     def restart_envs(state: TrainState, key: jax.Array) -> TrainState:
         """Fresh training episodes (a resumed run on host envs, whose simulators' state is not
-        part of the JAX state)."""
+        part of the JAX state); the old training states are released."""
+        release(env, state.env_state)
         return state.replace(
             env_state=reset_batch(jax.random.split(key, cfg.n_envs)),
             episode_return=jnp.zeros_like(state.episode_return),

@@ -66,8 +66,8 @@ def walker_run():
 
 
 def _by_hand(key_data, actions, limit):
-    """One Gymnasium BipedalWalker-v3 stepped by hand, reset with the key's seed at the start
-    and whenever an episode ends or reaches ``limit`` steps: obs, reward, done, hull xy."""
+    """Gymnasium's BipedalWalker-v3 stepped by hand, a new env reset with the key's seed at the
+    start and whenever an episode ends or reaches ``limit`` steps: obs, reward, done, hull xy."""
     env = gym.make("BipedalWalker-v3")
     obs0, _ = env.reset(seed=host_seed(key_data))
     out = {"obs": [], "reward": [], "done": [], "xy": []}
@@ -80,6 +80,8 @@ def _by_hand(key_data, actions, limit):
         for k, v in zip(out, (obs, r, done, (p[0], p[1])), strict=True):
             out[k].append(v)
         if done:
+            env.close()
+            env = gym.make("BipedalWalker-v3")
             env.reset(seed=host_seed(key_data))
             t = 0
     env.close()
@@ -124,6 +126,45 @@ def test_workers_step_the_same_envs(walker_run):
         assert sorted(env.pool.per_worker) == [3, 3]  # the 6 envs split between the workers
     finally:
         env.close()
+
+
+def _host_episode(pool_envs, seed, actions):
+    """One episode of seed ``seed`` on host env 0 of ``pool_envs`` (an ``envs.host._Envs``):
+    the reset observation, then every step's obs, reward, done flags and behaviour, flat."""
+    out = []
+    for t, a in enumerate(actions):
+        obs, reward, term, trunc, xy, success, reset_obs = pool_envs.run(
+            [(0, seed if t == 0 else None, a)]
+        )[0]
+        out += ([reset_obs] if t == 0 else []) + [obs, [reward, term, trunc, success], xy]
+    return np.concatenate([np.asarray(x, np.float64).ravel() for x in out])
+
+
+@pytest.mark.parametrize("name", ["walker", "ur5"])
+def test_an_episode_on_a_reused_host_env_equals_it_on_a_fresh_env(name):
+    # the pool resets a freed env with the next lane's seed and reuses it: the episode must not
+    # depend on what the env simulated before (Gymnasium's walker keeps its Box2D world, whose
+    # history changed the next episode in the last bits: envs.walker builds a new one)
+    from envs.host import _Envs
+    from envs.ur5 import UR5Reach, ee_xy, reach_success
+    from envs.walker import FreshWorldWalker, hull_xy
+
+    if name == "walker":
+        spec = GymSpec(make=FreshWorldWalker, behavior=hull_xy)
+    else:
+        spec = GymSpec(make=UR5Reach, behavior=ee_xy, success=reach_success)
+    act_dim = 4 if name == "walker" else 6
+    actions, other = _actions(150, (), act_dim, seed=1), _actions(120, (), act_dim, seed=2)
+    fresh, reused = _Envs(spec), _Envs(spec)
+    try:
+        ref = _host_episode(fresh, 11, actions)
+        _host_episode(reused, 5, other)  # another episode first, cut short
+        again = _host_episode(reused, 11, actions)
+        np.testing.assert_array_equal(again, ref)
+        assert np.ptp(ref) > 0
+    finally:
+        fresh.close()
+        reused.close()
 
 
 def _counter_env(workers=0, **kw):
@@ -203,3 +244,89 @@ def test_gait_figure(tmp_path):
     assert len(fig.axes[3].get_lines()[0].get_ydata()) == 20  # policy 1 stops at its end
     plot_gait(hull_y, obs, np.array([50, 20]), path=tmp_path / "g.png")
     assert (tmp_path / "g.png").stat().st_size > 1000
+
+
+def _collect_fn(env, lanes):
+    """jit(keys [S]) -> collect_windows' windows of 2 actors on ``env`` for S seeds, at most
+    ``lanes`` envs per seed stepped at once (None: all)."""
+    from nsjax import ppo
+    from nsjax.config import PPOConfig
+    from nsjax.novelty.archive import collect_windows
+
+    nets = ppo.make_networks(PPOConfig(hidden=(8,)), env.action_size)
+    keys = jax.random.split(jax.random.key(5), 2)
+    actors = jax.vmap(lambda k: ppo.init_params(nets, k, env.observation_size).actor)(keys)
+
+    def collect(key):
+        return collect_windows(env, nets, actors, key, 30, 4, 12, True, lanes)
+
+    return jax.jit(jax.vmap(collect))
+
+
+def test_collect_windows_in_passes_gives_the_same_windows_with_fewer_host_envs():
+    # Counter episodes end after 10 steps, the time limit is 12: every lane restarts and is in
+    # its second episode when its pass ends (its env must be released, not leaked)
+    from envs.base import EpisodeWrapper
+
+    def make():
+        env = _counter_env(length=10)
+        env.set_time_limit(12)
+        return env, EpisodeWrapper(env, episode_length=12, action_repeat=1)
+
+    keys = jax.random.split(jax.random.key(9), 2)  # two seeds (a vmap axis)
+    (raw_p, env_p), (raw_1, env_1) = make(), make()
+    try:
+        win_p, valid_p = jax.device_get(_collect_fn(env_p, 2)(keys))  # 5 lanes: 3 passes of 2
+        assert raw_p.pool.n_live() == 0  # every lane released at the end of its pass
+        assert raw_p.pool.n_envs() == 2 * 2  # seeds x lanes of a pass, reused by every pass
+        win_1, valid_1 = jax.device_get(_collect_fn(env_1, 5)(keys))  # 5 lanes at once
+        assert raw_1.pool.n_live() == 0 and raw_1.pool.n_envs() == 2 * 5
+        assert win_p.shape == (2, 30, 4 * 2) and np.ptp(win_p[..., 1]) > 0  # noise moved it
+        np.testing.assert_array_equal(win_p, win_1)
+        np.testing.assert_array_equal(valid_p, valid_1)
+    finally:
+        raw_p.close()
+        raw_1.close()
+
+
+def test_finished_evaluation_lanes_are_parked_with_the_same_numbers():
+    # Counter episodes end after 10 steps; the rollout is 16: without parking, each evaluation
+    # lane restarts and steps 6 more times for nothing
+    from envs.base import EpisodeWrapper
+    from nsjax import ppo
+    from nsjax.config import PPOConfig
+    from nsjax.rollout import rollout_and_evaluate
+
+    nets = ppo.make_networks(PPOConfig(hidden=(8,)), 1)
+    params = ppo.init_params(nets, jax.random.key(0), 2)
+
+    def run(parking):
+        raw = _counter_env(length=10)
+        raw.set_time_limit(16)
+        if not parking:
+            raw.park = lambda state: state  # NSEnv's default: a finished lane restarts
+        env = EpisodeWrapper(raw, episode_length=16, action_repeat=1)
+
+        @jax.jit
+        def go(key):
+            k_train, k_eval, k_roll = jax.random.split(key, 3)
+            start = jax.vmap(env.reset)(jax.random.split(k_train, 2))
+            ev0 = jax.vmap(env.reset)(jax.random.split(k_eval, 3))
+            _, tr, ev = rollout_and_evaluate(env, nets, params, start, start, ev0, k_roll, 16, 16)
+            return tr, ev
+
+        try:
+            out = jax.device_get(go(jax.random.key(4)))
+            return out, raw.pool.lanes_stepped, raw.pool.n_live()
+        finally:
+            raw.close()
+
+    (tr, ev), stepped, live = run(parking=True)
+    (tr_ref, ev_ref), stepped_ref, live_ref = run(parking=False)
+    for a, b in zip(jax.tree.leaves((tr, ev)), jax.tree.leaves((tr_ref, ev_ref)), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.all(ev.length == 10) and np.ptp(ev.ret) > 0
+    assert stepped == 2 * 16 + 3 * 10 and stepped_ref == 2 * 16 + 3 * 16
+    # the training lanes, in their second episode, are carried; the restarted evaluation lanes
+    # were released
+    assert live == 2 and live_ref == 2

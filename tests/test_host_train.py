@@ -5,6 +5,10 @@ and the novelty terms do not see the env; the walker, the LSTM and workers runs 
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -17,22 +21,39 @@ TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"
 TINY += ["--hidden", "16", "16"]
 
 
-def _run(out, env, novelty, *extra):
+#: two policies against the archive, its windows collected in 4 passes of 2 lanes per actor
+AE = ["--policies", "2", "--window", "8", "--archive-hidden", "16", "8", "--archive-batches", "4"]
+AE += ["--archive-batch-size", "16", "--archive-actors", "2"]
+
+
+def _run(out, env, novelty, *extra, policies=1):
     args = ["--env", env, "--novelty", novelty, "--seeds", "2", "--procs", "1", "--out", str(out)]
     assert train.main(args + TINY + list(extra)) == 0
     run = rundir.load(out)
-    assert run.config.env == env and len(run.metrics) == 2 * 2
+    assert run.config.env == env and len(run.metrics) == 2 * 2 * policies
     ev = run.metric("eval_return")
     assert np.all(np.isfinite(ev)) and not np.allclose(ev[0], ev[1])  # seeds differ
     xy = run.trajectories["eval_xy"]
-    assert xy.shape == (2, 2, 32, 2) and np.all(np.isfinite(xy))
+    assert xy.shape == (2, 2 * policies, 32, 2) and np.all(np.isfinite(xy))
     assert np.ptp(xy[0, 0, :, 0]) > 0  # the behaviour moved
     return run
 
 
 @pytest.fixture(scope="module")
 def ur5_run(tmp_path_factory):
-    return _run(tmp_path_factory.mktemp("runs") / "ur5", "ur5", "none")
+    """Two policies of ``--novelty ae`` on the UR5 (episodes of 32 steps, 2 training and 2
+    evaluation lanes per seed; the archive's 64 windows need 8 envs per actor and seed)."""
+    return _run(tmp_path_factory.mktemp("runs") / "ur5", "ur5", "ae", *AE, policies=2)
+
+
+def test_host_envs_stay_within_training_and_evaluation_lanes(ur5_run):
+    # the evaluation lanes that restart, every collection lane, the first policy's training
+    # envs are all released and reused: (2 training + 2 evaluation lanes) x 2 seeds, whatever
+    # the policies and windows (8 collection envs x 2 actors x 2 seeds bound 32 before)
+    # (the training episodes are n_steps long: they end, and free their envs, with the run)
+    assert ur5_run.summary["host_envs"] == {"created": (2 + 2) * 2, "live_at_end": 0}
+    valid = np.asarray(ur5_run.summary["policy_info"][0]["ae_windows_valid"])  # [seeds, actors]
+    assert valid.shape == (2, 2) and np.all(valid >= 32)  # each actor's share of the 64
 
 
 @pytest.mark.slow
@@ -47,7 +68,8 @@ def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
     result = eval_cli.evaluate(ur5_run, ik_sampled=2)
     for row in result["per_seed"]:
         cfgs = row["ik_configurations"]
-        assert len(cfgs) == 2 and all(c is None or 0 <= c < 8 for c in cfgs)
+        # the snapshots of both policies (2 each)
+        assert len(cfgs) == 2 * 2 and all(c is None or 0 <= c < 8 for c in cfgs)
         assert row["distinct_ik_configurations"] == len({c for c in cfgs if c is not None})
         assert all(0 <= c < 8 for c in row["ik_configurations_sampled"])
     assert "distinct_ik_configurations_mean" in result["aggregate"]
@@ -59,3 +81,34 @@ def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
 @pytest.mark.parametrize("env, novelty", [("ur5", "lstm"), ("walker", "none")])
 def test_train_host_envs_with_workers(tmp_path, env, novelty):
     _run(tmp_path / env, env, novelty, "--host-workers", "2")
+
+
+@pytest.mark.slow
+def test_a_killed_host_worker_stops_the_run_and_resume_finishes_it(tmp_path):
+    # the walker on one worker process, which SIGKILLs itself at its 40th batch of steps:
+    # inside iteration 1 (32 batches per iteration), after the checkpoint of iteration 0
+    from envs.host import KILL_WORKER_AT
+    from nsjax.driver import checkpoint
+
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    out = tmp_path / "walker"
+    args = ["--env", "walker", "--novelty", "none", "--seeds", "2", "--procs", "1"]
+    args += TINY + ["--host-workers", "1", "--checkpoint-every", "1", "--out", str(out)]
+    cmd = [sys.executable, os.path.join(root, "train.py")]
+    env = dict(os.environ, PYTHONPATH=root)
+    killed = subprocess.run(
+        cmd + args, env={**env, KILL_WORKER_AT: "40"}, capture_output=True, text=True, timeout=900
+    )
+    lines = [line for line in killed.stderr.splitlines() if line.strip()]
+    assert killed.returncode == 5, killed.stderr[-3000:]
+    assert len(lines) == 1 and lines[0].startswith("error: HostEnvError: host env worker 0")
+    assert "died" in lines[0] and f"--resume {out}" in lines[0]
+    assert not (out / rundir.SUMMARY).exists()
+    kept = checkpoint.steps(out)
+    assert kept == [1]  # the first chunk's checkpoint (1 event done), and it verifies
+    checkpoint.verify(checkpoint.root(out) / f"{checkpoint.PREFIX}{kept[0]}")
+    again = cmd + ["--resume", str(out), "--quiet"]
+    resumed = subprocess.run(again, env=env, capture_output=True, text=True, timeout=900)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    run = rundir.load(out)
+    assert len(run.metrics) == 2 * 2 and np.all(np.isfinite(run.metric("eval_return")))

@@ -90,6 +90,7 @@ def test_reset_is_the_neutral_pose_and_reaching_the_target_pays_the_bonus(arm):
     arm.p.setJointMotorControlArray(
         arm.robot, arm.joints, arm.p.POSITION_CONTROL, list(q), forces=arm.forces
     )
+    arm.observe()  # the arm was moved by hand
     obs, reward, terminated, truncated, info = arm.step(np.zeros(6))
     assert info["success"] and terminated and not truncated
     assert 2000.0 < reward < 2000.0 + 1.0 + 5 * 2.0

@@ -180,9 +180,30 @@ def main(argv: list[str] | None = None) -> int:
     except (sweep.SweepError, checkpoint.CheckpointError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    except Exception as e:
+        return _host_failure(e, run_path)
     if result:  # a later process of a --distributed run has nothing to print
         print_summary(result, run_path)
     return 0
+
+
+def _host_failure(e: Exception, run_path) -> int:
+    """A host env that failed (a worker killed, a simulator that raised) stops the run with one
+    line and exit code 5, its last checkpoint kept; any other error propagates."""
+    from envs.host import host_error
+    from nsjax.driver import checkpoint
+
+    line = host_error(e)
+    if line is None or os.environ.get("NSJAX_TRACEBACK"):
+        raise e
+    kept = checkpoint.steps(run_path)
+    then = (
+        f"the last checkpoint is kept: train.py --resume {run_path} continues the run"
+        if kept
+        else "no checkpoint was taken yet: train it again"
+    )
+    print(f"error: {line} ({then})", file=sys.stderr)
+    return 5
 
 
 def config_from(ns: argparse.Namespace, argv: list[str]):
@@ -371,6 +392,8 @@ def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
     except sweep.SweepError as e:
         print(f"error: {e}", file=sys.stderr)
         return 1
+    except Exception as e:
+        return _host_failure(e, run_path)
     if result:  # a later process of a --distributed run has nothing to print
         print_summary(result, run_path)
     return 0

@@ -482,5 +482,8 @@ def _write_results(
         "device": str(jax.devices()[0]),
         "devices": jax.device_count(),
     }
+    pool = getattr(env, "pool", None)  # a host env's simulators (envs.host.HostPool)
+    if pool is not None:  # created by this process: the most that were ever bound at once
+        summary["host_envs"] = {"created": pool.n_envs(), "live_at_end": pool.n_live()}
     rundir.write_summary(run_path, summary)
     return summary

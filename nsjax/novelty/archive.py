@@ -33,10 +33,11 @@ import jax
 import jax.numpy as jnp
 import optax
 
+from envs.base import release
 from nsjax.config import ArchiveConfig
 from nsjax.networks import LinearAutoencoder
 from nsjax.ppo import Params
-from nsjax.rollout import Transition, rollout
+from nsjax.rollout import Transition, rollout, rollout_in_passes
 
 
 def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) -> jax.Array:
@@ -201,6 +202,7 @@ def collect_windows(
     window: int,
     length: int,
     sampled: bool = True,
+    lanes: int | None = None,
 ) -> tuple[jax.Array, jax.Array]:
     """Non-overlapping state windows of A actors (stacked parameters ``[A, ...]``), actions
     sampled (``sampled=False``: the mean action), for a linear AE's training (thesis section
@@ -211,6 +213,11 @@ def collect_windows(
     ``window`` from its first step (a partial window at its end is dropped). Returns
     ``(windows [n_windows, window * obs_dim], n_valid [A])``: if an actor's episodes gave fewer
     windows than its share (many early ends), its windows repeat.
+
+    ``lanes``: at most this many envs stepped at a time per actor, in passes
+    (``nsjax.rollout.rollout_in_passes``: the windows do not depend on ``lanes``); None: all of
+    an actor's envs at once (``rollout``). Every lane is released at the end (host envs are
+    reused by the next pass and actor).
     """
     n_actors = jax.tree.leaves(actors)[0].shape[0]
     per_actor = -(-n_windows // n_actors)
@@ -222,7 +229,12 @@ def collect_windows(
         actor, k = args
         key_reset, key_roll = jax.random.split(k)
         start = reset(jax.random.split(key_reset, n_envs))
-        _, tr = rollout(env, nets, Params(actor, None), start, start, key_roll, length, not sampled)
+        params = Params(actor, None)
+        if lanes is None:
+            final, tr = rollout(env, nets, params, start, start, key_roll, length, not sampled)
+            release(env, final)
+        else:
+            tr = rollout_in_passes(env, nets, params, start, key_roll, length, lanes, not sampled)
         return cut_windows(tr, window, per_actor)
 
     keys = jax.random.split(key, n_actors)
