@@ -326,10 +326,10 @@ class NSJaxRun:
 
 def nsjax_mode(novelty: str) -> str | None:
     """The nsjax mode timed against an SB3 variant, or None where nsjax has none yet."""
-    from nsjax.config import NOVELTY_MODES
+    from nsjax.novelty.modes import names
 
     mode = "ae" if novelty.startswith("ae") else novelty
-    return mode if mode in NOVELTY_MODES else None
+    return mode if mode in names() else None
 
 
 def compare(env_name, novelty, seeds, rounds, iterations, log) -> list[dict]:

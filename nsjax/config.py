@@ -15,10 +15,6 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-NOVELTY_MODES = ("none", "lstm", "ae", "both")
-#: modes that train several policies against an archive of linear AEs (thesis sections 6, 8)
-ARCHIVE_NOVELTY = ("ae", "both")
-
 
 def _f(default: Any, help: str, **kw) -> Any:
     return field(default=default, metadata={"help": help, **kw})
@@ -97,6 +93,31 @@ class ArchiveConfig:
 
 
 @dataclass(frozen=True)
+class KNNConfig:
+    """Classic novelty search (Lehman and Stanley 2011): the mean distance of an episode's
+    behaviour to its k nearest in an archive of behaviours and the rollout's other episodes
+    (``nsjax.novelty.knn``)."""
+
+    knn_k: int = _f(15, "neighbours the novelty averages over (Lehman and Stanley: 15)")
+    knn_points: int = _f(
+        1,
+        "positions in the behaviour: 1 the episode's final (x, y) (Lehman and Stanley's maze); "
+        "K > 1 the position every episode_length / K steps, the last one final",
+    )
+    knn_capacity: int = _f(1000, "behaviours the archive holds (the oldest replaced when full)")
+    knn_add: int = _f(4, "each rollout's most novel episodes added to the archive")
+    knn_ends: int = _f(
+        16, "episode ends per env per rollout that are scored (later ones in a rollout score 0)"
+    )
+    knn_credit: str = _f(
+        "episode",
+        "how an episode's novelty becomes rewards: episode (every step of the episode inside "
+        "the rollout gets it) or last (its last step only, a sparse reward)",
+    )
+    knn_weight: float = _f(0.5, "reward = (1 - w) r_task + w * score")
+
+
+@dataclass(frozen=True)
 class EnvDefaults:
     """Per-env defaults of thesis Table 10: episode length equals the steps per env."""
 
@@ -118,7 +139,7 @@ class RunConfig:
     """What to train, how long, how many seeds, and where the run directory goes."""
 
     env: str = _f("maze", "environment name (envs.names())", cli=False)
-    novelty: str = _f("lstm", f"novelty mode: one of {', '.join(NOVELTY_MODES)}", cli=False)
+    novelty: str = _f("lstm", "novelty mode: one of nsjax.novelty.modes.names()", cli=False)
     seeds: int = _f(1, "seeds trained side by side in one vmapped program")
     seed: int = _f(0, "base PRNG seed; seed s of the sweep uses fold_in(key(seed), s)")
     first_seed: int = _f(
@@ -147,6 +168,7 @@ class RunConfig:
     ppo: PPOConfig = field(default_factory=PPOConfig)
     lstm: LSTMConfig = field(default_factory=LSTMConfig)
     archive: ArchiveConfig = field(default_factory=ArchiveConfig)
+    knn: KNNConfig = field(default_factory=KNNConfig)
 
     @classmethod
     def for_env(cls, env: str, **overrides: Any) -> RunConfig:
@@ -199,9 +221,12 @@ def snapshot_iterations(cfg: RunConfig) -> list[int]:
 
 
 def validate(cfg: RunConfig) -> None:
-    """Raise ``ValueError`` with a one-line fix for an impossible config."""
+    """Raise ``ValueError`` with a one-line fix for an impossible config (the novelty mode's
+    own checks come from ``nsjax.novelty.modes``)."""
+    from nsjax.novelty import modes  # imports this module: not at the top
+
     checks = [
-        (cfg.novelty in NOVELTY_MODES, f"--novelty must be one of {', '.join(NOVELTY_MODES)}"),
+        *modes.checks(cfg),
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),
         (cfg.n_envs >= 1, f"--n-envs must be at least 1, got {cfg.n_envs}"),
@@ -221,17 +246,7 @@ def validate(cfg: RunConfig) -> None:
         (cfg.ppo.n_eval_episodes >= 1, "--n-eval-episodes must be at least 1"),
         (cfg.lstm.ae_train_steps >= 0, "--ae-train-steps must be 0 or more"),
         (cfg.policies >= 1, f"--policies must be at least 1, got {cfg.policies}"),
-        (
-            cfg.policies == 1 or cfg.novelty in ARCHIVE_NOVELTY,
-            f"--policies {cfg.policies} needs --novelty ae or both (the archive of earlier "
-            "policies); other modes train one policy",
-        ),
         (cfg.archive.window >= 1, "--window must be at least 1"),
-        (
-            cfg.novelty not in ARCHIVE_NOVELTY or cfg.archive.window <= episode_length(cfg),
-            f"--window ({cfg.archive.window}) must be at most the episode length "
-            f"({episode_length(cfg)})",
-        ),
         (cfg.archive.archive_batches >= 1, "--archive-batches must be at least 1"),
         (cfg.archive.archive_batch_size >= 1, "--archive-batch-size must be at least 1"),
         (cfg.archive.archive_actors >= 1, "--archive-actors must be at least 1"),
@@ -288,12 +303,21 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any) -> No
             )
 
 
+def sections() -> dict[str, type]:
+    """``RunConfig``'s nested configs by field name (``ppo``, ``lstm``, ``archive``, ``knn``): a
+    config dataclass added as a field here is a group of flags and a part of config.json."""
+    return {
+        f.name: f.default_factory
+        for f in dataclasses.fields(RunConfig)
+        if dataclasses.is_dataclass(f.default_factory)
+    }
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Add one flag per config field (except env, novelty and out, which the CLI owns)."""
     _add_fields(parser, RunConfig, RunConfig())
-    _add_fields(parser, PPOConfig, PPOConfig())
-    _add_fields(parser, LSTMConfig, LSTMConfig())
-    _add_fields(parser, ArchiveConfig, ArchiveConfig())
+    for cls in sections().values():
+        _add_fields(parser, cls, cls())
 
 
 def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
@@ -307,16 +331,9 @@ def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
 
 def from_arguments(ns: argparse.Namespace, env: str, novelty: str, out: str = "") -> RunConfig:
     """Build the run config: Table 10 defaults for ``env``, then the flags that were given."""
-    run = _pick(ns, RunConfig)  # ppo, lstm, archive have no flags of their own: never picked
-    return RunConfig.for_env(
-        env,
-        novelty=novelty,
-        out=out,
-        ppo=PPOConfig(**_pick(ns, PPOConfig)),
-        lstm=LSTMConfig(**_pick(ns, LSTMConfig)),
-        archive=ArchiveConfig(**_pick(ns, ArchiveConfig)),
-        **run,
-    )
+    run = _pick(ns, RunConfig)  # the sections have no flags of their own: never picked
+    nested = {name: cls(**_pick(ns, cls)) for name, cls in sections().items()}
+    return RunConfig.for_env(env, novelty=novelty, out=out, **nested, **run)
 
 
 def to_dict(cfg: RunConfig) -> dict[str, Any]:
@@ -325,17 +342,14 @@ def to_dict(cfg: RunConfig) -> dict[str, Any]:
 
 
 def from_dict(d: dict[str, Any]) -> RunConfig:
-    """Inverse of ``to_dict`` (unknown keys are an error, so a stale file is caught)."""
+    """Inverse of ``to_dict`` (unknown keys are an error, so a stale file is caught; a section
+    missing from an older file takes its defaults)."""
     d = dict(d)
-    ppo = dict(d.pop("ppo", {}))
-    if "hidden" in ppo:
-        ppo["hidden"] = tuple(ppo["hidden"])
-    archive = dict(d.pop("archive", {}))
-    if "archive_hidden" in archive:
-        archive["archive_hidden"] = tuple(archive["archive_hidden"])
-    return RunConfig(
-        ppo=PPOConfig(**ppo),
-        lstm=LSTMConfig(**d.pop("lstm", {})),
-        archive=ArchiveConfig(**archive),
-        **d,
-    )
+    nested = {}
+    for name, cls in sections().items():
+        part = dict(d.pop(name, {}))
+        for f in dataclasses.fields(cls):  # JSON lists back to the tuples they were
+            if f.name in part and isinstance(f.default, tuple):
+                part[f.name] = tuple(part[f.name])
+        nested[name] = cls(**part)
+    return RunConfig(**nested, **d)

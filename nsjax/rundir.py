@@ -25,6 +25,8 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
     checkpoints/policies   (P > 1) orbax: every policy's last evaluated actor (the one whose
                            episode is policy_xy, as snapshots are), [S, P, ...]
     checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
+    checkpoints/knn_archive  (--novelty knn) orbax: the behaviour archive, behaviours
+                           [S, knn_capacity, 2 knn_points], added [S] (behaviours ever added)
     checkpoints/train  the training checkpoints a run resumes from (nsjax.driver.checkpoint)
     tb/                TensorBoard scalars, tag seed<s>/<metric> (a --procs run: tb/p<i>/)
     procs/             (--procs P) each process's config p<i>.json, log p<i>.log and run p<i>/

@@ -14,9 +14,13 @@
   Algorithm 3): a fresh ``init`` (PPO parameters, optimiser, envs, iteration count, best
   actor), each novelty term restarted by its ``start_policy`` (the archive kept);
 * ``restart_envs(state, key) -> TrainState``: fresh training episodes (a resumed host-env run);
-* ``end_policy(state, actors, key) -> (state, metrics)``: after a policy, collect state windows
-  with its last actors (stacked ``[A, ...]``), train a linear AE on them and add it to the
-  archive (thesis section 6.3), all in one compiled function.
+* ``end_policy(state, actors, key) -> (state, metrics)``: after a policy, each term's
+  end-of-policy work with its last actors (stacked ``[A, ...]``): the archive collects state
+  windows, trains a linear AE on them and adds it (thesis section 6.3), all in one compiled
+  function (``Trainer.ends_policy`` says whether any term has such work).
+
+The novelty terms come from ``nsjax.novelty.modes`` (the one place a mode is named); this
+module only calls their ``NoveltyTerm`` methods.
 
 The state carries the best-evaluated actor so far (``BestPolicy``, updated inside the step), so
 a run hands back the policy that solved the task even when the last one fell back.
@@ -28,8 +32,6 @@ trains many seeds in one program (``train.py`` does this; nothing here is jitted
 
 from __future__ import annotations
 
-import dataclasses
-from collections.abc import Sequence
 from typing import Any, NamedTuple
 
 import flax.struct
@@ -39,8 +41,7 @@ import jax.numpy as jnp
 from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
-from nsjax.novelty import ArchiveNovelty, LSTMNovelty, NoveltyTerm, mix_rewards
-from nsjax.novelty.archive import collect_windows
+from nsjax.novelty import NoveltyTerm, PolicyEnd, mix_rewards, modes
 from nsjax.rollout import Transition, evaluate, rollout, rollout_and_evaluate
 
 
@@ -105,6 +106,7 @@ class Trainer(NamedTuple):
     start_policy: Any
     end_policy: Any
     restart_envs: Any
+    ends_policy: bool  # some term has end-of-policy work (``end_policy`` does something)
 
 
 class StepKeys(NamedTuple):
@@ -139,39 +141,6 @@ def seed_keys(base_seed: int, seeds: int, first: int = 0) -> tuple[jax.Array, ja
     return init_keys, run_keys
 
 
-def novelty_terms(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
-    """The novelty terms of ``cfg.novelty`` (``none`` -> no term), weighted as
-    ``nsjax.novelty.base`` lists: in ``both`` the LSTM-AE gets 1/3 and the archive 2 alpha / 3
-    (thesis section 8.1; ``--novelty-weight`` is then not used; policy 0's LSTM-AE weight is
-    ``policy0_weights``'s)."""
-    capacity = config_lib.archive_capacity(cfg)
-    archive = lambda share: ArchiveNovelty(cfg.archive, obs_size, cfg.n_envs, capacity, share)
-    if cfg.novelty == "lstm":
-        return (LSTMNovelty(cfg.lstm, obs_size),)
-    if cfg.novelty == "ae":
-        return (archive(1.0),)
-    if cfg.novelty == "both":
-        lstm = dataclasses.replace(cfg.lstm, novelty_weight=1.0 / 3.0)
-        return (archive(2.0 / 3.0), LSTMNovelty(lstm, obs_size))
-    return ()
-
-
-def policy0_weights(
-    cfg: RunConfig, terms: Sequence[NoveltyTerm], novelty: dict[str, Any], scored: list
-) -> list:
-    """``scored`` ``[(score, weight), ...]`` with, in ``--novelty both`` while the archive is
-    empty (policy 0), the LSTM-AE's weight ``cfg.archive.both_lstm_first`` instead of 1/3: the
-    thesis's code trains policy 0 on ``r/2 + r_lstm/2`` (section 7's mix), and section 8.1's
-    ``(2/3)[...] + (1/3) r_lstm`` from policy 1 on."""
-    if cfg.novelty != "both":
-        return scored
-    empty = novelty["ae"].count == 0
-    return [
-        (s, jnp.where(empty, cfg.archive.both_lstm_first, w) if t.name == "lstm" else w)
-        for t, (s, w) in zip(terms, scored, strict=True)
-    ]
-
-
 def _first_end_xy(tr: Transition) -> jax.Array:
     """``[N, 2]``: behaviour at each env's first episode end in the rollout, else its last step."""
     t = tr.done.shape[0]
@@ -186,7 +155,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
     obs_size, act_size = env.observation_size, env.action_size
     nets = ppo.make_networks(cfg.ppo, act_size)
     optimizer = ppo.make_optimizer(cfg.ppo)
-    terms = novelty_terms(cfg, obs_size)
+    terms = modes.terms(cfg, obs_size)
     reset_batch = jax.vmap(env.reset)
     ep_len = config_lib.episode_length(cfg)
     fused_eval = ep_len <= cfg.n_steps  # evaluation episodes fit in the rollout's scan
@@ -241,7 +210,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             )
             scored.append((score, weight))
             metrics.update(m)
-        reward = mix_rewards(tr.reward, policy0_weights(cfg, terms, novelty, scored))
+        reward = mix_rewards(tr.reward, scored)
 
         # 3. GAE (bootstrap on truncation) and the PPO update
         value = nets.critic.apply(state.params.critic, tr.obs)
@@ -317,28 +286,21 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         }
         return fresh.replace(novelty=novelty)
 
-    archive_terms = [t for t in terms if isinstance(t, ArchiveNovelty)]
+    ending = [t for t in terms if t.ends_policy]
+    policy_end = PolicyEnd(env=env, nets=nets, episode_length=ep_len)
 
     def end_policy(
         state: TrainState, actors: Any, key: jax.Array
     ) -> tuple[TrainState, dict[str, jax.Array]]:
-        if not archive_terms:
-            raise ValueError(f"--novelty {cfg.novelty} has no archive to add a policy to")
-        (term,) = archive_terms
-        key_collect, key_train = jax.random.split(key)
-        windows, n_valid = collect_windows(
-            env,
-            nets,
-            actors,
-            key_collect,
-            config_lib.archive_windows(cfg),
-            cfg.archive.window,
-            ep_len,
-            cfg.archive.archive_sampled,
-        )
-        novelty = dict(state.novelty)
-        novelty[term.name], metrics = term.add(novelty[term.name], windows, key_train)
-        metrics["ae_windows_valid"] = n_valid
+        if not ending:
+            raise ValueError(f"--novelty {cfg.novelty} has no term with end-of-policy work")
+        # one ending term takes the key itself (the archive's numbers as before); several
+        # split it
+        keys = [key] if len(ending) == 1 else list(jax.random.split(key, len(ending)))
+        novelty, metrics = dict(state.novelty), {}
+        for term, k in zip(ending, keys, strict=True):
+            novelty[term.name], m = term.end_policy(novelty[term.name], actors, k, policy_end)
+            metrics.update(m)
         return state.replace(novelty=novelty), metrics
 
     def restart_envs(state: TrainState, key: jax.Array) -> TrainState:
@@ -360,4 +322,5 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         start_policy=start_policy,
         end_policy=end_policy,
         restart_envs=restart_envs,
+        ends_policy=bool(ending),
     )

@@ -14,8 +14,9 @@ import nsjax
 from envs.base import EpisodeWrapper
 from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import archive as ar
+from nsjax.novelty.modes import terms as novelty_terms
 from nsjax.rollout import Transition
-from nsjax.trainer import make_train, novelty_terms, policy0_weights
+from nsjax.trainer import make_train
 
 
 def test_novelty_fn_zero_at_mean_and_0462_one_sigma_above():
@@ -284,22 +285,43 @@ def test_both_mode_weights():
 
 def test_both_policy0_lstm_weight():
     """In ``both``, policy 0 (empty archive) mixes r/2 + r_lstm/2 as the thesis's code; from
-    policy 1 on the LSTM-AE gets section 8.1's 1/3. Other modes keep their weights."""
+    policy 1 on the LSTM-AE gets section 8.1's 1/3 (the weight rides in the LSTM term's state:
+    set at init, changed by start_policy). Other modes keep their weights, and no state leaf."""
     cfg = _cfg("both")
-    terms = novelty_terms(cfg, obs_size=2)
-    s = jnp.ones((3, 2))
-    scored = [(s, jnp.float32(0.0)), (s, jnp.float32(1 / 3))]
-    for count, want in ((0, 0.5), (1, 1 / 3)):
-        state = {"ae": terms[0].init(jax.random.key(0)).replace(count=jnp.int32(count))}
-        (_, w_ae), (_, w_lstm) = policy0_weights(cfg, terms, state, scored)
-        assert float(w_lstm) == pytest.approx(want) and float(w_ae) == 0.0
-    literal = dataclasses.replace(TINY_ARCHIVE, both_lstm_first=1 / 3)
-    third = dataclasses.replace(cfg, archive=literal)
-    state = {"ae": terms[0].init(jax.random.key(0))}
-    assert float(policy0_weights(third, terms, state, scored)[1][1]) == pytest.approx(1 / 3)
-    ae_cfg = _cfg("ae")
-    one = scored[:1]
-    assert policy0_weights(ae_cfg, novelty_terms(ae_cfg, 2), state, one) is one
+    ae, lstm = novelty_terms(cfg, obs_size=2)
+    first = lstm.init(jax.random.key(0))
+    later = lstm.start_policy(first, lstm.init(jax.random.key(1)))
+    assert float(lstm.weight(first)) == pytest.approx(0.5)
+    assert float(lstm.weight(later)) == pytest.approx(1 / 3)
+    quarter = dataclasses.replace(TINY_ARCHIVE, both_lstm_first=0.25)
+    literal = dataclasses.replace(cfg, archive=quarter)
+    (_, lstm_lit) = novelty_terms(literal, obs_size=2)
+    assert float(lstm_lit.weight(lstm_lit.init(jax.random.key(0)))) == pytest.approx(0.25)
+    plain = novelty_terms(_cfg("lstm", policies=1), obs_size=2)[0]
+    s0 = plain.init(jax.random.key(0))
+    assert s0.weight is None and float(plain.weight(s0)) == pytest.approx(0.5)
+    assert float(plain.weight(plain.start_policy(s0, s0))) == pytest.approx(0.5)
+    # the archive's weight is 0 while it is empty, 2 alpha / 3 once it holds an AE
+    tr = _probe_transition()
+    for count, want in ((0, 0.0), (1, 2 / 3 * 0.5)):
+        st = ae.init(jax.random.key(0)).replace(count=jnp.int32(count))
+        assert float(ae.score(st, tr, jnp.int32(0))[2]) == pytest.approx(want)
+
+
+def _probe_transition(t=16, n=4, d=2):
+    z = jnp.zeros((t, n))
+    obs = jax.random.normal(jax.random.key(5), (t, n, d))
+    return Transition(
+        obs=obs,
+        action=jnp.zeros((t, n, 1)),
+        log_prob=z,
+        reward=z,
+        done=z.at[-1].set(1.0),
+        terminated=z,
+        next_obs=obs,
+        xy=obs[..., :2],
+        success=z,
+    )
 
 
 def test_unshuffled_ae_training_reads_windows_in_order():

@@ -17,6 +17,7 @@ from pathlib import Path
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     import envs
     from nsjax import config as config_lib
+    from nsjax.novelty import modes
 
     # every help text states its own default, once (the config fields' come from config.py)
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -26,7 +27,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument(
         "--novelty",
         default="lstm",
-        help=f"novelty mode: {', '.join(config_lib.NOVELTY_MODES)} (default lstm)",
+        help=f"novelty mode: {', '.join(modes.names())} (default lstm)",
     )
     p.add_argument(
         "--out",

@@ -217,7 +217,7 @@ def run(
         actors = place.put(jax.tree.map(lambda x: np.repeat(x[:, None], n_actors, 1), actor_spec))
         start_fn = jax.jit(place.wrap(vmap(trainer.start_policy))).lower(state, init_keys)
         start_fn = start_fn.compile()
-        if cfg.novelty in config_lib.ARCHIVE_NOVELTY:
+        if trainer.ends_policy:
             end_fn = jax.jit(place.wrap(vmap(trainer.end_policy)))
             end_fn = end_fn.lower(state, actors, run_keys).compile()
     restart_fn = None
@@ -359,8 +359,9 @@ def run(
             status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
             if n_pol > 1:
                 status["policy"] = f"{p + 1}/{n_pol}"
-                if "alpha" in m:
-                    status["alpha"] = f"{np.mean(m['alpha'][:, -1]):.2f}"
+            last = {name: v[:, -1] for name, v in m.items()}
+            for term in trainer.terms:
+                status.update(term.status(last))
             if env.has_success:
                 status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
             meta["iteration"] = it
@@ -372,23 +373,20 @@ def run(
             if due and events[k + 1].kind == "chunk":  # else the policy's end checkpoints next
                 save_checkpoint()
                 kick()
-        else:  # "end": keep the policy's actors; with an archive, its AE joins the archive
+        else:  # "end": keep the policy's actors; the terms' end-of-policy work (an archive's AE)
             _assign(rec.policies, (slice(None), p), jax.tree.map(lambda a: a[:, -1], rec.recent))
             best_p = place.fetch(state.best)  # the best of this policy (reset at its start)
             best_p = best_p.replace(iteration=best_p.iteration + p * cfg.iterations)
             _assign(rec.bests, p, best_p)
             entry: dict = {"policy": p, "last_iteration": it - 1}
-            if p < n_pol - 1 and cfg.novelty in config_lib.ARCHIVE_NOVELTY:
-                state, em = end_fn(state, place.put(rec.recent), fold(run_keys_h, 10_000 + p))
-                em = place.fetch(em)
+            if p < n_pol - 1 and trainer.ends_policy:
+                state, end_m = end_fn(state, place.put(rec.recent), fold(run_keys_h, 10_000 + p))
+                end_m = place.fetch(end_m)
                 kick()
-                entry["archive_seconds"] = time.perf_counter() - t
-                meta["run_seconds"] += entry["archive_seconds"]
-                entry.update(
-                    ae_loss_first=em["ae_loss_first"].tolist(),
-                    ae_loss_last=em["ae_loss_last"].tolist(),
-                    ae_windows_valid=em["ae_windows_valid"].tolist(),
-                )
+                end_s = time.perf_counter() - t
+                meta["run_seconds"] += end_s
+                for term in trainer.terms:
+                    entry.update(term.policy_entries(end_m, end_s))
             meta["policy_info"].append(entry)
             meta["events_done"] = k + 1
             save_checkpoint()
@@ -400,12 +398,13 @@ def run(
     final_state = place.fetch(state)
     if not writer_proc:
         return {}
-    return _write_results(cfg, env, run_path, rec, final_state, snap_iters, compile_s)
+    return _write_results(cfg, env, trainer, run_path, rec, final_state, snap_iters, compile_s)
 
 
 def _write_results(
     cfg: RunConfig,
     env: Any,
+    trainer: Any,
     run_path: Path,
     rec: RunRecord,
     final_state: Any,
@@ -442,9 +441,9 @@ def _write_results(
     n_pol = cfg.policies
     if n_pol > 1:
         rundir.save_params(run_path, "policies", rec.policies)
-        if "ae" in final_state.novelty:
-            ae = final_state.novelty["ae"]
-            rundir.save_params(run_path, "archive", {"params": ae.params, "count": ae.count})
+    for term in trainer.terms:  # what each novelty term keeps (the archive, ...)
+        for name, tree in term.saved(final_state.novelty[term.name]).items():
+            rundir.save_params(run_path, name, tree)
     ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
     seeds = []
     for s in range(cfg.seeds):

@@ -31,10 +31,12 @@ from typing import Any
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 import optax
 
 from nsjax.config import ArchiveConfig
 from nsjax.networks import LinearAutoencoder
+from nsjax.novelty.base import NoveltyTerm, PolicyEnd
 from nsjax.ppo import Params
 from nsjax.rollout import Transition, rollout
 
@@ -267,15 +269,18 @@ class ArchiveState:
         return jnp.arange(jax.tree.leaves(self.params)[0].shape[0]) < self.count
 
 
-class ArchiveNovelty:
+class ArchiveNovelty(NoveltyTerm):
     """The between-policy novelty term (``nsjax.novelty.NoveltyTerm``).
 
     ``share``: the part of the reward the alpha-weighted mix gets (1 for ``ae``, 2/3 for
     ``both``); the term's weight in ``mix_rewards`` is ``share * alpha`` once the archive holds
-    an AE, 0 before (policy 0 trains on fitness alone).
+    an AE, 0 before (policy 0 trains on fitness alone). At the end of a policy
+    (``end_policy``) it collects windows with the policy's last actors and adds an AE trained
+    on them (``add``).
     """
 
     name = "ae"
+    ends_policy = True
 
     def __init__(
         self,
@@ -356,6 +361,45 @@ class ArchiveNovelty:
             state.alpha, state.history, state.n_history, fitness, self.cfg
         )
         return state.replace(alpha=alpha, history=history, n_history=n_history), {}
+
+    def end_policy(
+        self, state: ArchiveState, actors: Any, key: jax.Array, ctx: PolicyEnd
+    ) -> tuple[ArchiveState, dict[str, jax.Array]]:
+        """Collect ``archive_batches * archive_batch_size`` windows with the policy's last
+        ``actors`` (leaves ``[A, ...]``) and add an AE trained on them (thesis section 6.3)."""
+        key_collect, key_train = jax.random.split(key)
+        windows, n_valid = collect_windows(
+            ctx.env,
+            ctx.nets,
+            actors,
+            key_collect,
+            self.cfg.archive_batches * self.cfg.archive_batch_size,
+            self.cfg.window,
+            ctx.episode_length,
+            self.cfg.archive_sampled,
+        )
+        state, metrics = self.add(state, windows, key_train)
+        metrics["ae_windows_valid"] = n_valid
+        return state, metrics
+
+    def policy_entries(self, metrics: dict[str, np.ndarray], seconds: float) -> dict[str, Any]:
+        """The end of a policy's time and its AE's first and last minibatch losses, per seed."""
+        return {
+            "archive_seconds": seconds,
+            "ae_loss_first": np.asarray(metrics["ae_loss_first"]).tolist(),
+            "ae_loss_last": np.asarray(metrics["ae_loss_last"]).tolist(),
+            "ae_windows_valid": np.asarray(metrics["ae_windows_valid"]).tolist(),
+        }
+
+    def saved(self, state: ArchiveState) -> dict[str, Any]:
+        """The archive (``checkpoints/archive``: params ``[S, C, ...]``, count ``[S]``), once it
+        holds an AE (a run of one policy keeps none)."""
+        if not np.any(np.asarray(state.count) > 0):
+            return {}
+        return {"archive": {"params": state.params, "count": state.count}}
+
+    def status(self, metrics: dict[str, np.ndarray]) -> dict[str, str]:
+        return {"alpha": f"{np.mean(metrics['alpha']):.2f}"}
 
     def add(
         self, state: ArchiveState, windows: jax.Array, key: jax.Array

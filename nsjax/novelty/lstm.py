@@ -27,6 +27,7 @@ import optax
 
 from nsjax.config import LSTMConfig
 from nsjax.networks import LSTMAutoencoder
+from nsjax.novelty.base import NoveltyTerm
 from nsjax.rollout import Transition, episode_starts
 
 
@@ -34,6 +35,9 @@ from nsjax.rollout import Transition, episode_starts
 class LSTMState:
     params: Any
     opt_state: Any
+    #: [] float32 the term's weight in the reward mix, when it changes between policies
+    #: (``LSTMNovelty(first_weight=...)``); None (no leaf): ``LSTMConfig.novelty_weight``
+    weight: Any = None
 
 
 def normalise_errors(errors: jax.Array) -> jax.Array:
@@ -82,13 +86,19 @@ def lstm_novelty_score(
     return epsilon(iteration, eps_decay) * normalise_errors(errors)
 
 
-class LSTMNovelty:
-    """The on-policy novelty term (``nsjax.novelty.NoveltyTerm``)."""
+class LSTMNovelty(NoveltyTerm):
+    """The on-policy novelty term (``nsjax.novelty.NoveltyTerm``).
+
+    Its weight in the reward mix is ``cfg.novelty_weight``; with ``first_weight`` the first
+    policy uses that weight instead and every later one ``cfg.novelty_weight`` (the weight then
+    rides in the state: set at ``init``, changed by ``start_policy``).
+    """
 
     name = "lstm"
 
-    def __init__(self, cfg: LSTMConfig, obs_size: int):
+    def __init__(self, cfg: LSTMConfig, obs_size: int, first_weight: float | None = None):
         self.cfg = cfg
+        self.first_weight = first_weight
         self.module = LSTMAutoencoder(obs_size, cfg.enc_hidden, cfg.dec_hidden)
         self.optimizer = optax.chain(
             optax.clip_by_global_norm(cfg.ae_grad_clip), optax.adam(cfg.ae_lr)
@@ -99,12 +109,22 @@ class LSTMNovelty:
         params = self.module.init(
             key, jnp.zeros((2, self.obs_size)), jnp.array([1.0, 0.0], jnp.float32)
         )
-        return LSTMState(params=params, opt_state=self.optimizer.init(params))
+        weight = None if self.first_weight is None else jnp.float32(self.first_weight)
+        return LSTMState(params=params, opt_state=self.optimizer.init(params), weight=weight)
 
     def start_policy(self, old: LSTMState, fresh: LSTMState) -> LSTMState:
-        """The LSTM-AE restarts with each policy (thesis section 8.1)."""
+        """The LSTM-AE restarts with each policy (thesis section 8.1), with the later
+        policies' weight."""
         del old
-        return fresh
+        if fresh.weight is None:
+            return fresh
+        return fresh.replace(weight=jnp.float32(self.cfg.novelty_weight))
+
+    def weight(self, state: LSTMState) -> jax.Array:
+        """``[]`` this policy's weight in the reward mix."""
+        if state.weight is None:
+            return jnp.asarray(self.cfg.novelty_weight, jnp.float32)
+        return state.weight
 
     def score(
         self, state: LSTMState, tr: Transition, iteration: jax.Array
@@ -113,7 +133,7 @@ class LSTMNovelty:
         eps = epsilon(iteration, self.cfg.eps_decay)
         score = eps * normalise_errors(errors)
         metrics = {"epsilon": eps, "novelty_mean": jnp.mean(score), "lstm_error": errors.mean()}
-        return state, score, jnp.asarray(self.cfg.novelty_weight, jnp.float32), metrics
+        return state, score, self.weight(state), metrics
 
     def loss(self, params: Any, obs: jax.Array, starts: jax.Array) -> jax.Array:
         """Mean-squared reconstruction error over ``obs [T, N, d]``."""
@@ -163,4 +183,4 @@ class LSTMNovelty:
         init = (jnp.int32(0), state.params, state.opt_state, jnp.float32(jnp.inf))
         steps, params, opt_state, loss = jax.lax.while_loop(cond, body, init)
         metrics = {"lstm_loss": loss, "lstm_steps": steps.astype(jnp.float32)}
-        return LSTMState(params=params, opt_state=opt_state), metrics
+        return state.replace(params=params, opt_state=opt_state), metrics
