@@ -49,6 +49,7 @@ def pytest_collection_modifyitems(config, items):
         if groups:
             item.add_marker(pytest.mark.xdist_group(groups[0]))
 
+
 TINY = ["--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--quiet"]
 TINY += ["--procs", "1"]  # in this process (test_sweep tests --procs)
 TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
