@@ -25,6 +25,11 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
     checkpoints/policies   (P > 1) orbax: every policy's last evaluated actor (the one whose
                            episode is policy_xy, as snapshots are), [S, P, ...]
     checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
+    checkpoints/models     orbax: each policy's best, fastest and last goal-reaching evaluated
+                           actor (the models the thesis's code saved), {"best", "fastest",
+                           "last"} each [S, P, ...]; their iterations are summary.json's
+                           policy_best_iteration, policy_fastest_goal_iteration and
+                           policy_last_goal_iteration (-1: never reached the goal)
     checkpoints/train  the training checkpoints a run resumes from (nsjax.driver.checkpoint)
     tb/                TensorBoard scalars, tag seed<s>/<metric> (a --procs run: tb/p<i>/)
     procs/             (--procs P) each process's config p<i>.json, log p<i>.log and run p<i>/

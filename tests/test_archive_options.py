@@ -193,3 +193,27 @@ def test_the_step_with_the_codes_options():
     # 16 steps, window 4, no episode end: 13 full windows per env in the rollout, 13 in the
     # evaluation episode (16 steps, the probe never ends early)
     np.testing.assert_array_equal(np.asarray(new.novelty["ae"].stats[:, 0]), [26.0, 26.0])
+
+
+def test_channel_errors_add_up_to_the_archives_error():
+    """The position and velocity parts of the lowest window MSE add up to it, pick the AE the
+    archive's minimum picks, and leave out an unfilled slot."""
+    d, w = 4, 3
+    module = ar.make_module(w * d, (8, 4))
+    keys = jax.random.split(jax.random.key(0), 3)
+    params = jax.vmap(lambda k: module.init(k, jnp.zeros((1, w * d))))(keys)
+    windows = jax.random.normal(jax.random.key(1), (20, w * d))
+    # velocities (state indices 2, 3) ten times the positions: their part dominates
+    windows = (windows.reshape(20, w, d) * jnp.asarray([1.0, 1.0, 10.0, 10.0])).reshape(20, -1)
+    x, parts, slot = jax.jit(ar.channel_errors, static_argnums=(0, 4))(
+        module, params, jnp.int32(2), windows, ((0, 1), (2, 3))
+    )
+    ref = ar.filled_min_mse(module, params, jnp.int32(2), windows)
+    np.testing.assert_allclose(x, ref, rtol=1e-6)
+    np.testing.assert_allclose(parts.sum(0), x, rtol=1e-5)
+    assert parts.shape == (2, 20) and np.all(np.asarray(slot) < 2)
+    assert float((parts[1] > parts[0]).mean()) > 0.9
+    # by hand for one window: the chosen slot's squared error of each channel over W * d
+    one = jax.tree.map(lambda p: p[int(slot[0])], params)
+    err = np.asarray((module.apply(one, windows[:1]) - windows[:1]) ** 2).reshape(w, d)
+    assert float(parts[0, 0]) == pytest.approx(err[:, :2].sum() / (w * d), rel=1e-5)

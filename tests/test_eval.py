@@ -187,6 +187,8 @@ def write_policies_run(path: Path, best=(3, 5)) -> Path:
                 "eval_success": float(name != "none"),
                 "train_return": 0.0,
                 "success_rate": 0.0,
+                "ae_mu": 0.05,
+                "ae_sigma": 0.02,
             }
         )
     rundir.append_metrics(path, rows)

@@ -46,6 +46,10 @@ MAZE_STEP_SLACK = 0.05
 MAZE_GATE_Y = -2.5
 
 PATHS = ("left", "right")
+#: the Deceptive Maze's dead end, the local optimum: the lower two cells of the central corridor
+#: below the start (x in [-0.5, 0.5], y in [-1.5, 0.5]; wall row 7 below it), where fitness
+#: alone ends (thesis figure 30)
+MAZE_DEAD_END = ((-0.5, 0.5), (-1.5, 0.5))
 
 
 # --- unique trajectories ---------------------------------------------------------------------
@@ -176,6 +180,14 @@ def maze_path(
     if x >= min_abs_x:
         return "right"
     return "none"
+
+
+def in_dead_end(xy, box=MAZE_DEAD_END) -> np.ndarray:
+    """``[...]`` bool: the points ``xy [..., 2]`` inside the maze's dead end (``box``: the x and y
+    ranges)."""
+    p = np.asarray(xy, dtype=np.float64)
+    (x0, x1), (y0, y1) = box
+    return (p[..., 0] >= x0) & (p[..., 0] <= x1) & (p[..., 1] >= y0) & (p[..., 1] <= y1)
 
 
 def maze_paths(xy, lengths=None, **kw) -> list[str]:

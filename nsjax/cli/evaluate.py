@@ -90,6 +90,34 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "snapshot",
     )
     p.add_argument(
+        "--robust",
+        type=int,
+        default=0,
+        metavar="N",
+        help="maze: re-run each counted model (each policy's final, best, fastest and last "
+        "goal-reaching actor, as saved) from N starts perturbed by --robust-scale and report its "
+        "success rate and the Table 12 counts with robust success (at least half the starts)",
+    )
+    p.add_argument(
+        "--robust-scale",
+        type=float,
+        default=1e-4,
+        help="--robust: how far the start moves, metres (default 1e-4: 0.1 mm)",
+    )
+    p.add_argument(
+        "--robust-noise",
+        choices=("uniform", "gaussian"),
+        default="uniform",
+        help="--robust: uniform in [-scale, scale]^2 or Gaussian with sd scale (default uniform)",
+    )
+    p.add_argument(
+        "--dead-end",
+        action="store_true",
+        help="maze, ae/both: re-run each later policy's final actor and split the archive's error "
+        "of its windows at the dead end into position and velocity channels, with the eq. 15 "
+        "score they get",
+    )
+    p.add_argument(
         "--out", default="", help="where eval.json and the figures go (default the run directory)"
     )
     return p.parse_args(argv)
@@ -401,6 +429,235 @@ def print_rerun(rows: list[dict[str, Any]]) -> None:
             f"{r['seed']:>4}  {r['which']:>6}  {r['iteration']:>5}  {r['recorded_return']:>10.2f}"
             f"  {r['rerun_return']:>10.2f}  {d:>9.2g}"
         )
+
+
+def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
+    """The saved actors ``robust`` re-runs: name -> (actors ``[S, P, ...]``, their iterations
+    ``[S][P]``, -1 where there is none). ``final``: each policy's last evaluated actor; with
+    ``checkpoints/models`` each policy's ``best``, ``fastest`` and ``last`` goal-reaching one;
+    without it (older runs) the run's best actor as its policy's ``best``."""
+    import jax
+    import numpy as np
+
+    from nsjax import rundir
+
+    cfg, path = run.config, run.path
+    n_s, n_p, n_it = cfg.seeds, cfg.policies, cfg.iterations
+    summ = run.summary["seeds"]
+    pol_its = [int(i) for i in run.trajectories.get("policy_iterations", [n_it - 1])]
+    if n_p > 1:
+        final = rundir.load_params(path, "policies")
+    else:  # the last snapshot is the last evaluated actor (checkpoints/final is after its update)
+        final = jax.tree.map(lambda x: x[:, -1:], rundir.load_params(path, "snapshots"))
+    out = {"final": (final, [pol_its for _ in range(n_s)])}
+    if (path / rundir.CHECKPOINTS / "models").exists():
+        m = rundir.load_params(path, "models")
+        for name, key in (
+            ("best", "policy_best_iteration"),
+            ("fastest", "policy_fastest_goal_iteration"),
+            ("last", "policy_last_goal_iteration"),
+        ):
+            out[name] = (m[name], [[int(i) for i in summ[s][key]] for s in range(n_s)])
+    elif (path / rundir.CHECKPOINTS / "best").exists():
+        best = rundir.load_params(path, "best")  # [S, ...]
+        its = [[-1] * n_p for _ in range(n_s)]
+        for s in range(n_s):
+            it = int(summ[s]["best_iteration"])
+            its[s][it // n_it] = it
+        out["best"] = (jax.tree.map(lambda x: np.repeat(x[:, None], n_p, axis=1), best), its)
+    return out
+
+
+def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str) -> None:
+    """Robust success (``nsjax.analysis.robust``) of every saved model of every policy, added
+    to ``result``: per seed ``robust_models`` (per policy: name -> iteration, recorded path,
+    success rate from ``n_starts`` perturbed starts) and the Table 12 counts with robust
+    success, ``distinct_paths_robust`` (final policies) and ``distinct_paths_thesis_robust``
+    (any saved model of a policy), means with bootstrap intervals in the aggregate."""
+    import jax
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax import ppo, rundir
+    from nsjax.analysis import metrics, stats
+    from nsjax.analysis import robust as robust_lib
+
+    cfg = run.config
+    if cfg.env != "maze":
+        raise rundir.RunDirError(f"--robust takes a Deceptive Maze run; {run.path} is {cfg.env}")
+    models = _robust_models(run)
+    # every (seed, policy, model) with an actor, in one stacked batch
+    picks = [
+        (s, p, name, its[s][p])
+        for name, (_, its) in models.items()
+        for s in range(cfg.seeds)
+        for p in range(cfg.policies)
+        if its[s][p] >= 0
+    ]
+    actors = jax.tree.map(
+        lambda *xs: np.stack(xs),
+        *[jax.tree.map(lambda x, s=s, p=p: x[s, p], models[n][0]) for s, p, n, _ in picks],
+    )
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    length = config_lib.episode_length(cfg)
+    key_starts, key_roll = jax.random.split(jax.random.key(0))
+
+    @jax.jit
+    def run_all(actors):
+        starts = robust_lib.perturbed_starts(env, key_starts, n_starts, scale, noise)
+        return robust_lib.robust_success(env, nets, actors, starts, length, key_roll)
+
+    rates = np.asarray(run_all(actors)).mean(axis=1)  # [M]
+    level = robust_lib.ROBUST_LEVEL
+    for r in result["per_seed"]:
+        s = r["seed"]
+        paths = metrics.maze_paths(run.trajectories["eval_xy"][s], run.trajectories["eval_len"][s])
+        table: list[dict[str, Any]] = [{} for _ in range(cfg.policies)]
+        for (ps, p, name, it), rate in zip(picks, rates, strict=True):
+            if ps == s:
+                table[p][name] = {"iteration": it, "path": paths[it], "success": float(rate)}
+        ok = lambda m: m["success"] >= level
+        finals = [m["final"]["path"] for m in table if ok(m["final"])]
+        anys = [m["path"] for t in table for m in t.values() if ok(m)]
+        r.update(
+            robust_models=table,
+            distinct_paths_robust=metrics.distinct_successful_paths(finals),
+            distinct_paths_thesis_robust=metrics.distinct_successful_paths(anys),
+        )
+    agg = result["aggregate"]
+    agg["robust"] = {
+        "starts": n_starts,
+        "scale": scale,
+        "noise": noise,
+        "level": level,
+        "models": sorted(models),
+    }
+    for name in ("distinct_paths_robust", "distinct_paths_thesis_robust"):
+        agg["intervals"][name] = stats.as_dict(
+            stats.bootstrap_mean([r[name] for r in result["per_seed"]])
+        )
+
+
+def dead_end(run, result: dict[str, Any]) -> None:
+    """The archive's view of the dead end (a diagnostic, issue 20), added to ``result`` as
+    ``dead_end`` rows: for each seed and each policy p >= 1, its final actor's deterministic
+    episode is re-run and cut into its windows (every step whose W latest states are of the
+    episode); those whose W positions all lie in the dead end (``metrics.MAZE_DEAD_END``) are
+    scored against the archive policy p trained with (AEs 0 .. p - 1): the lowest MSE x, its
+    position (x, y) and velocity (vx, vy) parts (``archive.channel_errors``), and eq. 15's
+    score of x with the mu and sigma of the policy's last rollout (metrics ``ae_mu``,
+    ``ae_sigma``; pooled over envs), beside the score x_position alone would get (as if the
+    velocities were reconstructed perfectly) and the mean score of the episode's other
+    windows."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax import ppo, rundir
+    from nsjax.analysis import metrics
+    from nsjax.novelty import archive as ar
+    from nsjax.rollout import first_episode, rollout
+
+    cfg = run.config
+    if cfg.env != "maze" or cfg.novelty not in config_lib.ARCHIVE_NOVELTY or cfg.policies < 2:
+        raise rundir.RunDirError(
+            f"--dead-end takes a Deceptive Maze run of --novelty ae or both with --policies 2 or "
+            f"more; {run.path} is {cfg.env} / {cfg.novelty} with {cfg.policies} policies"
+        )
+    archive = rundir.load_params(run.path, "archive")
+    finals = rundir.load_params(run.path, "policies")
+    env = _make_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    length = config_lib.episode_length(cfg)
+    w, d = cfg.archive.window, env.observation_size
+    module = ar.make_module(w * d, cfg.archive.archive_hidden)
+    key = jax.random.key(0)
+
+    @jax.jit
+    def score(actor, params, count):
+        start = jax.vmap(env.reset)(jax.random.split(key, 1))
+        _, tr = rollout(env, nets, ppo.Params(actor, None), start, start, key, length, True)
+        windows, valid, _, _ = ar.sliding_windows(
+            jnp.zeros((w, 1, d)), jnp.zeros((1,), jnp.int32), tr.next_obs, tr.done
+        )
+        valid = valid[:, 0] & (first_episode(tr.done)[:, 0] > 0)
+        x, parts, _ = ar.channel_errors(module, params, count, windows[:, 0], ((0, 1), (2, 3)))
+        return windows[:, 0].reshape(length, w, d), valid, x, parts
+
+    mu_all, sigma_all = run.metric("ae_mu"), run.metric("ae_sigma")
+    rows = []
+    for s in range(cfg.seeds):
+        params = jax.tree.map(lambda x, s=s: x[s], archive["params"])
+        for p in range(1, cfg.policies):
+            actor = jax.tree.map(lambda x, s=s, p=p: x[s, p], finals)
+            win, valid, x, parts = (np.asarray(a) for a in score(actor, params, jnp.int32(p)))
+            at = valid & metrics.in_dead_end(win[..., :2]).all(axis=1)
+            last = (p + 1) * cfg.iterations - 1
+            mu, sigma = float(mu_all[s, last]), float(sigma_all[s, last])
+            f_n = lambda v, mu=mu, sigma=sigma: 2.0 / (1.0 + np.exp(-(v - mu) / (sigma + 1e-8))) - 1
+            mean = lambda v, m: float(v[m].mean()) if m.any() else None
+            rows.append(
+                {
+                    "seed": s,
+                    "policy": p,
+                    "windows": int(valid.sum()),
+                    "dead_end_windows": int(at.sum()),
+                    "x": mean(x, at),
+                    "x_position": mean(parts[0], at),
+                    "x_velocity": mean(parts[1], at),
+                    "mu": mu,
+                    "sigma": sigma,
+                    "score": mean(f_n(x), at),
+                    "score_position_only": mean(f_n(parts[0]), at),
+                    "score_elsewhere": mean(f_n(x), valid & ~at),
+                }
+            )
+    result["dead_end"] = rows
+
+
+def print_dead_end(result: dict[str, Any]) -> None:
+    print(
+        "the archive at the dead end (final actors' windows): x = position + velocity part, "
+        "eq. 15 score of x / of the position part alone / of the windows elsewhere"
+    )
+    print(
+        f"{'seed':>4} {'pol':>3} {'at dead end':>13} {'x':>9} {'x pos':>9} {'x vel':>9} "
+        f"{'mu':>8} {'sigma':>8} {'score':>6} {'pos only':>8} {'elsewhere':>9}"
+    )
+    for r in result["dead_end"]:
+        print(
+            f"{r['seed']:>4} {r['policy']:>3} {r['dead_end_windows']:>6} of {r['windows']:>4} "
+            f"{_fmt(r['x'], '.4f'):>9} {_fmt(r['x_position'], '.4f'):>9} "
+            f"{_fmt(r['x_velocity'], '.4f'):>9} {_fmt(r['mu'], '.4f'):>8} "
+            f"{_fmt(r['sigma'], '.4f'):>8} {_fmt(r['score']):>6} "
+            f"{_fmt(r['score_position_only']):>8} {_fmt(r['score_elsewhere']):>9}"
+        )
+
+
+def print_robust(result: dict[str, Any]) -> None:
+    """Each saved model's robust success rate, then the robust Table 12 counts."""
+    rb = result["aggregate"]["robust"]
+    print(
+        f"robust success from {rb['starts']} starts moved by {rb['scale']:g} m ({rb['noise']}); "
+        f"a model counts when at least {rb['level']:.0%} reach the goal"
+    )
+    for r in result["per_seed"]:
+        cells = []
+        for p, t in enumerate(r["robust_models"]):
+            got = [f"{n} {m['path'][0]} {m['success']:.2f}" for n, m in t.items()]
+            cells.append(f"p{p}: " + ", ".join(got))
+        print(f"  seed {r['seed']}: " + "; ".join(cells))
+    iv = result["aggregate"]["intervals"]
+    print(
+        "distinct successful paths with robust success: final policies "
+        f"{iv['distinct_paths_robust']['mean']:.2f} [{iv['distinct_paths_robust']['low']:.1f}, "
+        f"{iv['distinct_paths_robust']['high']:.1f}], any saved model "
+        f"{iv['distinct_paths_thesis_robust']['mean']:.2f} "
+        f"[{iv['distinct_paths_thesis_robust']['low']:.1f}, "
+        f"{iv['distinct_paths_thesis_robust']['high']:.1f}] (of 2; 95% bootstrap intervals)"
+    )
 
 
 def ur5_ik_configurations(run, sampled: int = 0) -> Any:
@@ -762,6 +1019,12 @@ def main(argv: list[str] | None = None) -> int:
         if ns.rerun:
             result["rerun"] = rerun(run)
             print_rerun(result["rerun"])
+        if ns.robust:
+            robust(run, result, ns.robust, ns.robust_scale, ns.robust_noise)
+            print_robust(result)
+        if ns.dead_end:
+            dead_end(run, result)
+            print_dead_end(result)
         result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
         if run.config.env == "walker" and not ns.no_plots:
             result["figures"] += write_gaits(run, out)

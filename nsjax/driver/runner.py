@@ -123,6 +123,10 @@ class RunRecord:
     recent: Any  # the running policy's last n_actors actors, leaves [S, n_actors, ...]
     policies: Any  # each finished policy's last evaluated actor, leaves [S, n_policies, ...]
     bests: Any  # each policy's BestPolicy, leaves [n_policies, S, ...]
+    # each policy's fastest and last goal-reaching evaluated actor (the models the thesis's
+    # code saved beside the final and best ones), leaves [S, n_policies, 2, ...]; their
+    # iterations are traj["goal_iteration"] [S, n_policies, 2] (-1: never)
+    goal: Any
     meta: dict  # events_done, iteration, run_seconds, policy_info, checkpoint bookkeeping
 
     def arrays(self, state: Any) -> dict[str, dict[str, np.ndarray]]:
@@ -135,6 +139,7 @@ class RunRecord:
             "recent": _flat(self.recent),
             "policies": _flat(self.policies),
             "bests": _flat(self.bests),
+            "goal": _flat(self.goal),
         }
 
     def spec(self, state: Any) -> dict[str, Any]:
@@ -151,8 +156,25 @@ class RunRecord:
             recent=_unflat(got["recent"], self.recent),
             policies=_unflat(got["policies"], self.policies),
             bests=_unflat(got["bests"], self.bests),
+            goal=_unflat(got["goal"], self.goal),
             meta=meta,
         )
+
+
+def _keep_goal_models(rec: RunRecord, p: int, iteration: int, info: Any, j: int) -> None:
+    """Record iteration ``iteration`` (row ``j`` of a chunk's ``info``) of policy ``p`` as its
+    fastest goal-reaching model (a shorter goal-reaching evaluation episode than any before,
+    the goal ending it) and its last one, for each seed whose evaluation reached the goal."""
+    success = info.metrics["eval_success"][:, j]
+    its, lengths = rec.traj["goal_iteration"], rec.traj["eval_len"]
+    for s in np.flatnonzero(success > 0):
+        actor = jax.tree.map(lambda a, s=s: a[s, j], info.actor)
+        fastest = its[s, p, 0]
+        if fastest < 0 or info.eval_len[s, j] < lengths[s, fastest]:
+            _assign(rec.goal, (s, p, 0), actor)
+            its[s, p, 0] = iteration
+        _assign(rec.goal, (s, p, 1), actor)
+        its[s, p, 1] = iteration
 
 
 def _is_loss(name: str) -> bool:
@@ -242,12 +264,14 @@ def run(
             "rollout_final_xy": np.zeros(
                 (seeds, total) + info_shape.rollout_final_xy.shape[2:], np.float32
             ),
+            "goal_iteration": np.full((seeds, n_pol, 2), -1, np.int32),
         },
         metrics={k: np.full((seeds, total), np.nan) for k in info_shape.metrics},
         snapshots=stack(len(snap_iters)),
         recent=stack(n_actors),
         policies=stack(n_pol),
         bests=jax.tree.map(lambda x: np.zeros((n_pol,) + x.shape, x.dtype), best_spec),
+        goal=jax.tree.map(lambda x: np.zeros((seeds, n_pol, 2) + x.shape[1:], x.dtype), actor_spec),
         meta={
             "events_done": 0,
             "iteration": 0,
@@ -351,6 +375,9 @@ def run(
             rec.traj["rollout_final_xy"][:, sl] = info.rollout_final_xy
             for name, v in info.metrics.items():
                 rec.metrics[name][:, sl] = v
+            if env.has_success:
+                for j in range(n):
+                    _keep_goal_models(rec, p, it + j, info, j)
             rec.recent = jax.tree.map(
                 lambda r, a: np.concatenate([r, a], axis=1)[:, -n_actors:], rec.recent, info.actor
             )
@@ -440,6 +467,17 @@ def _write_results(
     best = jax.tree.map(lambda x: x[pick, seeds_idx], bests)
     rundir.save_params(run_path, "best", best.actor)
     n_pol = cfg.policies
+    goal_its = rec.traj["goal_iteration"]
+    # each policy's best, fastest and last goal-reaching actor: [S, P, ...] each
+    rundir.save_params(
+        run_path,
+        "models",
+        {
+            "best": jax.tree.map(lambda x: np.swapaxes(x, 0, 1), bests.actor),
+            "fastest": jax.tree.map(lambda x: x[:, :, 0], rec.goal),
+            "last": jax.tree.map(lambda x: x[:, :, 1], rec.goal),
+        },
+    )
     if n_pol > 1:
         rundir.save_params(run_path, "policies", rec.policies)
         if "ae" in final_state.novelty:
@@ -464,6 +502,9 @@ def _write_results(
                 "policy_eval_return": [float(ev[s, i]) for i in pol_idx],
                 "policy_best_eval_return": [float(bests.eval_return[q, s]) for q in range(n_pol)],
                 "policy_best_iteration": [int(bests.iteration[q, s]) for q in range(n_pol)],
+                # -1: the policy's evaluation never reached the goal (checkpoints/models)
+                "policy_fastest_goal_iteration": [int(i) for i in goal_its[s, :, 0]],
+                "policy_last_goal_iteration": [int(i) for i in goal_its[s, :, 1]],
             }
         )
     run_s = rec.meta["run_seconds"]

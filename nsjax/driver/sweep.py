@@ -44,7 +44,7 @@ class SweepError(RuntimeError):
 LOG = "log.txt"
 #: trajectories.npz arrays without a seed axis
 UNSTACKED = ("snapshot_iterations", "policy_iterations")
-PARAMS = ("final", "best", "snapshots", "policies", "archive")
+PARAMS = ("final", "best", "snapshots", "policies", "archive", "models")
 
 
 def cores() -> list[int]:

@@ -511,6 +511,34 @@ def archive_window_mse(
     return archive_min_mse(make_module(features, hidden), params, mask, flat)
 
 
+def channel_errors(
+    module: LinearAutoencoder,
+    params: Any,
+    count: jax.Array,
+    windows: jax.Array,
+    channels: Sequence[Sequence[int]],
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """The archive's error of each window split by state channel (a diagnostic, issue 20).
+
+    ``windows [M, W * d]`` (W states of d values, oldest first); ``params`` stacked ``[C,
+    ...]`` with slots ``0 .. count - 1`` filled; ``channels``: groups of state indices that
+    together cover ``0 .. d - 1`` (the maze: ``[[0, 1], [2, 3]]``, position and velocity).
+    Returns ``(x [M], parts [G, M], slot [M])``: x is the lowest window MSE over the filled
+    slots (what eq. 15 scores), ``slot`` the AE that gives it, and ``parts[g]`` the share of x
+    that group g's values contribute (their squared errors summed over the window, divided by
+    ``W * d``), so ``parts.sum(0) == x``.
+    """
+    n_slots = jax.tree.leaves(params)[0].shape[0]
+    m, f = windows.shape
+    d = sum(len(g) for g in channels)
+    sq = jax.vmap(lambda p: (module.apply(p, windows) - windows) ** 2)(params)  # [C, M, F]
+    total = jnp.where((jnp.arange(n_slots) < count)[:, None], sq.mean(-1), jnp.inf)
+    slot = jnp.argmin(total, axis=0)  # [M]
+    err = jnp.take_along_axis(sq, slot[None, :, None], axis=0)[0].reshape(m, f // d, d)
+    parts = jnp.stack([err[:, :, jnp.asarray(g)].sum((1, 2)) / f for g in channels])
+    return jnp.min(total, axis=0), parts, slot
+
+
 def _input_size(params: Any) -> int:
     """The AE's input size, read off its first layer's kernel ``[C, F, h]``."""
     return int(params["params"]["Dense_0"]["kernel"].shape[1])
@@ -521,6 +549,7 @@ __all__ = [
     "ArchiveState",
     "archive_min_mse",
     "archive_window_mse",
+    "channel_errors",
     "collect_windows",
     "filled_min_mse",
     "novelty_fn",

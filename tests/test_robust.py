@@ -1,0 +1,151 @@
+"""Robust success from perturbed starts (nsjax.analysis.robust; eval.py --robust), on the MJX
+maze with the ball started at the edge of the goal, where a 0.1 mm move decides success."""
+
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from test_eval import write_policies_run
+
+import envs
+from nsjax import config as config_lib
+from nsjax import ppo, rundir
+from nsjax.analysis import robust
+from nsjax.cli import evaluate as eval_cli
+from nsjax.config import PPOConfig
+
+GOAL = np.array([0.0, -4.0])
+# 2e-5 m outside the goal's 0.45 m: a uniform move of up to 1e-4 m puts about 40% inside
+EDGE = (0.0, -4.0 + 0.45 + 2e-5)
+
+
+def _env(length=3):
+    return envs.make("maze", episode_length=length, start=EDGE)
+
+
+def _actor(push_y: float):
+    """An actor whose mean action is (0, push_y) everywhere: zero weights, that head bias."""
+    nets = ppo.make_networks(PPOConfig(), 2)
+    actor = ppo.init_params(nets, jax.random.key(0), 4).actor
+    actor = jax.tree.map(jnp.zeros_like, actor)
+    head = actor["params"]["MLP_0"]["Dense_2"]
+    head["bias"] = jnp.asarray([0.0, push_y])
+    return nets, actor
+
+
+@pytest.fixture(scope="module")
+def rates():
+    env = _env()
+    nets, still = _actor(0.0)
+    _, down = _actor(-1.0)
+    actors = jax.tree.map(lambda a, b: jnp.stack([a, b]), still, down)
+
+    @jax.jit
+    def go(key):
+        starts = robust.perturbed_starts(env, key, 64, 1e-4, "uniform")
+        return starts.obs, robust.robust_success(env, nets, actors, starts, 3, key)
+
+    return go(jax.random.key(1))
+
+
+def test_robust_success_is_the_fraction_of_starts_that_reach_the_goal(rates):
+    obs, success = rates
+    obs, success = np.asarray(obs), np.asarray(success)
+    delta = obs[:, :2] - np.asarray(EDGE)
+    assert np.abs(delta).max() <= 1e-4 + 1e-6 and np.abs(delta).max() > 5e-5
+    inside = np.linalg.norm(obs[:, :2] - GOAL, axis=1) <= 0.45
+    assert 0.2 < inside.mean() < 0.6
+    # the still actor reaches the goal from the starts inside it (float32: one may differ)
+    assert np.sum(success[0] != inside) <= 1 and success.shape == (2, 64)
+    assert success[1].mean() == 1.0  # pushing down reaches it from every start
+
+
+def test_gaussian_starts_and_bad_noise():
+    env = _env()
+    obs = jax.jit(lambda k: robust.perturbed_starts(env, k, 256, 1e-4, "gaussian").obs)(
+        jax.random.key(2)
+    )
+    sd = np.std(np.asarray(obs)[:, :2] - np.asarray(EDGE), axis=0)
+    np.testing.assert_allclose(sd, 1e-4, rtol=0.2)
+    with pytest.raises(ValueError, match="noise"):
+        robust.perturbed_starts(env, jax.random.key(0), 2, 1e-4, "cauchy")
+
+
+def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
+    """A 2-policy run: policy 0 reached the goal left (iterations 0, 2) and right (1); its best
+    model (iteration 1, right) pushes to the goal from every start, its fastest and last
+    (left) and the final ones sit still at the goal's edge: robust, only the right path
+    counts."""
+    run = write_policies_run(tmp_path / "run", best=(1, 5))
+    _, still = _actor(0.0)
+    _, down = _actor(-1.0)
+    pair = lambda a, b: jax.tree.map(lambda x, y: np.stack([x, y])[None], a, b)  # [1, 2, ...]
+    rundir.save_params(run, "policies", pair(still, still))
+    rundir.save_params(
+        run,
+        "models",
+        {"best": pair(down, still), "fastest": pair(still, still), "last": pair(still, still)},
+    )
+    summary = json.loads((run / rundir.SUMMARY).read_text())
+    summary["seeds"][0].update(
+        policy_fastest_goal_iteration=[0, -1], policy_last_goal_iteration=[2, -1]
+    )
+    rundir.write_summary(run, summary)
+    monkeypatch.setattr(eval_cli, "_make_env", lambda cfg: _env())
+    monkeypatch.setattr(config_lib, "episode_length", lambda cfg: 3)
+    assert eval_cli.main([str(run), "--no-plots", "--robust", "16"]) == 0
+    text = capsys.readouterr().out
+    assert "robust success from 16 starts" in text
+    res = json.loads((run / "eval.json").read_text())
+    (r,) = res["per_seed"]
+    p0, p1 = r["robust_models"]
+    assert set(p0) == {"final", "best", "fastest", "last"} and set(p1) == {"final", "best"}
+    assert p0["best"] == {"iteration": 1, "path": "right", "success": 1.0}
+    assert p0["fastest"]["path"] == "left" and p0["fastest"]["success"] < 0.5
+    assert r["distinct_paths_thesis"] == 2 and r["distinct_paths_thesis_robust"] == 1
+    assert r["distinct_paths_robust"] == 0
+    assert res["aggregate"]["intervals"]["distinct_paths_thesis_robust"]["mean"] == 1.0
+
+
+def test_eval_robust_refuses_other_envs(tmp_path, capsys):
+    run = write_policies_run(tmp_path / "run")
+    cfg = json.loads((run / rundir.CONFIG).read_text())
+    cfg["env"] = "open-maze"
+    (run / rundir.CONFIG).write_text(json.dumps(cfg))
+    assert eval_cli.main([str(run), "--no-plots", "--robust", "4"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error: --robust takes a Deceptive Maze run")
+    assert not (run / "eval.json").exists()
+
+
+def test_eval_dead_end_split(tmp_path, monkeypatch, capsys):
+    """Policy 1's final actor sits still in the dead end: its 9 windows of an episode of 40
+    steps are all there; x and its parts against the one archived AE, and eq. 15's score
+    with the recorded mu 0.05 and sigma 0.02, by hand."""
+    from nsjax.novelty import archive as ar
+
+    run = write_policies_run(tmp_path / "run")
+    cfg = rundir.load(run).config
+    _, still = _actor(0.0)
+    pair = jax.tree.map(lambda x: np.stack([x, x])[None], still)
+    rundir.save_params(run, "policies", pair)
+    term = ar.ArchiveNovelty(cfg.archive, 4, cfg.n_envs, 1)
+    params = jax.tree.map(lambda x: x[None], term.init(jax.random.key(3)).params)  # [1, 1, ...]
+    rundir.save_params(run, "archive", {"params": params, "count": np.ones((1,), np.int32)})
+    monkeypatch.setattr(
+        eval_cli, "_make_env", lambda c: envs.make("maze", episode_length=40, start=(0.0, -1.0))
+    )
+    monkeypatch.setattr(config_lib, "episode_length", lambda c: 40)
+    assert eval_cli.main([str(run), "--no-plots", "--dead-end"]) == 0
+    assert "the archive at the dead end" in capsys.readouterr().out
+    (row,) = json.loads((run / "eval.json").read_text())["dead_end"]
+    assert row["policy"] == 1 and row["windows"] == 9 and row["dead_end_windows"] == 9
+    assert row["x_position"] + row["x_velocity"] == pytest.approx(row["x"], rel=1e-5)
+    window = jnp.tile(jnp.asarray([0.0, -1.0, 0.0, 0.0]), 32)[None]
+    one = jax.tree.map(lambda x: x[0, 0], params)
+    x = float(ar.window_mse(term.module, one, window)[0])
+    assert row["x"] == pytest.approx(x, rel=1e-4)
+    assert row["score"] == pytest.approx(2 / (1 + np.exp(-(x - 0.05) / 0.02)) - 1, abs=1e-4)
+    assert row["score_elsewhere"] is None
