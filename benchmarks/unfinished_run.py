@@ -8,7 +8,10 @@ policies four ways (final, best, the thesis's models, all evaluations; ``eval.py
 each with a 95% bootstrap interval over seeds), prints each policy's alpha range, and runs
 ``eval.py --dead-end``'s diagnostic on the finished policies' final actors.
 
-    python benchmarks/unfinished_run.py RUN_DIR
+    python benchmarks/unfinished_run.py RUN_DIR [--robust N]
+
+``--robust N``: also the success rate of each finished policy's best actor whose evaluation
+reached the goal, from N starts moved by 0.1 mm (``eval.py --robust``'s measure).
 """
 
 from __future__ import annotations
@@ -33,7 +36,7 @@ from nsjax.driver.runner import _unflat  # noqa: E402
 from nsjax.trainer import make_train  # noqa: E402
 
 
-def main(path: Path) -> None:
+def main(path: Path, n_robust: int = 0) -> None:
     cfg = rundir.read_config(path)
     step = checkpoint.steps(path)[-1]
     folder = checkpoint._path(path, step)
@@ -95,7 +98,46 @@ def main(path: Path) -> None:
     result: dict = {}
     eval_cli.dead_end(run, result)
     eval_cli.print_dead_end(result)
+    if n_robust:
+        robust_bests(cfg, env, got, like, done, succ, n_robust)
+
+
+def robust_bests(cfg, env, got, like, done, succ, n_robust) -> None:
+    """Robust success of each finished policy's best actor that reached the goal."""
+    from nsjax import config as config_lib
+    from nsjax import ppo
+    from nsjax.analysis import robust
+    from nsjax.trainer import BestPolicy
+
+    bests = _unflat(got["bests"], BestPolicy(like.params.actor, 0.0, 0))  # leaves [P, S, ...]
+    picks = [
+        (p, s, int(bests.iteration[p, s]))
+        for p in range(done)
+        for s in range(cfg.seeds)
+        if succ[s, int(bests.iteration[p, s])] > 0
+    ]
+    if not picks:
+        print("no finished policy's best actor reached the goal")
+        return
+    actors = jax.tree.map(lambda x: np.stack([x[p, s] for p, s, _ in picks]), bests.actor)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    length = config_lib.episode_length(cfg)
+    key_starts, key_roll = jax.random.split(jax.random.key(0))
+
+    @jax.jit
+    def go(actors):
+        starts = robust.perturbed_starts(env, key_starts, n_robust, robust.DEFAULT_SCALE)
+        return robust.robust_success(env, nets, actors, starts, length, key_roll)
+
+    rates = np.asarray(go(actors)).mean(axis=1)
+    for (p, s, it), rate in zip(picks, rates, strict=True):
+        print(
+            f"seed {s} policy {p}: best actor (iteration {it}) reaches the goal from "
+            f"{rate:.0%} of {n_robust} starts moved by up to 0.1 mm"
+        )
 
 
 if __name__ == "__main__":
-    main(Path(sys.argv[1]))
+    args = sys.argv[1:]
+    n = int(args[args.index("--robust") + 1]) if "--robust" in args else 0
+    main(Path(args[0]), n)
