@@ -120,6 +120,8 @@ def test_eval_robust_refuses_other_envs(tmp_path, capsys):
     assert not (run / "eval.json").exists()
 
 
+@pytest.mark.slow  # its own MJX compile (~50 s on the loaded 2-core machine); the split's
+# arithmetic is tested by test_archive_options.py::test_channel_errors_add_up_to_the_archives_error
 def test_eval_dead_end_split(tmp_path, monkeypatch, capsys):
     """Policy 1's final actor sits still in the dead end: its 9 windows of an episode of 40
     steps are all there; x and its parts against the one archived AE, and eq. 15's score
