@@ -27,6 +27,11 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
     checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
     checkpoints/knn_archive  (--novelty knn) orbax: the behaviour archive, behaviours
                            [S, knn_capacity, 2 knn_points], added [S] (behaviours ever added)
+    checkpoints/models     orbax: each policy's best, fastest and last goal-reaching evaluated
+                           actor (the models the thesis's code saved), {"best", "fastest",
+                           "last"} each [S, P, ...]; their iterations are summary.json's
+                           policy_best_iteration, policy_fastest_goal_iteration and
+                           policy_last_goal_iteration (-1: never reached the goal)
     checkpoints/train  the training checkpoints a run resumes from (nsjax.driver.checkpoint)
     tb/                TensorBoard scalars, tag seed<s>/<metric> (a --procs run: tb/p<i>/)
     procs/             (--procs P) each process's config p<i>.json, log p<i>.log and run p<i>/

@@ -44,7 +44,7 @@ class SweepError(RuntimeError):
 LOG = "log.txt"
 #: trajectories.npz arrays without a seed axis
 UNSTACKED = ("snapshot_iterations", "policy_iterations")
-PARAMS = ("final", "best", "snapshots", "policies", "archive")
+PARAMS = ("final", "best", "snapshots", "policies", "archive", "models")
 #: the sweep's persistent XLA compilation cache, ``procs/xla-cache`` (unless
 #: JAX_COMPILATION_CACHE_DIR names one): process 0 compiles, the others load its programs
 CACHE = "xla-cache"
