@@ -199,3 +199,12 @@ def test_a_sweep_starts_its_other_processes_once_process_0_compiled(tiny_procs_r
     assert marker.is_file()
     assert (procs / "p1" / "config.json").stat().st_mtime >= marker.stat().st_mtime
     assert (procs / "p0" / "config.json").stat().st_mtime <= marker.stat().st_mtime
+
+
+def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):
+    """``procs/xla-cache`` (the sweep's compilation cache) sits beside the process runs."""
+    from nsjax.driver import sweep
+
+    for name in ("p0", "p1", "p10", sweep.CACHE):
+        (tmp_path / sweep.PROCS / name).mkdir(parents=True)
+    assert [p.name for p in sweep.part_dirs(tmp_path)] == ["p0", "p1", "p10"]

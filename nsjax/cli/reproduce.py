@@ -24,12 +24,15 @@ tests' sizes).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import platform
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -629,32 +632,42 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
     logs.mkdir(parents=True, exist_ok=True)
     running: dict[int, tuple[Job, subprocess.Popen, Any, float]] = {}  # slot -> ...
     queue = list(todo)
-    while queue or running:
-        for slot in range(procs):
-            if slot in running or not queue:
-                continue
-            job = queue.pop(0)
-            log_path = logs / f"{job.exp.name}.log"
-            log = open(log_path, "a")
-            cmd = [sys.executable, "-m", "nsjax.cli.train", *_train_argv(job)]
-            cmd += ["--pin", str(pool[slot % len(pool)])]
-            say(f"training {job.exp.name} on core {pool[slot % len(pool)]} (log {log_path})")
-            proc = subprocess.Popen(
-                cmd, stdout=log, stderr=subprocess.STDOUT, env=_child_env(cache)
-            )
-            running[slot] = (job, proc, log, time.perf_counter())
-        time.sleep(0.5)
-        for slot, (job, proc, log, t) in list(running.items()):
-            code = proc.poll()
-            if code is None:
-                continue
+    try:
+        while queue or running:
+            for slot in range(procs):
+                if slot in running or not queue:
+                    continue
+                job = queue.pop(0)
+                log_path = logs / f"{job.exp.name}.log"
+                log = open(log_path, "a")
+                cmd = [sys.executable, "-m", "nsjax.cli.train", *_train_argv(job)]
+                cmd += ["--pin", str(pool[slot % len(pool)])]
+                say(f"training {job.exp.name} on core {pool[slot % len(pool)]} (log {log_path})")
+                proc = subprocess.Popen(
+                    cmd, stdout=log, stderr=subprocess.STDOUT, env=_child_env(cache)
+                )
+                running[slot] = (job, proc, log, time.perf_counter())
+            time.sleep(0.5)
+            for slot, (job, proc, log, t) in list(running.items()):
+                code = proc.poll()
+                if code is None:
+                    continue
+                log.close()
+                del running[slot]
+                log_path = logs / f"{job.exp.name}.log"
+                job.wall_s, job.trained = time.perf_counter() - t, code == 0
+                if code:
+                    failed.append(job)
+                    say(f"{job.exp.name}: train.py exited with {code}; see {log_path}")
+                prog.finished(job, code == 0)
+    finally:  # the suite stopped (a kill, ^C): its children stop too, resumable later
+        for _job, proc, log, _ in running.values():
+            proc.terminate()
+            try:
+                proc.wait(30)
+            except subprocess.TimeoutExpired:
+                proc.kill()
             log.close()
-            del running[slot]
-            job.wall_s, job.trained = time.perf_counter() - t, code == 0
-            if code:
-                failed.append(job)
-                say(f"{job.exp.name}: train.py exited with {code}; see {logs}/{job.exp.name}.log")
-            prog.finished(job, code == 0)
     return failed
 
 
@@ -917,8 +930,6 @@ def main(argv: list[str] | None = None) -> int:
 
     import jax
 
-    from nsjax import rundir
-
     procs = ns.procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
     procs = min(procs, len(exps))
 
@@ -936,22 +947,44 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for job in jobs:
         settle(job, say)
+    with _term_as_exit():
+        return _run(ns, argv, jobs, procs, profile, out, cache, t0, say)
+
+
+@contextlib.contextmanager
+def _term_as_exit():
+    """SIGTERM raises SystemExit while the suite trains, so its ``finally`` stops the
+    children (each resumable); the previous handler comes back after."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    old = signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
+    """Train, evaluate and report the settled ``jobs``; the exit code."""
     failed = train_all(jobs, procs, cache, out / "logs", say)
-    # a run that trained but cannot be read or evaluated is damaged: redone once
+    # a resume that failed (no whole checkpoint after all): the run is trained from the start
+    retry = [j for j in failed if j.state == "resume"]
+    for job in retry:
+        say(f"{job.exp.name}: --resume failed; moved to {_move_aside(job.path)}, training again")
+        job.state = "new"
+    if retry:
+        failed = [j for j in failed if j not in retry] + train_all(
+            retry, procs, cache, out / "logs", say
+        )
     rows, done = [], []
     for job in jobs:
         if job in failed:
             continue
-        try:
-            result = evaluate_job(job, plots=not ns.no_plots)
-        except rundir.RunDirError as err:
-            say(f"{job.exp.name}: {err}; training it again")
-            shutil.rmtree(job.path, ignore_errors=True) if job.trained else _move_aside(job.path)
-            job.state = "new"
-            if train_all([job], 1, cache, out / "logs", say):
-                failed.append(job)
-                continue
-            result = evaluate_job(job, plots=not ns.no_plots)
+        result = _evaluate_or_redo(job, not ns.no_plots, cache, out / "logs", say)
+        if result is None:
+            failed.append(job)
+            continue
         rows += figure_rows(job, result, profile)
         done.append(job)
     report = {
@@ -976,6 +1009,28 @@ def main(argv: list[str] | None = None) -> int:
         say(f"failed: {', '.join(j.exp.name for j in failed)} (their logs say why)")
         return 1
     return 0
+
+
+def _evaluate_or_redo(job: Job, plots: bool, cache: Path, logs: Path, say) -> dict | None:
+    """eval.py's result of the job's run; a run directory that cannot be read is damaged: it is
+    moved aside and trained again, once. None (reported) when the run cannot be evaluated."""
+    from nsjax import rundir
+
+    for attempt in (0, 1):
+        try:
+            return evaluate_job(job, plots)
+        except rundir.RunDirError as err:
+            if attempt:
+                say(f"{job.exp.name}: {err}; not evaluated")
+                return None
+            say(f"{job.exp.name}: {err}; moved to {_move_aside(job.path)}, training it again")
+            job.state = "new"
+            if train_all([job], 1, cache, logs, say):
+                return None
+        except Exception as err:  # eval.py failing on a finished run: the others go on
+            say(f"{job.exp.name}: evaluation failed: {type(err).__name__}: {err}")
+            return None
+    return None
 
 
 def use_cache(cache: Path) -> None:

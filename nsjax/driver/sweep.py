@@ -80,7 +80,8 @@ def part_dirs(run_path: Path) -> list[Path]:
     d = Path(run_path) / PROCS
     if not d.is_dir():
         return []
-    return sorted((p for p in d.iterdir() if p.is_dir()), key=lambda p: int(p.name[1:]))
+    parts = [p for p in d.iterdir() if p.is_dir() and p.name[:1] == "p" and p.name[1:].isdigit()]
+    return sorted(parts, key=lambda p: int(p.name[1:]))  # not procs/xla-cache
 
 
 def prepare(cfg: config_lib.RunConfig, run_path: Path, procs: int) -> list[Path]:
