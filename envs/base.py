@@ -19,6 +19,11 @@ On top of Brax's ``Env`` an nsjax env (``NSEnv``) declares:
 
 * ``episode_length``: the default time limit (thesis Table 10), used by ``envs.make``;
 * ``has_success``: whether ``metrics['success']`` is meaningful;
+* ``deterministic_reset``: every reset gives the same start whatever the key, and the env is
+  deterministic (the thesis's UR5), so the deterministic evaluation episodes are one episode;
+* ``repeat_first(state)``: for such an env, the batched evaluation start ``[E]`` with lanes
+  1.. repeating lane 0 (a host env steps lane 0 alone and copies its results); the state
+  itself by default. ``envs.base.repeat_first(env, state)``;
 * ``behavior(state) -> [2]``: the planar position used for trajectories, Frechet distances and
   plots (the ball's (x, y) in the mazes, the Swimmer's front tip);
 * ``mj_model``: the ``mujoco.MjModel`` for rendering, or ``None`` for host envs;
@@ -44,7 +49,17 @@ import jax
 from brax.envs.base import Env, State, Wrapper
 from brax.envs.wrappers.training import EpisodeWrapper
 
-__all__ = ["Env", "State", "Wrapper", "EpisodeWrapper", "NSEnv", "park", "release", "terminated"]
+__all__ = [
+    "Env",
+    "State",
+    "Wrapper",
+    "EpisodeWrapper",
+    "NSEnv",
+    "park",
+    "release",
+    "repeat_first",
+    "terminated",
+]
 
 ACTION_LOW = -1.0
 ACTION_HIGH = 1.0
@@ -57,6 +72,8 @@ class NSEnv(Env, abc.ABC):
     episode_length: int = 1000
     #: whether ``state.metrics['success']`` marks reaching a goal
     has_success: bool = False
+    #: every reset gives the same start whatever the key (and the env is deterministic)
+    deterministic_reset: bool = False
     #: the MuJoCo model, for rendering (None for host envs)
     mj_model: Any = None
 
@@ -72,6 +89,10 @@ class NSEnv(Env, abc.ABC):
         """The state a finished evaluation lane continues from: ``state`` (a restart)."""
         return state
 
+    def repeat_first(self, state: State) -> State:
+        """Batched ``state [E]`` with lanes 1.. stepped as copies of lane 0 (here: as is)."""
+        return state
+
     def release(self, state: State) -> None:
         """Free what the dropped batched ``state`` holds outside JAX (nothing here)."""
         del state
@@ -80,6 +101,12 @@ class NSEnv(Env, abc.ABC):
 def park(env: Env, state: State) -> State:
     """``env.park(state)`` (found through wrappers); ``state`` for an env without one."""
     fn = getattr(env, "park", None)
+    return state if fn is None else fn(state)
+
+
+def repeat_first(env: Env, state: State) -> State:
+    """``env.repeat_first(state)`` (found through wrappers); ``state`` for an env without one."""
+    fn = getattr(env, "repeat_first", None)
     return state if fn is None else fn(state)
 
 

@@ -30,20 +30,27 @@ How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state
   io_callback after every step before it. The rollout releases its evaluation lanes (some
   restarted and are mid-episode when the scan ends), ``collect_windows`` every collection lane
   at the end of its pass, the trainer the old training states at ``start_policy`` and
-  ``restart_envs``. A freed env is reset with the next binding's seed and reused, so the pool
-  never holds more envs than lanes were ever bound at once: (training + evaluation lanes) x
-  seeds in a run (``HostPool.n_envs``; ``n_live`` counts the bound ones).
+  ``restart_envs``. A freed env is reset with the next binding's seed and reused (so an env's
+  episode must depend on its seed alone, not on what the env ran before: a test holds the
+  walker and the UR5 to it), and the pool never holds more envs than lanes were ever bound
+  at once: (training + evaluation lanes) x seeds in a run (``HostPool.n_envs``; ``n_live``
+  counts the bound ones).
 * releasing a state that is unbound, or whose episode already ended (its env perhaps bound
   again since), does nothing; stepping a released state is refused like any stale copy.
 * ``park(state)`` marks a lane parked (``env = PARKED``): its steps touch no host env (same
   observation, reward 0, ``done`` 1). The rollout continues a finished evaluation episode from
   its parked start, so evaluation lanes are not stepped after their (first, counted) episode.
+* ``repeat_first(state)`` (envs with ``deterministic_reset``, the UR5): evaluation lanes 1..
+  become copies (``env = SHADOW``) that take, at every step, the results of the lane before
+  them in the call's batch, i.e. of lane 0: the E identical deterministic episodes are
+  stepped once.
 
 Host envs may run in ``workers`` processes (forked from multiprocessing's fork server; each owns
 a share of the envs; a batched step is split between them), so that both cores of a small CPU
 step envs. A host env that raises, or a worker that dies, ends the call with ``HostEnvError``
-naming the env and the cause (JAX raises it as an ``XlaRuntimeError`` carrying that message),
-never a hang.
+naming the env and the cause (JAX raises it as an ``XlaRuntimeError`` carrying that message;
+``host_error`` reads it back, and ``train.py`` prints it on one line, exit code 5, the run's
+last checkpoint kept for ``--resume``), never a hang.
 
 Actions arrive in ``[-1, 1]^A`` and are mapped linearly to the env's Box bounds.
 """
@@ -52,6 +59,7 @@ from __future__ import annotations
 
 import atexit
 import dataclasses
+import logging
 import multiprocessing as mp
 import os
 import signal
@@ -84,10 +92,25 @@ KILL_WORKER_AT = "NSJAX_FAULT_KILL_WORKER_AT"
 
 #: ``HostHandle.env`` of a parked lane (``HostEnv.park``): stepping it touches no host env
 PARKED = -2
+#: ``HostHandle.env`` of a lane that repeats the lane before it (``HostEnv.repeat_first``)
+SHADOW = -3
 
 
 class HostEnvError(RuntimeError):
     """A host env raised, a worker died, or a state did not match its host env."""
+
+
+class _HostErrorsOnce(logging.Filter):
+    """Drop JAX's log record of a ``HostEnvError`` raised in a host callback: JAX logs every
+    callback failure with its traceback, then raises it as a runtime error that carries the
+    same message, so a host env failure would be printed twice (``train.py`` prints one line)."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        exc = record.exc_info[1] if record.exc_info else None
+        return not isinstance(exc, HostEnvError)
+
+
+logging.getLogger("jax._src.callback").addFilter(_HostErrorsOnce())
 
 
 def host_error(e: BaseException) -> str | None:
@@ -330,7 +353,9 @@ class HostPool:
         handles, resets = [], []
         for i in range(m):
             h, ti = int(env[i]), int(t[i])
-            if h == PARKED:  # a finished evaluation lane: not stepped
+            if h in (PARKED, SHADOW):  # a finished evaluation lane, a copy: not stepped
+                if h == SHADOW and i == 0:
+                    raise HostEnvError("lane 0 repeats a lane (repeat_first) but none is before it")
                 handles.append(h)
                 resets.append(None)
                 continue
@@ -350,14 +375,14 @@ class HostPool:
                 resets.append(None)
             handles.append(h)
             self.owner[h] = (ids[i], -1)  # busy until stepped
-        live = [h for h in handles if h != PARKED]
+        live = [h for h in handles if h >= 0]
         if len(set(live)) != len(live):
             raise HostEnvError("two lanes of one call hold the same host env state")
         self.lanes_stepped += len(live)
 
         jobs: dict[int, list] = {}
         for i, h in enumerate(handles):
-            if h == PARKED:
+            if h < 0:
                 continue
             w, j = self.where[h]
             jobs.setdefault(w, []).append((i, (j, resets[i], action[i])))
@@ -383,6 +408,9 @@ class HostPool:
                 for (i, _), r in zip(lanes, self.workers[w].recv(), strict=True):
                     results[i] = r
 
+        for i, h in enumerate(handles):  # a copy repeats the lane before it (its source)
+            if h == SHADOW:
+                results[i] = results[i - 1]
         out_obs = np.stack([r[0] for r in results])
         reward = np.asarray([r[1] for r in results], np.float32)
         done = np.asarray([r[2] or r[3] for r in results], np.float32)
@@ -390,7 +418,7 @@ class HostPool:
         success = np.asarray([r[5] for r in results], np.float32)
         t_new = np.asarray(t, np.int32) + 1
         for i, h in enumerate(handles):
-            if h == PARKED:
+            if h < 0:
                 continue
             if resets[i] is not None and not np.array_equal(results[i][6], obs[i]):
                 raise HostEnvError(
@@ -564,7 +592,7 @@ class HostEnv(NSEnv):
         obs, reward, done, xy, success, env, t = self._step_call(
             h.key, h.env, h.t, state.obs, action.astype(jnp.float32)
         )
-        xy = jnp.where(h.env == PARKED, h.xy, xy)
+        xy = jnp.where(h.env == PARKED, h.xy, xy)  # (a copy's xy is its source's)
         return state.replace(
             pipeline_state=HostHandle(key=h.key, env=env, t=t, xy=xy),
             obs=obs,
@@ -582,6 +610,18 @@ class HostEnv(NSEnv):
         it stays parked). The rollout continues a finished evaluation lane from it."""
         h = state.pipeline_state
         return state.replace(pipeline_state=h.replace(env=jnp.full_like(h.env, PARKED)))
+
+    def repeat_first(self, state: State) -> State:
+        """The evaluation start ``state [E]`` of an env with ``deterministic_reset`` (every
+        reset the same start, a deterministic simulator): lanes 1.. become copies, each step
+        giving them the results of the lane before it (in the flattened batch of a call:
+        lane 0, whose episode they repeat), so one host env steps the E identical episodes.
+        Other envs: ``state`` as is."""
+        if not self.deterministic_reset:
+            return state
+        h = state.pipeline_state
+        env = jnp.where(jnp.arange(h.env.shape[0]) > 0, SHADOW, h.env)
+        return state.replace(pipeline_state=h.replace(env=env))
 
     def release(self, state: State) -> None:
         """Free the host envs bound by ``state`` (any batch shape: ``[...]`` lanes), which the

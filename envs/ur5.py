@@ -214,6 +214,9 @@ class UR5(HostEnv):
 
     episode_length = 512
     has_success = True
+    #: the thesis fixes the start (section 4.5: "the initial and desired end-effector (EE)
+    #: position is set to fixed values"): every reset is the neutral pose
+    deterministic_reset = True
 
     def __init__(self, workers: int = 0, **overrides):
         spec = GymSpec(make=UR5Reach, behavior=ee_xy, kwargs=overrides, success=reach_success)

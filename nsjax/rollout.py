@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import ACTION_HIGH, ACTION_LOW, State, park, release, terminated
+from envs.base import ACTION_HIGH, ACTION_LOW, State, park, release, repeat_first, terminated
 from nsjax.networks import gaussian_log_prob
 from nsjax.ppo import Networks, Params
 
@@ -194,8 +194,10 @@ def evaluate(
 ) -> EvalResult:
     """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action; episode e
     starts from ``env.reset(jax.random.split(key, n_episodes)[e])``. Lanes still in an episode
-    at the end are released (``envs.base.release``)."""
+    at the end are released (``envs.base.release``); on an env whose every reset is the same
+    start they are one episode, stepped once (``envs.base.repeat_first``)."""
     state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
+    state = repeat_first(env, state)
     sample = jnp.zeros((n_episodes,), jnp.float32)
     final, tr = _scan(env, nets, params, state, park(env, state), key, length, sample)
     release(env, final)
@@ -218,9 +220,12 @@ def rollout_and_evaluate(
 
     Returns the N envs' state after the rollout, their ``Transition [n_steps, N, ...]`` and the
     evaluation of the E episodes' first ``eval_length`` steps. The E lanes' final states are
-    released (``envs.base.release``: an evaluation lane that restarted is mid-episode).
+    released (``envs.base.release``: an evaluation lane that restarted is mid-episode). On an
+    env whose every reset is the same start, the E episodes are one: lanes 1.. repeat lane 0's
+    steps (``envs.base.repeat_first``), which alone is stepped.
     """
     n, e = env_state.obs.shape[0], eval_state.obs.shape[0]
+    eval_state = repeat_first(env, eval_state)
     cat = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
     sample = jnp.concatenate([jnp.ones((n,)), jnp.zeros((e,))]).astype(jnp.float32)
     state, tr = _scan(

@@ -47,11 +47,12 @@ def ur5_run(tmp_path_factory):
 
 
 def test_host_envs_stay_within_training_and_evaluation_lanes(ur5_run):
-    # the evaluation lanes that restart, every collection lane, the first policy's training
-    # envs are all released and reused: (2 training + 2 evaluation lanes) x 2 seeds, whatever
-    # the policies and windows (8 collection envs x 2 actors x 2 seeds bound 32 before)
-    # (the training episodes are n_steps long: they end, and free their envs, with the run)
-    assert ur5_run.summary["host_envs"] == {"created": (2 + 2) * 2, "live_at_end": 0}
+    # the evaluation lanes that restart, every collection lane (passes of 2 lanes), the first
+    # policy's training envs are all released and reused: (2 training + 1 evaluation env) x 2
+    # seeds, whatever the policies and windows (8 collection envs x 2 actors x 2 seeds were
+    # bound at once before); the UR5's 2 identical evaluation episodes step one env
+    # (repeat_first); the training episodes are n_steps long and end with the run
+    assert ur5_run.summary["host_envs"] == {"created": (2 + 1) * 2, "live_at_end": 0}
     valid = np.asarray(ur5_run.summary["policy_info"][0]["ae_windows_valid"])  # [seeds, actors]
     assert valid.shape == (2, 2) and np.all(valid >= 32)  # each actor's share of the 64
 
@@ -106,7 +107,7 @@ def test_a_killed_host_worker_stops_the_run_and_resume_finishes_it(tmp_path):
     assert not (out / rundir.SUMMARY).exists()
     kept = checkpoint.steps(out)
     assert kept == [1]  # the first chunk's checkpoint (1 event done), and it verifies
-    checkpoint.verify(checkpoint.root(out) / f"{checkpoint.PREFIX}{kept[0]}")
+    checkpoint.verify(checkpoint.root(out) / f"{checkpoint.PREFIX}{kept[0]:06d}")
     again = cmd + ["--resume", str(out), "--quiet"]
     resumed = subprocess.run(again, env=env, capture_output=True, text=True, timeout=900)
     assert resumed.returncode == 0, resumed.stderr[-3000:]

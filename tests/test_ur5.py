@@ -130,3 +130,40 @@ def test_ur5_through_the_adapter_equals_by_hand():
                 ref.reset(seed=seed)
         ref.close()
     env.close()
+
+
+def test_identical_evaluation_episodes_run_once_with_the_same_numbers():
+    # the UR5's reset is the neutral pose whatever the key (thesis 4.5), so its deterministic
+    # evaluation episodes are one: lane 0 runs, counted 3 times; the training lanes keep their
+    # noise (drawn as for 2 + 3 lanes)
+    from nsjax import ppo
+    from nsjax.config import PPOConfig
+    from nsjax.rollout import rollout_and_evaluate
+
+    nets = ppo.make_networks(PPOConfig(hidden=(8,)), 6)
+    params = ppo.init_params(nets, jax.random.key(0), 12)
+
+    def run(twins):
+        env = envs.make("ur5", episode_length=8)
+        raw = env.unwrapped
+        if not twins:
+            raw.deterministic_reset = False  # as any env: every evaluation lane runs
+
+        @jax.jit
+        def go(key):
+            k_train, k_eval, k_roll = jax.random.split(key, 3)
+            start = jax.vmap(env.reset)(jax.random.split(k_train, 2))
+            ev0 = jax.vmap(env.reset)(jax.random.split(k_eval, 3))
+            return rollout_and_evaluate(env, nets, params, start, start, ev0, k_roll, 8, 8)[1:]
+
+        try:
+            return jax.device_get(go(jax.random.key(4))), raw.pool.lanes_stepped
+        finally:
+            env.close()
+
+    (tr, ev), stepped = run(twins=True)
+    (tr_ref, ev_ref), stepped_ref = run(twins=False)
+    for a, b in zip(jax.tree.leaves((tr, ev)), jax.tree.leaves((tr_ref, ev_ref)), strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert ev.ret.shape == (3,) and np.all(ev.ret == ev_ref.ret[0]) and np.ptp(tr.reward) > 0
+    assert stepped == (2 + 1) * 8 and stepped_ref == (2 + 3) * 8
