@@ -16,7 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import ACTION_HIGH, ACTION_LOW, State, park, release, terminated
+from envs.base import ACTION_HIGH, ACTION_LOW, State, park, release, repeat_first, terminated
 from nsjax.networks import gaussian_log_prob
 from nsjax.ppo import Networks, Params
 
@@ -202,6 +202,7 @@ def evaluate_transitions(
     (each env's first episode, then a parked lane: ``envs.base.park``). Lanes still in an
     episode at the end are released (``envs.base.release``)."""
     state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
+    state = repeat_first(env, state)
     sample = jnp.zeros((n_episodes,), jnp.float32)
     final, tr = _scan(env, nets, params, state, park(env, state), key, length, sample)
     release(env, final)
@@ -213,7 +214,8 @@ def evaluate(
 ) -> EvalResult:
     """Run ``n_episodes`` episodes of at most ``length`` steps with the mean action; episode e
     starts from ``env.reset(jax.random.split(key, n_episodes)[e])``. Lanes still in an episode
-    at the end are released (``envs.base.release``)."""
+    at the end are released (``envs.base.release``); on an env whose every reset is the same
+    start they are one episode, stepped once (``envs.base.repeat_first``)."""
     return summarize_episodes(evaluate_transitions(env, nets, params, key, n_episodes, length))
 
 
@@ -233,7 +235,9 @@ def rollout_and_evaluate(
 
     Returns the N envs' state after the rollout, their ``Transition [n_steps, N, ...]`` and the
     evaluation of the E episodes' first ``eval_length`` steps. The E lanes' final states are
-    released (``envs.base.release``: an evaluation lane that restarted is mid-episode).
+    released (``envs.base.release``: an evaluation lane that restarted is mid-episode). On an
+    env whose every reset is the same start, the E episodes are one: lanes 1.. repeat lane 0's
+    steps (``envs.base.repeat_first``), which alone is stepped.
     """
     state, train, ev = rollout_and_evaluate_transitions(
         env, nets, params, env_state, reset_state, eval_state, key, n_steps, eval_length
@@ -256,6 +260,7 @@ def rollout_and_evaluate_transitions(
     ``(state [N], train Transition [n_steps, N, ...], eval Transition [eval_length, E, ...])``
     (the archive scores the evaluation episodes' windows, ``--alpha-fitness mixed``)."""
     n, e = env_state.obs.shape[0], eval_state.obs.shape[0]
+    eval_state = repeat_first(env, eval_state)
     cat = lambda a, b: jax.tree.map(lambda x, y: jnp.concatenate([x, y]), a, b)
     sample = jnp.concatenate([jnp.ones((n,)), jnp.zeros((e,))]).astype(jnp.float32)
     state, tr = _scan(
