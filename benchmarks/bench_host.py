@@ -85,7 +85,7 @@ def adapter_runner(name, batch, actions, workers):
     import jax
 
     import envs
-    from nsjax.rollout import _where_done
+    from nsjax.rollout import where_done
 
     length = len(actions)
     if workers == "mjx":
@@ -101,7 +101,7 @@ def adapter_runner(name, batch, actions, workers):
 
         def body(s, a):
             s = jax.vmap(env.step)(s, a)
-            return _where_done(s.done, first, s), s.reward
+            return where_done(s.done, first, s), s.reward
 
         return jax.lax.scan(body, first, acts)[1]
 

@@ -4,16 +4,24 @@ Names: ``maze`` (Double Deceptive Maze), ``open-maze`` (no walls), ``swimmer`` (
 MJX). Host envs (``walker``, ``ur5``) join the same registry through a host-callback adapter.
 Every env returned by ``make`` is wrapped in Brax's ``EpisodeWrapper`` with its time limit, so
 ``info['truncation']`` and ``info['steps']`` are always present.
+
+Importing ``envs`` loads no simulator: an env's module (MJX, Box2D, PyBullet) is imported when
+``make`` builds it. The facts analysis reads without a simulator are in ``envs.facts``.
 """
 
 from __future__ import annotations
 
 import contextlib
 import difflib
+import importlib
 import io
 import re
 import sys
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from envs.base import EpisodeWrapper, NSEnv
 
 #: what ``mujoco.mjx`` prints on import when the optional NVIDIA Warp backend is not installed
 _WARP_ABSENT = re.compile(
@@ -36,13 +44,22 @@ def _import_mjx_quietly() -> None:
                 print(line)
 
 
-_import_mjx_quietly()
-
-from envs.base import EpisodeWrapper, NSEnv  # noqa: E402
-
-_REGISTRY: dict[str, Callable[..., NSEnv]] = {}
+_REGISTRY: dict[str, Callable[..., Any]] = {}
 _HOST: set[str] = set()
-_NATIVE: dict[str, Callable[..., NSEnv]] = {}
+_NATIVE: dict[str, Callable[..., Any]] = {}
+
+
+def _lazy(module: str, cls: str, mjx: bool = False) -> Callable[..., Any]:
+    """``envs.<module>.<cls>``, imported when first called (``mjx``: ``mujoco.mjx`` first,
+    quietly)."""
+
+    def construct(**overrides):
+        if mjx:
+            _import_mjx_quietly()
+        return getattr(importlib.import_module(f"envs.{module}"), cls)(**overrides)
+
+    construct.__name__ = construct.__qualname__ = cls
+    return construct
 
 
 def register(name: str, constructor: Callable[..., NSEnv]) -> None:
@@ -84,6 +101,8 @@ def make(
                 f"--backend native exists for {', '.join(sorted(_NATIVE))}, not {name!r}"
             )
         constructor = _NATIVE[name]
+    from envs.base import EpisodeWrapper
+
     env = constructor(**overrides)
     length = env.episode_length if episode_length is None else int(episode_length)
     if length < 1:
@@ -94,21 +113,20 @@ def make(
 
 
 def _register_builtin() -> None:
-    from envs import maze, swimmer
-
-    register("maze", maze.DeceptiveMaze)
-    register("open-maze", maze.OpenMaze)
-    register("swimmer", swimmer.Swimmer)
+    register("maze", _lazy("maze", "DeceptiveMaze", mjx=True))
+    register("open-maze", _lazy("maze", "OpenMaze", mjx=True))
+    register("swimmer", _lazy("swimmer", "Swimmer", mjx=True))
     _register_host()
 
 
 def _register_host() -> None:
-    from envs import native, ur5, walker
-
-    register("walker", walker.Walker)
-    register("ur5", ur5.UR5)
+    register("walker", _lazy("walker", "Walker"))
+    register("ur5", _lazy("ur5", "UR5"))
     _HOST.update({"walker", "ur5"})
-    _NATIVE.update(maze=native.NativeMaze, swimmer=native.NativeSwimmer)
+    _NATIVE.update(
+        maze=_lazy("native", "NativeMaze", mjx=True),
+        swimmer=_lazy("native", "NativeSwimmer", mjx=True),
+    )
 
 
 _register_builtin()

@@ -33,13 +33,25 @@ import abc
 from typing import Any
 
 import jax
-from brax.envs.base import Env, State, Wrapper
-from brax.envs.wrappers.training import EpisodeWrapper
 
-__all__ = ["Env", "State", "Wrapper", "EpisodeWrapper", "NSEnv", "terminated"]
+from envs import _import_mjx_quietly
+from envs.facts import ACTION_HIGH, ACTION_LOW, terminated
 
-ACTION_LOW = -1.0
-ACTION_HIGH = 1.0
+_import_mjx_quietly()  # brax imports mujoco.mjx: without its "Failed to import warp" lines
+
+from brax.envs.base import Env, State, Wrapper  # noqa: E402
+from brax.envs.wrappers.training import EpisodeWrapper  # noqa: E402
+
+__all__ = [
+    "ACTION_HIGH",
+    "ACTION_LOW",
+    "Env",
+    "State",
+    "Wrapper",
+    "EpisodeWrapper",
+    "NSEnv",
+    "terminated",
+]
 
 
 class NSEnv(Env, abc.ABC):
@@ -59,8 +71,3 @@ class NSEnv(Env, abc.ABC):
     @property
     def backend(self) -> str:
         return "mjx"
-
-
-def terminated(state: State) -> jax.Array:
-    """1.0 where the task (not the time limit) ended the episode; same shape as ``state.done``."""
-    return state.done * (1.0 - state.info["truncation"])

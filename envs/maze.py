@@ -36,6 +36,11 @@ cell is also the faster choice (cap 3 against 4; ``docs/BENCHMARKS.md``).
 
 from __future__ import annotations
 
+# isort: off
+import envs.base  # noqa: F401  (first: it imports mujoco.mjx without the warp lines)
+
+# isort: on
+
 from collections.abc import Sequence
 from typing import Any
 
@@ -47,6 +52,7 @@ from mujoco import mjx
 
 from envs import mjx_exact
 from envs.base import NSEnv, State
+from envs.facts import DECEPTIVE_MAP, MAZE_GOAL_RADIUS
 
 __all__ = [
     "DECEPTIVE_MAP",
@@ -58,21 +64,6 @@ __all__ = [
     "merge_walls",
     "maze_xml",
     "required_geom_pairs",
-]
-
-#: the Double Deceptive Maze of the thesis (fig. 6): 15 wide, 11 tall, start (0, 2), goal (0, -4)
-DECEPTIVE_MAP: list[list[Any]] = [
-    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
-    [1, 0, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 1],
-    [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1],
-    [1, 0, 0, 0, 0, 1, 0, "r", 0, 1, 0, 0, 0, 0, 1],
-    [1, 0, 0, 0, 0, 1, 1, 0, 1, 1, 0, 0, 0, 0, 1],
-    [1, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 1],
-    [1, 0, 1, 0, 0, 0, 1, 0, 1, 0, 0, 0, 1, 0, 1],
-    [1, 0, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 0, 1],
-    [1, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 0, 1],
-    [1, 0, 0, 0, 0, 0, 1, "g", 1, 0, 0, 0, 0, 0, 1],
-    [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
 ]
 
 #: no walls: one free start cell centred on the origin
@@ -315,7 +306,7 @@ class Maze(NSEnv):
         goal: Sequence[float] | None = None,
         distance_scale: float = 5.0,
         forward_scale: float = 0.1,
-        goal_radius: float = 0.45,
+        goal_radius: float = MAZE_GOAL_RADIUS,
         goal_bonus: float = 2500.0,
         terminate_at_goal: bool = True,
         velocity_limit: float = 5.0,
@@ -433,6 +424,11 @@ class Maze(NSEnv):
     def behavior(self, state: State) -> jax.Array:
         """The ball's ``(x, y)``: ``[2]`` float32."""
         return state.obs[..., :2]
+
+    def qpos_xy(self, qpos: np.ndarray) -> np.ndarray:
+        """The ball's ``(x, y)`` from MuJoCo ``qpos [..., 2]`` (its two slide joints), for
+        drawing its trail on a rendered episode."""
+        return np.asarray(qpos)[..., :2]
 
 
 class DeceptiveMaze(Maze):

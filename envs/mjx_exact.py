@@ -29,6 +29,11 @@ native references). This relies on MJX internals (``mujoco.mjx._src``) of mujoco
 
 from __future__ import annotations
 
+# isort: off
+import envs.base  # noqa: F401  (first: it imports mujoco.mjx without the warp lines)
+
+# isort: on
+
 import itertools
 
 import jax

@@ -14,8 +14,8 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from envs.facts import DECEPTIVE_MAP
 from envs.host import GymSpec, HostEnv
-from envs.maze import DECEPTIVE_MAP
 
 __all__ = ["NativeSwimmer", "NativeMaze", "PointMazeReward", "make_point_maze"]
 

@@ -10,6 +10,11 @@ qpos[0]``, reset noise uniform in ``[-0.1, 0.1]`` on every ``qpos`` and ``qvel``
 
 from __future__ import annotations
 
+# isort: off
+import envs.base  # noqa: F401  (first: it imports mujoco.mjx without the warp lines)
+
+# isort: on
+
 import importlib.util
 import os
 

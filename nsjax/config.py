@@ -178,6 +178,22 @@ class RunConfig:
         return cls(env=env, **{**base, **overrides})
 
 
+def make_env(cfg: RunConfig, workers: int | None = None) -> Any:
+    """The env of ``cfg``: ``envs.make`` with its episode length, backend and options (the one
+    "config -> env" function; ``workers``: host-env worker processes, default
+    ``cfg.host_workers``). Raises ``ValueError`` for an unknown env."""
+    import envs  # loads no simulator until make builds the env
+
+    if cfg.env not in envs.names():
+        raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
+    overrides: dict[str, Any] = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    if envs.is_host(cfg.env, cfg.backend):
+        overrides["workers"] = cfg.host_workers if workers is None else workers
+    if cfg.backend != "mjx":
+        overrides["backend"] = cfg.backend
+    return envs.make(cfg.env, episode_length=episode_length(cfg), **overrides)
+
+
 def batch_size(cfg: RunConfig) -> int:
     """Samples per seed per update: ``n_envs * n_steps``."""
     return cfg.n_envs * cfg.n_steps

@@ -1,7 +1,14 @@
-"""Rollouts: the scanned training rollout and the deterministic evaluation episodes.
+"""Rollouts: the one episode loop (``unroll``), the scanned training rollout and the
+deterministic evaluation episodes.
 
 Thesis section 3.2 (PPO's data collection, Stable-Baselines3 semantics) and section 6.2 (the
 evaluation episodes whose mean return is the "fitness" the dynamic alpha compares).
+
+``unroll(env, act, state, key, n_steps, ...)`` is the only loop over env steps (as Brax's
+``acting.generate_unroll``): ``act(obs, key) -> (action, log_prob)`` is the policy, the action
+is clipped to the env's bounds, and an env whose episode ends restarts from ``reset_state``
+(``where_done``). Training (``rollout``), evaluation (``evaluate``, ``rollout_and_evaluate``),
+the GIF episodes (``episode_qpos``) and eval.py's UR5 IK counting and walker gaits all call it.
 
 Env state is carried across rollouts, as Stable-Baselines3 carries its vectorised envs: an
 episode that ends inside a rollout is replaced by a fresh start (drawn once per rollout), and
@@ -10,15 +17,19 @@ the transition keeps the true final observation so GAE can bootstrap on truncati
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import ACTION_HIGH, ACTION_LOW, State, terminated
+from envs.facts import ACTION_HIGH, ACTION_LOW, terminated
 from nsjax.networks import gaussian_log_prob
 from nsjax.ppo import Networks, Params
+
+if TYPE_CHECKING:
+    from envs.base import State
 
 
 class Transition(NamedTuple):
@@ -33,6 +44,7 @@ class Transition(NamedTuple):
     next_obs: jax.Array  # [T, N, obs_dim] s_{t+1} before any auto-reset
     xy: jax.Array  # [T, N, 2]           behaviour coordinates after the step (before reset)
     success: jax.Array  # [T, N]         the goal was reached at t (0 for envs without one)
+    extra: Any = None  # [T, N, ...]     ``unroll``'s ``extra(state)`` after the step, if asked
 
 
 def episode_starts(done: jax.Array) -> jax.Array:
@@ -41,7 +53,10 @@ def episode_starts(done: jax.Array) -> jax.Array:
     return jnp.concatenate([jnp.ones_like(done[:1]), done[:-1]], axis=0)
 
 
-def _where_done(done: jax.Array, new: Any, old: Any) -> Any:
+def where_done(done: jax.Array, new: Any, old: Any) -> Any:
+    """``new`` where ``done [B]`` (or ``[]``), else ``old``, leaf by leaf (states of ``[B, ...]``
+    leaves): the auto-reset of an env whose episode ended."""
+
     def pick(n, o):
         d = jnp.reshape(done, done.shape + (1,) * (n.ndim - done.ndim)).astype(bool)
         return jnp.where(d, n, o)
@@ -51,6 +66,79 @@ def _where_done(done: jax.Array, new: Any, old: Any) -> Any:
 
 def _success(state: State) -> jax.Array:
     return state.metrics.get("success", jnp.zeros_like(state.reward))
+
+
+#: a policy for ``unroll``: ``(obs [B, obs_dim], key) -> (action [B, act_dim], log_prob [B])``
+Act = Callable[[jax.Array, jax.Array], tuple[jax.Array, jax.Array]]
+
+
+def unroll(
+    env: Any,
+    act: Act,
+    state: State,
+    key: jax.Array,
+    n_steps: int,
+    reset_state: State | None = None,
+    extra: Callable[[State], Any] | None = None,
+    batched: bool = True,
+) -> tuple[State, Transition]:
+    """``n_steps`` env steps of ``act`` from ``state`` under ``lax.scan``.
+
+    ``act(obs, key_t)`` gives ``(action, log_prob)`` (``key_t``: step t's key, split from
+    ``key``); the env gets the action clipped to its bounds, the transition the unclipped one.
+    An env whose episode ends restarts from ``reset_state`` (None: it steps on as it is);
+    ``extra(next_state)`` adds what else a caller records (``Transition.extra``, e.g. MuJoCo's
+    ``qpos``). ``batched``: ``state`` holds ``[B]`` envs (``vmap`` of ``env.step``), else one.
+    Returns the state after the last step and the ``Transition`` (``[n_steps, B, ...]``).
+    """
+    step_fn = jax.vmap(env.step) if batched else env.step
+    behavior = jax.vmap(env.behavior) if batched else env.behavior
+
+    def body(state, key_t):
+        action, log_prob = act(state.obs, key_t)
+        nstate = step_fn(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
+        tr = Transition(
+            obs=state.obs,
+            action=action,
+            log_prob=log_prob,
+            reward=nstate.reward,
+            done=nstate.done,
+            terminated=terminated(nstate),
+            next_obs=nstate.obs,
+            xy=behavior(nstate),
+            success=_success(nstate),
+            extra=None if extra is None else extra(nstate),
+        )
+        carry = nstate if reset_state is None else where_done(nstate.done, reset_state, nstate)
+        return carry, tr
+
+    return jax.lax.scan(body, state, jax.random.split(key, n_steps))
+
+
+def gaussian_act(nets: Networks, actor: Any, noise_scale: jax.Array | float = 1.0) -> Act:
+    """The PPO actor as an ``unroll`` policy: ``mean + exp(log_std) * N(0, 1) * noise_scale``
+    (``noise_scale`` ``[B]`` per env, or a scalar; 0: the mean action) and its log-probability."""
+
+    def act(obs, key_t):
+        mean, log_std = nets.actor.apply(actor, obs)
+        scale = jnp.asarray(noise_scale)
+        scale = scale[:, None] if scale.ndim == 1 else scale
+        noise = jax.random.normal(key_t, mean.shape) * scale
+        action = mean + jnp.exp(log_std) * noise
+        return action, gaussian_log_prob(action, mean, log_std)
+
+    return act
+
+
+def mean_act(nets: Networks, actor: Any) -> Act:
+    """The PPO actor's mean action as an ``unroll`` policy (log-probability 0: not used)."""
+
+    def act(obs, key_t):
+        del key_t
+        mean, _ = nets.actor.apply(actor, obs)
+        return mean, jnp.zeros(mean.shape[:-1], mean.dtype)
+
+    return act
 
 
 def _scan(
@@ -66,29 +154,8 @@ def _scan(
     """``n_steps`` of B envs; env b samples its action where ``sample [B]`` is 1, else takes the
     mean. Actions are clipped to the action bounds for the env; an env whose episode ends is
     replaced by its ``reset_state`` (the transition keeps the true final observation)."""
-    step_fn = jax.vmap(env.step)
-    behavior = jax.vmap(env.behavior)
-
-    def body(state, key_t):
-        mean, log_std = nets.actor.apply(params.actor, state.obs)
-        noise = jax.random.normal(key_t, mean.shape) * sample[:, None]
-        action = mean + jnp.exp(log_std) * noise
-        log_prob = gaussian_log_prob(action, mean, log_std)
-        nstate = step_fn(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
-        tr = Transition(
-            obs=state.obs,
-            action=action,
-            log_prob=log_prob,
-            reward=nstate.reward,
-            done=nstate.done,
-            terminated=terminated(nstate),
-            next_obs=nstate.obs,
-            xy=behavior(nstate),
-            success=_success(nstate),
-        )
-        return _where_done(nstate.done, reset_state, nstate), tr
-
-    return jax.lax.scan(body, state, jax.random.split(key, n_steps))
+    act = gaussian_act(nets, params.actor, sample)
+    return unroll(env, act, state, key, n_steps, reset_state)
 
 
 def rollout(
@@ -189,14 +256,10 @@ def episode_qpos(env: Any, nets: Networks, params: Params, key: jax.Array) -> np
     @jax.jit
     def run(key):
         state = env.reset(key)
-
-        def body(state, _):
-            mean, _ = nets.actor.apply(params.actor, state.obs)
-            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
-            return nstate, (nstate.pipeline_state.qpos, nstate.done)
-
-        _, (qpos, done) = jax.lax.scan(body, state, None, length=env.episode_length)
-        return jnp.concatenate([state.pipeline_state.qpos[None], qpos]), done
+        qpos = lambda s: s.pipeline_state.qpos
+        act = mean_act(nets, params.actor)
+        _, tr = unroll(env, act, state, key, env.episode_length, extra=qpos, batched=False)
+        return jnp.concatenate([state.pipeline_state.qpos[None], tr.extra]), tr.done
 
     qpos, done = jax.device_get(run(key))
     ends = np.flatnonzero(done)

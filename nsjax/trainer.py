@@ -41,6 +41,9 @@ import jax.numpy as jnp
 from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
+from nsjax.keys import iteration_key, seed_keys, step_keys
+
+__all__ = ["iteration_key", "make_train", "seed_keys", "step_keys"]  # the keys: nsjax.keys
 from nsjax.novelty import NoveltyTerm, PolicyEnd, mix_rewards, modes
 from nsjax.rollout import Transition, evaluate, rollout, rollout_and_evaluate
 
@@ -107,38 +110,6 @@ class Trainer(NamedTuple):
     end_policy: Any
     restart_envs: Any
     ends_policy: bool  # some term has end-of-policy work (``end_policy`` does something)
-
-
-class StepKeys(NamedTuple):
-    """The keys one iteration uses (``step_keys(iteration_key(run_key, iteration))``)."""
-
-    reset: jax.Array  # fresh starts for the training envs whose episode ends
-    rollout: jax.Array  # action noise
-    update: jax.Array  # minibatch permutations
-    terms: jax.Array  # the novelty terms' training
-    eval: jax.Array  # the evaluation episodes' starts (``evaluate``'s key)
-
-
-def iteration_key(run_key: jax.Array, iteration) -> jax.Array:
-    """The key of ``iteration`` for a seed whose run key is ``run_key``."""
-    return jax.random.fold_in(run_key, iteration)
-
-
-def step_keys(key: jax.Array) -> StepKeys:
-    """The named keys an iteration splits from its ``iteration_key``."""
-    return StepKeys(*jax.random.split(key, 5))
-
-
-def seed_keys(base_seed: int, seeds: int, first: int = 0) -> tuple[jax.Array, jax.Array]:
-    """``(init_keys [S], run_keys [S])`` of seeds ``first .. first + S - 1``: seed s of a sweep
-    with ``--seed base_seed`` uses ``fold_in(key(base_seed), s)``, so its keys do not depend on
-    how many seeds run beside it, nor in which process (``--procs``)."""
-    import numpy as np
-
-    base = jax.random.key(base_seed)
-    keys = jax.vmap(lambda s: jax.random.fold_in(base, s))(np.arange(first, first + seeds))
-    init_keys, run_keys = jax.vmap(jax.random.split, out_axes=1)(keys)
-    return init_keys, run_keys
 
 
 def _first_end_xy(tr: Transition) -> jax.Array:

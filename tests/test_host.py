@@ -19,7 +19,7 @@ from faulty_env import Counter, counter_xy
 
 import envs
 from envs.host import GymSpec, HostEnv, host_seed
-from nsjax.rollout import _where_done
+from nsjax.rollout import where_done
 
 SEEDS, LANES, STEPS = 2, 3, 120
 
@@ -41,7 +41,7 @@ def _rollout_fn(env):
                 "handle": s.pipeline_state.env,
                 "xy": vv(env.behavior)(s),
             }
-            return _where_done(s.done, first, s), out
+            return where_done(s.done, first, s), out
 
         return first, jax.lax.scan(body, first, actions)[1]
 

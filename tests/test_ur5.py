@@ -15,7 +15,7 @@ import envs
 from envs import ur5_kinematics as kin
 from envs.host import host_seed
 from envs.ur5 import NEUTRAL, UR5Reach
-from nsjax.rollout import _where_done
+from nsjax.rollout import where_done
 
 
 @pytest.fixture(scope="module")
@@ -109,7 +109,7 @@ def test_ur5_through_the_adapter_equals_by_hand():
         def body(s, a):
             s = jax.vmap(env.step)(s, a)
             out = (s.obs, s.reward, s.done, s.info["truncation"], s.metrics["success"])
-            return _where_done(s.done, first, s), out
+            return where_done(s.done, first, s), out
 
         return first, jax.lax.scan(body, first, acts)[1]
 

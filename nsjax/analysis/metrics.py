@@ -32,18 +32,14 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from envs import facts
 from nsjax.analysis import frechet as frechet_lib
 
 #: thesis Tables 13-15: a trajectory is unique when its Frechet distance is above 2.5 (metres)
 DEFAULT_THRESHOLD = 2.5
-#: Deceptive Maze goal (thesis section 4.4) and the distance at which the episode ends
-MAZE_GOAL = (0.0, -4.0)
-MAZE_GOAL_RADIUS = 0.45
-#: one env step moves the ball at most 5 m/s * 0.01 s; a recorded trajectory may stop one step
-#: short of the goal, so success is read off a trajectory with this much slack
-MAZE_STEP_SLACK = 0.05
-#: the top of the bottom corridor in the Deceptive Maze: y below this is row 7 or lower
-MAZE_GATE_Y = -2.5
+#: the Deceptive Maze's goal, radius, trajectory slack and gate: env facts, from ``envs.facts``
+MAZE_GOAL, MAZE_GOAL_RADIUS = facts.MAZE_GOAL, facts.MAZE_GOAL_RADIUS
+MAZE_STEP_SLACK, MAZE_GATE_Y = facts.MAZE_STEP_SLACK, facts.MAZE_GATE_Y
 
 PATHS = ("left", "right")
 

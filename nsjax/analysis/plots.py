@@ -31,7 +31,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.patches import Rectangle  # noqa: E402
 
-from envs.maze import DECEPTIVE_MAP  # noqa: E402
+from envs.facts import DECEPTIVE_MAP, WALKER_JOINTS  # noqa: E402
 
 #: the Deceptive Maze map, defined once, in the env
 DECEPTIVE_MAZE = DECEPTIVE_MAP
@@ -318,6 +318,53 @@ def default_camera(mj_model: Any, aspect: float = 4 / 3) -> Any:
     return cam
 
 
+def _metres_per_pixel(mj_model: Any, camera: Any, height: int) -> float | None:
+    """The image's metres per pixel for a free camera looking down (``default_camera``'s),
+    else None (the overlay then keeps its sizes in metres)."""
+    if not hasattr(camera, "distance"):
+        return None
+    view = 2.0 * camera.distance * np.tan(np.deg2rad(mj_model.vis.global_.fovy / 2))
+    return float(view / height)
+
+
+def _draw_overlay(scene, trail, t, goal, metres, marker_px) -> None:
+    """Add the trail up to step ``t``, a disc at the position of step ``t`` and a goal ring to
+    ``scene`` (``mujoco.MjvScene``) as visual-only geoms, lifted above the walls."""
+    import mujoco
+
+    z = 0.45  # above the maze walls (0.4 high)
+    px = metres if metres is not None else 0.01
+
+    def add(kind, size, pos, rgba):
+        if scene.ngeom >= scene.maxgeom:
+            return
+        mujoco.mjv_initGeom(
+            scene.geoms[scene.ngeom],
+            kind,
+            np.asarray(size, np.float64),
+            np.asarray(pos, np.float64),
+            np.eye(3).reshape(-1),
+            np.asarray(rgba, np.float32),
+        )
+        scene.ngeom += 1
+
+    if goal is not None:  # a ring of small dots around the goal, and its centre
+        from envs.facts import MAZE_GOAL_RADIUS
+
+        r = max(MAZE_GOAL_RADIUS, 4 * px)
+        for a in np.linspace(0, 2 * np.pi, 24, endpoint=False):
+            p = (goal[0] + r * np.cos(a), goal[1] + r * np.sin(a), z)
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, (1.2 * px, 0, 0), p, (0.9, 0.1, 0.1, 1))
+        add(mujoco.mjtGeom.mjGEOM_SPHERE, (2.5 * px, 0, 0), (*goal, z), (0.9, 0.1, 0.1, 1))
+    if trail is not None:
+        pts = trail[: t + 1]
+        keep = max(1, len(pts) // 400)  # at most ~400 trail dots per frame
+        for p in pts[::keep]:
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, (1.0 * px, 0, 0), (*p, z), (0.1, 0.3, 0.9, 0.8))
+        radius = max(marker_px / 2 * px, 0.1)
+        add(mujoco.mjtGeom.mjGEOM_SPHERE, (radius, 0, 0), (*trail[t], z + 0.01), (1, 0.8, 0, 1))
+
+
 def render_gif(
     mj_model: Any,
     qpos,
@@ -327,8 +374,15 @@ def render_gif(
     height: int = 240,
     camera: Any = None,
     every: int = 1,
+    trail: Any = None,
+    goal: Any = None,
+    marker_px: float = 8.0,
 ) -> Path:
     """Render a ``[T, nq]`` qpos sequence of ``mj_model`` into a GIF at ``path``.
+
+    ``trail [T, 2]``: the planar position of the moving body at each qpos (the maze's ball):
+    each frame draws it as a disc at least ``marker_px`` pixels across with the path so far
+    behind it; ``goal (x, y)``: a ring around the goal (``envs.facts.MAZE_GOAL_RADIUS``).
 
     Each frame sets ``qpos`` (velocities zero), runs ``mj_forward`` and renders with
     ``mujoco.Renderer`` from ``camera`` (a camera id or name, -1 for MuJoCo's free camera, an
@@ -354,23 +408,26 @@ def render_gif(
         ) from e
     data = mujoco.MjData(mj_model)
     camera = default_camera(mj_model, width / height) if camera is None else camera
+    if trail is not None:
+        trail = np.asarray(trail, dtype=np.float64)
+        if trail.shape != (qpos.shape[0], 2):
+            raise ValueError(f"trail must be [T={qpos.shape[0]}, 2], got shape {trail.shape}")
+    metres = _metres_per_pixel(mj_model, camera, height)
     frames = []
     try:
-        for q in qpos[::every]:
-            data.qpos[:] = q
+        for t in range(0, qpos.shape[0], every):
+            data.qpos[:] = qpos[t]
             data.qvel[:] = 0.0
             mujoco.mj_forward(mj_model, data)
             renderer.update_scene(data, camera=camera)
+            if trail is not None or goal is not None:
+                _draw_overlay(renderer.scene, trail, t, goal, metres, marker_px)
             frames.append(renderer.render().copy())
     finally:
         renderer.close()
     path = Path(path)
     imageio.mimsave(path, frames, duration=1000.0 / fps * every, loop=0)
     return path
-
-
-#: BipedalWalker-v3 observation indices of the hip and knee angles (knees offset by +1 rad)
-WALKER_JOINTS = {"hip 1": 4, "knee 1": 6, "hip 2": 9, "knee 2": 11}
 
 
 def plot_gait(

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.base import ACTION_HIGH, ACTION_LOW
+from envs.facts import ACTION_HIGH, ACTION_LOW
 from nsjax import rundir
 from nsjax.networks import Actor
 

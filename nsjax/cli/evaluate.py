@@ -331,7 +331,7 @@ def rerun(run) -> list[dict[str, Any]]:
     from nsjax import config as config_lib
     from nsjax import ppo, rollout, rundir
     from nsjax.analysis import policy
-    from nsjax.trainer import iteration_key, seed_keys, step_keys
+    from nsjax.keys import iteration_key, seed_keys, step_keys
 
     cfg = run.config
     if cfg.policies > 1:
@@ -390,11 +390,11 @@ def ur5_ik_configurations(run, sampled: int = 0) -> Any:
     import jax.numpy as jnp
     import numpy as np
 
-    from envs.base import ACTION_HIGH, ACTION_LOW
+    from envs.facts import UR5_JOINTS
     from envs.ur5_kinematics import ik_configuration
     from nsjax import config as config_lib
     from nsjax import ppo, rundir
-    from nsjax.rollout import _where_done
+    from nsjax.rollout import gaussian_act, unroll
 
     cfg = run.config
     env = _make_env(cfg)
@@ -406,16 +406,9 @@ def ur5_ik_configurations(run, sampled: int = 0) -> Any:
     def episode(actor, key, noisy):
         key_reset, key_noise = jax.random.split(key)
         first = env.reset(key_reset)
-
-        def body(state, key_t):
-            mean, log_std = nets.actor.apply(actor, state.obs)
-            noise = jax.random.normal(key_t, mean.shape) * noisy
-            action = mean + jnp.exp(log_std) * noise
-            nstate = env.step(state, jnp.clip(action, ACTION_LOW, ACTION_HIGH))
-            out = (nstate.obs, nstate.metrics["success"], nstate.done)
-            return _where_done(nstate.done, first, nstate), out
-
-        return jax.lax.scan(body, first, jax.random.split(key_noise, length))[1]
+        act = gaussian_act(nets, actor, noisy)
+        _, tr = unroll(env, act, first, key_noise, length, reset_state=first, batched=False)
+        return tr.next_obs, tr.success, tr.done
 
     def episodes(actor):
         keys = jax.random.split(jax.random.key(cfg.seed), 1 + sampled)
@@ -429,7 +422,7 @@ def ur5_ik_configurations(run, sampled: int = 0) -> Any:
     for idx in np.ndindex(*obs.shape[:3]):
         end = int(np.argmax(done[idx] > 0))  # the first episode's last step
         if success[idx][end] > 0:
-            out[idx] = ik_configuration(obs[idx][end, 6:12])
+            out[idx] = ik_configuration(obs[idx][end, UR5_JOINTS])
     return out
 
 
@@ -596,13 +589,25 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
 
 
 def _make_env(cfg):
-    import envs
+    """The run's env (``nsjax.config.make_env``), host envs in this process."""
     from nsjax import config as config_lib
 
-    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
-    if getattr(cfg, "backend", "mjx") != "mjx":
-        overrides["backend"] = cfg.backend
-    return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **overrides)
+    return config_lib.make_env(cfg, workers=0)
+
+
+def _gif_options(env, qpos) -> dict[str, Any]:
+    """``render_gif``'s options for an episode of ``env``: about 200 frames at 50 fps; for an
+    env whose qpos gives a planar position (the mazes' ``qpos_xy``), its trail and its goal."""
+    import numpy as np
+
+    opts: dict[str, Any] = {"fps": 50, "every": -(-len(qpos) // 200)}
+    qpos_xy = getattr(env, "qpos_xy", None)
+    if callable(qpos_xy):
+        opts["trail"] = np.asarray(qpos_xy(np.asarray(qpos)))
+        goal = getattr(env, "goal", None)
+        if goal is not None:
+            opts["goal"] = tuple(float(v) for v in goal)
+    return opts
 
 
 def write_gifs(run, out: Path) -> list[str]:
@@ -629,7 +634,7 @@ def write_gifs(run, out: Path) -> list[str]:
         )
         qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
         name = f"final_seed{s}.gif"
-        plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
+        plots.render_gif(mj_model, qpos, out / name, **_gif_options(env, qpos))
         written.append(name)
     if (run.path / rundir.CHECKPOINTS / "best").exists():
         best = policy.load_actors(run.path, "best")
@@ -637,7 +642,7 @@ def write_gifs(run, out: Path) -> list[str]:
             params = ppo.Params(actor=jax.tree.map(lambda x, s=s: x[s], best), critic=None)
             qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
             name = f"best_seed{s}.gif"
-            plots.render_gif(mj_model, qpos, out / name, fps=50, every=-(-len(qpos) // 200))
+            plots.render_gif(mj_model, qpos, out / name, **_gif_options(env, qpos))
             written.append(name)
     return written
 
@@ -646,14 +651,12 @@ def write_gaits(run, out: Path) -> list[str]:
     """Walker: one deterministic episode of each seed's final policy, its hull height and joint
     angles over time (``gait.png``)."""
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
-    from envs.base import ACTION_HIGH, ACTION_LOW
     from nsjax import config as config_lib
     from nsjax import ppo, rundir
     from nsjax.analysis import plots
-    from nsjax.rollout import _where_done
+    from nsjax.rollout import mean_act, unroll
 
     cfg = run.config
     env = _make_env(cfg)
@@ -663,14 +666,9 @@ def write_gaits(run, out: Path) -> list[str]:
 
     def episode(actor, key):
         first = env.reset(key)
-
-        def body(state, _):
-            mean, _ = nets.actor.apply(actor, state.obs)
-            nstate = env.step(state, jnp.clip(mean, ACTION_LOW, ACTION_HIGH))
-            out = (nstate.obs, env.behavior(nstate), nstate.done)
-            return _where_done(nstate.done, first, nstate), out  # a host env ends with its episode
-
-        return jax.lax.scan(body, first, None, length=length)[1]
+        act = mean_act(nets, actor)  # a host env ends with its episode: restart from first
+        _, tr = unroll(env, act, first, key, length, reset_state=first, batched=False)
+        return tr.next_obs, tr.xy, tr.done
 
     keys = jax.vmap(lambda s: jax.random.key(cfg.seed + s))(np.arange(cfg.seeds))
     try:
@@ -703,7 +701,7 @@ def _checkpoints_read(path: Path, ns: argparse.Namespace) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     ns = parse_args(argv)
     from nsjax import rundir
-    from nsjax.analysis.plots import RenderError
+    from nsjax.cli import exits
 
     try:
         run = rundir.load(ns.run_dir)
@@ -724,12 +722,8 @@ def main(argv: list[str] | None = None) -> int:
         if ns.gif:
             result["figures"] += write_gifs(run, out)
             write_json(result, out)
-    except rundir.RunDirError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except RenderError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 3
+    except Exception as e:  # RunDirError 2, RenderError 3 (nsjax.cli.exits); a bug raises
+        return exits.report(e)
     print(f"wrote {out / EVAL_JSON} and {len(result['figures'])} figures to {out}")
     return 0
 

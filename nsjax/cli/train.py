@@ -147,8 +147,7 @@ def main(argv: list[str] | None = None) -> int:
 
         devices.initialize_distributed()
     from nsjax import rundir
-    from nsjax.driver import checkpoint, sweep
-    from nsjax.driver import runner as loop
+    from nsjax.cli import exits
 
     if ns.resume:
         return _resume(ns, argv)
@@ -165,22 +164,17 @@ def main(argv: list[str] | None = None) -> int:
             run_path = rundir.create(cfg.out)
         else:  # a later process of a --distributed run: process 0 makes the directory
             run_path = Path(cfg.out)
-    except ValueError as e:  # RunDirError and CheckpointError included
+    except Exception as e:  # bad input: exit 2 (nsjax.cli.exits)
         if os.environ.get("NSJAX_TRACEBACK"):
             raise
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+        return exits.report(e, reading_input=True)
     try:
         if procs > 1:
             result = _sweep(ns, cfg, run_path, procs)
         else:
             result = train(cfg, env, run_path, **_loop_options(ns))
-    except loop.Diverged as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 4
-    except (sweep.SweepError, checkpoint.CheckpointError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    except Exception as e:  # Diverged 4, SweepError 1, CheckpointError 2; a bug raises
+        return exits.report(e)
     if result:  # a later process of a --distributed run has nothing to print
         print_summary(result, run_path)
     return 0
@@ -219,17 +213,10 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
 
 
 def make_env(cfg):
-    """The env of ``cfg`` (``envs.make`` with the config's episode length and options)."""
-    import envs
+    """The env of ``cfg`` (``nsjax.config.make_env``)."""
     from nsjax import config as config_lib
 
-    if cfg.env not in envs.names():
-        raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
-    overrides = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
-    if envs.is_host(cfg.env, cfg.backend):
-        overrides["workers"] = cfg.host_workers
-    backend = {"backend": cfg.backend} if cfg.backend != "mjx" else {}
-    return envs.make(cfg.env, episode_length=config_lib.episode_length(cfg), **backend, **overrides)
+    return config_lib.make_env(cfg)
 
 
 def _procs(ns: argparse.Namespace, cfg) -> int:
@@ -318,8 +305,8 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
 
 def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
     from nsjax import rundir
+    from nsjax.cli import exits
     from nsjax.driver import checkpoint, sweep
-    from nsjax.driver import runner as loop
 
     extra = [a for a in _config_flags(argv) if a != "--out"]
     if extra or "--out" in [a.split("=")[0] for a in argv]:
@@ -355,23 +342,15 @@ def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
                     f"{run_path} has no training checkpoint to resume from (it stopped before "
                     "its first one); train it again with a new --out"
                 )
-    except ValueError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
+    except Exception as e:  # bad input: exit 2 (nsjax.cli.exits)
+        return exits.report(e, reading_input=True)
     try:
         if procs > 1:
             result = _sweep(ns, cfg, run_path, procs, resume=True)
         else:
             result = train(cfg, env, run_path, resume=True, **_loop_options(ns))
-    except loop.Diverged as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 4
-    except checkpoint.CheckpointError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 2
-    except sweep.SweepError as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+    except Exception as e:  # Diverged 4, SweepError 1, CheckpointError 2; a bug raises
+        return exits.report(e)
     if result:  # a later process of a --distributed run has nothing to print
         print_summary(result, run_path)
     return 0

@@ -38,11 +38,13 @@ import jax
 import numpy as np
 
 from nsjax import config as config_lib
+from nsjax import keys as keys_lib
 from nsjax import rundir
 from nsjax.config import RunConfig
 from nsjax.driver import checkpoint
 from nsjax.driver import devices as devices_lib
-from nsjax.trainer import make_train, seed_keys
+from nsjax.keys import seed_keys
+from nsjax.trainer import make_train
 
 
 class Event(NamedTuple):
@@ -266,7 +268,9 @@ def run(
         if writer_proc:
             rundir.truncate_metrics(run_path, meta["iteration"])
         if restart_fn is not None:  # the simulators' state is not in the checkpoint
-            state = restart_fn(state, fold(run_keys_h, 20_000 + meta["iteration"]))
+            state = restart_fn(
+                state, fold(run_keys_h, keys_lib.restart_envs_fold(meta["iteration"]))
+            )
     writer = (
         SummaryWriter(str(run_path / "tb"), purge_step=meta["iteration"] if resume else None)
         if writer_proc
@@ -380,7 +384,9 @@ def run(
             _assign(rec.bests, p, best_p)
             entry: dict = {"policy": p, "last_iteration": it - 1}
             if p < n_pol - 1 and trainer.ends_policy:
-                state, end_m = end_fn(state, place.put(rec.recent), fold(run_keys_h, 10_000 + p))
+                state, end_m = end_fn(
+                    state, place.put(rec.recent), fold(run_keys_h, keys_lib.end_policy_fold(p))
+                )
                 end_m = place.fetch(end_m)
                 kick()
                 end_s = time.perf_counter() - t

@@ -5,7 +5,7 @@ On a small CPU one JAX process free to use every core is slower than one pinned 
 (docs/BENCHMARKS.md): XLA's intra-op threads split small kernels and wait on each other. So a
 sweep gives each core its own process. Seed ``s`` of the sweep is trained by the process whose
 slice holds it, with ``first_seed`` set so that it gets the keys of seed ``s``
-(``nsjax.trainer.seed_keys``); per-seed results do not depend on ``P``.
+(``nsjax.keys.seed_keys``); per-seed results do not depend on ``P``.
 ::
 
     <run>/config.json        the sweep's config (all seeds)

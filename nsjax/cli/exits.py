@@ -1,0 +1,54 @@
+"""The one table from exceptions to the CLIs' exit codes (``train.py``, ``eval.py``).
+
+* 0: done;
+* 1: a ``--procs`` child process failed (``nsjax.driver.sweep.SweepError``);
+* 2: bad input: a flag, a config, a run directory or a checkpoint to mend (the message says
+  how), nothing overwritten (any ``ValueError`` while the input is read;
+  ``nsjax.rundir.RunDirError`` and its ``nsjax.driver.checkpoint.CheckpointError`` at any
+  time);
+* 3: a picture could not be rendered (``nsjax.analysis.plots.RenderError``);
+* 4: training diverged, a loss is not finite; the last good checkpoint is kept
+  (``nsjax.driver.runner.Diverged``).
+
+A damaged or missing checkpoint is bad input (2) whether it is found before training starts or
+when ``--resume`` loads it (train.py mapped the second to 1 before). An exception the table does
+not name is a bug and keeps its traceback.
+"""
+
+from __future__ import annotations
+
+import sys
+
+BAD_INPUT = 2
+
+#: (module, exception class, exit code), most specific first. Looked up in ``sys.modules`` only:
+#: an exception of a module that was never imported cannot have been raised, and the CLIs do
+#: not pay for importing the simulators or matplotlib to check.
+TABLE: tuple[tuple[str, str, int], ...] = (
+    ("nsjax.driver.runner", "Diverged", 4),
+    ("nsjax.analysis.plots", "RenderError", 3),
+    ("nsjax.driver.sweep", "SweepError", 1),
+    ("nsjax.rundir", "RunDirError", BAD_INPUT),  # CheckpointError is a RunDirError
+)
+
+
+def exit_code(error: BaseException, reading_input: bool = False) -> int | None:
+    """The exit code of ``error``, or None where it is not one the CLIs report in a line (a
+    bug: let it raise). ``reading_input``: any ``ValueError`` is bad input (2)."""
+    for module, name, code in TABLE:
+        mod = sys.modules.get(module)
+        if mod is not None and isinstance(error, getattr(mod, name)):
+            return code
+    if reading_input and isinstance(error, ValueError):
+        return BAD_INPUT
+    return None
+
+
+def report(error: BaseException, reading_input: bool = False) -> int:
+    """Print ``error: <message>`` to stderr and return its exit code; re-raise an error the
+    table does not name."""
+    code = exit_code(error, reading_input)
+    if code is None:
+        raise error
+    print(f"error: {error}", file=sys.stderr)
+    return code
