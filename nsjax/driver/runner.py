@@ -44,6 +44,7 @@ from nsjax.config import RunConfig
 from nsjax.driver import checkpoint
 from nsjax.driver import devices as devices_lib
 from nsjax.keys import seed_keys
+from nsjax.summary import PolicyInfo, SeedSummary, Summary
 from nsjax.trainer import make_train
 
 
@@ -457,35 +458,35 @@ def _write_results(
         first_ev = np.flatnonzero(ev_succ[s] > 0)
         best_it = int(best.iteration[s])
         seeds.append(
-            {
-                "seed": s,
-                "final_eval_return": float(ev[s, -1]),
-                "final_eval_success": float(ev_succ[s, -1]),
-                "best_eval_return": float(best.eval_return[s]),
-                "best_iteration": best_it,
-                "best_eval_success": float(ev_succ[s, best_it]),
-                "first_success_iteration": int(first_tr[0]) if first_tr.size else None,
-                "first_eval_success_iteration": int(first_ev[0]) if first_ev.size else None,
-                "policy_eval_return": [float(ev[s, i]) for i in pol_idx],
-                "policy_best_eval_return": [float(bests.eval_return[q, s]) for q in range(n_pol)],
-                "policy_best_iteration": [int(bests.iteration[q, s]) for q in range(n_pol)],
-            }
+            SeedSummary(
+                seed=s,
+                final_eval_return=float(ev[s, -1]),
+                final_eval_success=float(ev_succ[s, -1]),
+                best_eval_return=float(best.eval_return[s]),
+                best_iteration=best_it,
+                best_eval_success=float(ev_succ[s, best_it]),
+                first_success_iteration=int(first_tr[0]) if first_tr.size else None,
+                first_eval_success_iteration=int(first_ev[0]) if first_ev.size else None,
+                policy_eval_return=[float(ev[s, i]) for i in pol_idx],
+                policy_best_eval_return=[float(bests.eval_return[q, s]) for q in range(n_pol)],
+                policy_best_iteration=[int(bests.iteration[q, s]) for q in range(n_pol)],
+            )
         )
     run_s = rec.meta["run_seconds"]
-    summary = {
-        "env": cfg.env,
-        "novelty": cfg.novelty,
-        "seeds": seeds,
-        "iterations": cfg.iterations,
-        "policies": n_pol,
-        "policy_info": policy_info,
-        "env_steps": total * steps_per_iter,
-        "steps_per_second": total * steps_per_iter / run_s,
-        "run_seconds": run_s,
-        "compile_seconds": compile_s,
-        "has_success": bool(env.has_success),
-        "device": str(jax.devices()[0]),
-        "devices": jax.device_count(),
-    }
+    summary = Summary(
+        env=cfg.env,
+        novelty=cfg.novelty,
+        seeds=seeds,
+        iterations=cfg.iterations,
+        policies=n_pol,
+        policy_info=[PolicyInfo.from_json(e) for e in policy_info],
+        env_steps=total * steps_per_iter,
+        steps_per_second=total * steps_per_iter / run_s,
+        run_seconds=run_s,
+        compile_seconds=compile_s,
+        has_success=bool(env.has_success),
+        device=str(jax.devices()[0]),
+        devices=jax.device_count(),
+    ).to_json()
     rundir.write_summary(run_path, summary)
     return summary

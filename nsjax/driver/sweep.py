@@ -33,6 +33,7 @@ import numpy as np
 
 from nsjax import config as config_lib
 from nsjax import rundir
+from nsjax.summary import Summary
 
 PROCS = "procs"
 
@@ -209,27 +210,7 @@ def merge(run_path: Path) -> dict:
     for i, r in enumerate(parts):
         if (r.path / "tb").is_dir():
             shutil.copytree(r.path / "tb", run_path / "tb" / f"p{i}", dirs_exist_ok=True)
-    summaries = [r.summary for r in parts]
-    summary = dict(summaries[0])
-    summary["seeds"] = [
-        dict(s, seed=s["seed"] + first)
-        for sm, first in zip(summaries, firsts, strict=True)
-        for s in sm["seeds"]
-    ]
-    info = []
-    for q, entry in enumerate(summaries[0]["policy_info"]):
-        merged = dict(entry)
-        for k, v in entry.items():
-            if isinstance(v, list):
-                merged[k] = [x for sm in summaries for x in sm["policy_info"][q][k]]
-            elif k.endswith("_seconds"):
-                merged[k] = max(sm["policy_info"][q][k] for sm in summaries)
-        info.append(merged)
-    summary["policy_info"] = info
-    summary["env_steps"] = sum(sm["env_steps"] for sm in summaries)
-    summary["run_seconds"] = max(sm["run_seconds"] for sm in summaries)
-    summary["compile_seconds"] = max(sm["compile_seconds"] for sm in summaries)
-    summary["steps_per_second"] = summary["env_steps"] / summary["run_seconds"]
-    summary["procs"] = len(parts)
+    parts_summary = [Summary.from_json(r.summary) for r in parts]
+    summary = Summary.merge(parts_summary, list(firsts)).to_json()
     rundir.write_summary(run_path, summary)
     return summary
