@@ -111,3 +111,45 @@ def test_render_gif_synthetic_qpos(tmp_path):
         im.seek(3)
         other = np.asarray(im.convert("RGB"), dtype=float)
     assert first.std() > 0 and np.abs(first - other).mean() > 0  # the ball moved
+
+
+def test_maze_gif_draws_ball_trail_and_goal(tmp_path):
+    """The Deceptive Maze GIF (eval.py --gif): the ball at least 6 pixels across in yellow, its
+    trail in blue and the goal ring in red, on the default top-down camera."""
+    png = tmp_path / "last.png"
+    code = textwrap.dedent(f"""
+        import numpy as np, imageio.v2 as imageio
+        import envs
+        from nsjax.analysis import plots
+        from nsjax.cli import evaluate
+        env = envs.make("maze")
+        t = np.linspace(0, 1, 60)[:, None]
+        qpos = np.concatenate([2 * t, 2 - 3 * t], axis=1)  # inside the start corridor
+        opts = evaluate._gif_options(env, qpos)
+        assert opts["goal"] == (0.0, -4.0) and opts["trail"].shape == (60, 2)
+        try:
+            plots.render_gif(env.mj_model, qpos, {str(tmp_path / "m.gif")!r}, **opts)
+        except plots.RenderError as e:
+            print(e)
+            raise SystemExit(7)
+        imageio.imwrite({str(png)!r}, imageio.mimread({str(tmp_path / "m.gif")!r})[-1])
+    """)
+    backends = [os.environ["MUJOCO_GL"]] if "MUJOCO_GL" in os.environ else ["egl", "osmesa"]
+    for backend in backends:
+        env = {**os.environ, "MUJOCO_GL": backend, "PYTHONPATH": str(ROOT)}
+        r = subprocess.run(
+            [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+        )
+        if r.returncode != 7:
+            break
+    if r.returncode == 7:
+        pytest.skip(f"no OpenGL backend here: {r.stdout.strip()}")
+    assert r.returncode == 0, r.stderr
+    from PIL import Image
+
+    f = np.asarray(Image.open(png).convert("RGB"), dtype=int)
+    yellow = (f[..., 0] > 200) & (f[..., 1] > 150) & (f[..., 2] < 80)
+    ys, xs = np.nonzero(yellow)
+    assert xs.max() - xs.min() + 1 >= 6 and ys.max() - ys.min() + 1 >= 6
+    assert ((f[..., 0] > 180) & (f[..., 1] < 60) & (f[..., 2] < 60)).sum() > 20  # the goal
+    assert ((f[..., 2] > 180) & (f[..., 0] < 60) & (f[..., 1] < 120)).sum() > 10  # the trail

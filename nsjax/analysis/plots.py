@@ -360,7 +360,7 @@ def _draw_overlay(scene, trail, t, goal, metres, marker_px) -> None:
         pts = trail[: t + 1]
         keep = max(1, len(pts) // 400)  # at most ~400 trail dots per frame
         for p in pts[::keep]:
-            add(mujoco.mjtGeom.mjGEOM_SPHERE, (1.0 * px, 0, 0), (*p, z), (0.1, 0.3, 0.9, 0.8))
+            add(mujoco.mjtGeom.mjGEOM_SPHERE, (1.5 * px, 0, 0), (*p, z), (0.1, 0.3, 0.9, 1))
         radius = max(marker_px / 2 * px, 0.1)
         add(mujoco.mjtGeom.mjGEOM_SPHERE, (radius, 0, 0), (*trail[t], z + 0.01), (1, 0.8, 0, 1))
 
