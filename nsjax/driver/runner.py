@@ -162,6 +162,90 @@ def _is_loss(name: str) -> bool:
     return name.endswith("_loss") or name in ("loss", "entropy", "approx_kl")
 
 
+class Compiled(NamedTuple):
+    """A run's compiled functions (``_compile``) and the initial state they were lowered at."""
+
+    state: Any  # the seeds' initial TrainState, placed
+    chunks: dict[int, Any]  # n -> jit(vmap(run_chunk)) of n iterations
+    info_shape: Any  # the StepInfo [S, n, ...] shapes of a chunk
+    start: Any  # jit(vmap(start_policy)), several policies only
+    end: Any  # jit(vmap(end_policy)), when a novelty term has end-of-policy work
+    restart: Any  # jit(vmap(restart_envs)), a resumed host-env run only
+    actor_spec: Any  # NumPy zeros of the seeds' actor parameters [S, ...]
+    seconds: float  # the time it took
+
+
+def _compile(cfg, trainer, events, place, init_keys, run_keys, restarts: bool) -> Compiled:
+    """Compile every function of the run's ``events`` once, ahead of time."""
+    vmap = jax.vmap
+    t0 = time.perf_counter()
+    init_fn = jax.jit(place.wrap(vmap(trainer.init)))
+    state = init_fn(init_keys)
+    chunk_fns, info_shape = {}, None
+    for n in sorted({e.n for e in events if e.kind == "chunk"}):
+        f = jax.jit(place.wrap(lambda s, k, n=n: vmap(trainer.run_chunk, (0, 0, None))(s, k, n)))
+        lowered = f.lower(state, run_keys)
+        info_shape = info_shape or lowered.out_info[1]
+        chunk_fns[n] = lowered.compile()
+    n_actors = config_lib.archive_actors(cfg)
+    actor_spec = jax.tree.map(
+        lambda x: np.zeros((cfg.seeds,) + x.shape[1:], x.dtype), place.fetch(state.params.actor)
+    )
+    start_fn = end_fn = restart_fn = None
+    if cfg.policies > 1:  # the between-policy functions
+        actors = place.put(jax.tree.map(lambda x: np.repeat(x[:, None], n_actors, 1), actor_spec))
+        start_fn = jax.jit(place.wrap(vmap(trainer.start_policy))).lower(state, init_keys)
+        start_fn = start_fn.compile()
+        if trainer.ends_policy:
+            end_fn = jax.jit(place.wrap(vmap(trainer.end_policy)))
+            end_fn = end_fn.lower(state, actors, run_keys).compile()
+    if restarts:
+        restart_fn = jax.jit(place.wrap(vmap(trainer.restart_envs)))
+    return Compiled(
+        state=state,
+        chunks=chunk_fns,
+        info_shape=info_shape,
+        start=start_fn,
+        end=end_fn,
+        restart=restart_fn,
+        actor_spec=actor_spec,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def _stack(actor_spec: Any, k: int) -> Any:
+    """Zeros for ``k`` actors per seed: leaves ``[S, k, ...]``."""
+    return jax.tree.map(lambda x: np.zeros((x.shape[0], k) + x.shape[1:], x.dtype), actor_spec)
+
+
+def _new_record(cfg, info_shape, actor_spec, best_spec, n_snapshots: int) -> RunRecord:
+    """The empty record of a run (fixed shapes: checkpointed as is)."""
+    seeds, total, n_pol = cfg.seeds, config_lib.total_iterations(cfg), cfg.policies
+    ep_len = info_shape.eval_xy.shape[2]
+    return RunRecord(
+        traj={
+            "eval_xy": np.zeros((seeds, total, ep_len, 2), np.float32),
+            "eval_len": np.zeros((seeds, total), np.int32),
+            "rollout_final_xy": np.zeros(
+                (seeds, total) + info_shape.rollout_final_xy.shape[2:], np.float32
+            ),
+        },
+        metrics={k: np.full((seeds, total), np.nan) for k in info_shape.metrics},
+        snapshots=_stack(actor_spec, n_snapshots),
+        recent=_stack(actor_spec, config_lib.archive_actors(cfg)),
+        policies=_stack(actor_spec, n_pol),
+        bests=jax.tree.map(lambda x: np.zeros((n_pol,) + x.shape, x.dtype), best_spec),
+        meta={
+            "events_done": 0,
+            "iteration": 0,
+            "run_seconds": 0.0,
+            "policy_info": [],
+            "last_checkpoint_iteration": 0,
+            "n_snapshots_done": 0,
+        },
+    )
+
+
 def run(
     cfg: RunConfig,
     env: Any,
@@ -203,63 +287,18 @@ def run(
         return place.put(vmap(jax.random.fold_in, in_axes=(0, None))(keys_h, i))
 
     # ---- compile everything once (nothing recompiles between chunks or policies)
-    t0 = time.perf_counter()
-    init_fn = jax.jit(place.wrap(vmap(trainer.init)))
-    state = init_fn(init_keys)
-    chunk_fns, info_shape = {}, None
-    for n in sorted({e.n for e in events if e.kind == "chunk"}):
-        f = jax.jit(place.wrap(lambda s, k, n=n: vmap(trainer.run_chunk, (0, 0, None))(s, k, n)))
-        lowered = f.lower(state, run_keys)
-        info_shape = info_shape or lowered.out_info[1]
-        chunk_fns[n] = lowered.compile()
-    n_actors = config_lib.archive_actors(cfg)
-    actor_spec = jax.tree.map(
-        lambda x: np.zeros((seeds,) + x.shape[1:], x.dtype), place.fetch(state.params.actor)
-    )
-    if n_pol > 1:  # the between-policy functions
-        actors = place.put(jax.tree.map(lambda x: np.repeat(x[:, None], n_actors, 1), actor_spec))
-        start_fn = jax.jit(place.wrap(vmap(trainer.start_policy))).lower(state, init_keys)
-        start_fn = start_fn.compile()
-        if trainer.ends_policy:
-            end_fn = jax.jit(place.wrap(vmap(trainer.end_policy)))
-            end_fn = end_fn.lower(state, actors, run_keys).compile()
-    restart_fn = None
-    if host and resume:
-        restart_fn = jax.jit(place.wrap(vmap(trainer.restart_envs)))
-    compile_s = time.perf_counter() - t0
+    fns = _compile(cfg, trainer, events, place, init_keys, run_keys, host and resume)
+    state, chunk_fns, info_shape = fns.state, fns.chunks, fns.info_shape
+    start_fn, end_fn, restart_fn, actor_spec = fns.start, fns.end, fns.restart, fns.actor_spec
+    n_actors, compile_s = config_lib.archive_actors(cfg), fns.seconds
     kick()
 
     # ---- the host-side record of the run so far (fixed shapes: checkpointed as is)
-    ep_len = info_shape.eval_xy.shape[2]
     snap_iters = [
         p * cfg.iterations + i for p in range(n_pol) for i in config_lib.snapshot_iterations(cfg)
     ]
-    stack = lambda k: jax.tree.map(
-        lambda x: np.zeros((x.shape[0], k) + x.shape[1:], x.dtype), actor_spec
-    )
-    best_spec = place.fetch(state.best)
-    rec = RunRecord(
-        traj={
-            "eval_xy": np.zeros((seeds, total, ep_len, 2), np.float32),
-            "eval_len": np.zeros((seeds, total), np.int32),
-            "rollout_final_xy": np.zeros(
-                (seeds, total) + info_shape.rollout_final_xy.shape[2:], np.float32
-            ),
-        },
-        metrics={k: np.full((seeds, total), np.nan) for k in info_shape.metrics},
-        snapshots=stack(len(snap_iters)),
-        recent=stack(n_actors),
-        policies=stack(n_pol),
-        bests=jax.tree.map(lambda x: np.zeros((n_pol,) + x.shape, x.dtype), best_spec),
-        meta={
-            "events_done": 0,
-            "iteration": 0,
-            "run_seconds": 0.0,
-            "policy_info": [],
-            "last_checkpoint_iteration": 0,
-            "n_snapshots_done": 0,
-        },
-    )
+    stack = lambda k: _stack(actor_spec, k)
+    rec = _new_record(cfg, info_shape, actor_spec, place.fetch(state.best), len(snap_iters))
     if resume:
         _, got, got_meta = checkpoint.latest(run_path, rec.spec(place.fetch(state)), warn=warn)
         state = place.put(_unflat(got["state"], place.fetch(state)))
