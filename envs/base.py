@@ -46,10 +46,19 @@ import abc
 from typing import Any
 
 import jax
-from brax.envs.base import Env, State, Wrapper
-from brax.envs.wrappers.training import EpisodeWrapper
+
+from envs import _import_mjx_quietly
+from envs.facts import ACTION_HIGH, ACTION_LOW, terminated
+from envs.hooks import park, release, repeat_first
+
+_import_mjx_quietly()  # brax imports mujoco.mjx: without its "Failed to import warp" lines
+
+from brax.envs.base import Env, State, Wrapper  # noqa: E402
+from brax.envs.wrappers.training import EpisodeWrapper  # noqa: E402
 
 __all__ = [
+    "ACTION_HIGH",
+    "ACTION_LOW",
     "Env",
     "State",
     "Wrapper",
@@ -60,9 +69,6 @@ __all__ = [
     "repeat_first",
     "terminated",
 ]
-
-ACTION_LOW = -1.0
-ACTION_HIGH = 1.0
 
 
 class NSEnv(Env, abc.ABC):
@@ -96,27 +102,3 @@ class NSEnv(Env, abc.ABC):
     def release(self, state: State) -> None:
         """Free what the dropped batched ``state`` holds outside JAX (nothing here)."""
         del state
-
-
-def park(env: Env, state: State) -> State:
-    """``env.park(state)`` (found through wrappers); ``state`` for an env without one."""
-    fn = getattr(env, "park", None)
-    return state if fn is None else fn(state)
-
-
-def repeat_first(env: Env, state: State) -> State:
-    """``env.repeat_first(state)`` (found through wrappers); ``state`` for an env without one."""
-    fn = getattr(env, "repeat_first", None)
-    return state if fn is None else fn(state)
-
-
-def release(env: Env, state: State) -> None:
-    """``env.release(state)`` (found through wrappers); nothing for an env without one."""
-    fn = getattr(env, "release", None)
-    if fn is not None:
-        fn(state)
-
-
-def terminated(state: State) -> jax.Array:
-    """1.0 where the task (not the time limit) ended the episode; same shape as ``state.done``."""
-    return state.done * (1.0 - state.info["truncation"])

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from envs.base import release
+from envs.hooks import release
 from nsjax.config import ArchiveConfig
 from nsjax.networks import LinearAutoencoder
 from nsjax.novelty.base import NoveltyTerm, PolicyEnd
