@@ -798,6 +798,12 @@ def write_report(report: dict, md_path: Path) -> Path:
         f"Suite wall time {report['wall_s']:.0f} s ({report['runs_trained']} runs trained, "
         f"{report['runs_reused']} reused). The JSON beside this file holds every row.",
         "",
+        "Tables in this report: "
+        + (", ".join(f"`{t}`" for t in report.get("tables", [])) or "none")
+        + "; not run by this command: "
+        + (", ".join(f"`{t}`" for t in TABLES if t not in report.get("tables", [])) or "none")
+        + " (`--only`).",
+        "",
         "nsjax: the mean over seeds with a 95% percentile bootstrap interval over the seeds "
         "(10,000 resamples, fixed RNG seed; `nsjax.analysis.stats.bootstrap_mean`). Wall: the "
         "run's compile + training seconds (summary.json).",
@@ -998,6 +1004,7 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         "runs_trained": sum(j.trained for j in jobs),
         "runs_reused": sum(j.state == "done" and not j.trained for j in jobs),
         "runs_failed": [j.exp.name for j in failed],
+        "tables": sorted({j.exp.table for j in jobs}, key=list(TABLES).index),
         "rows": rows,
     }
     js = write_report(report, Path(ns.report))
