@@ -20,6 +20,8 @@ def _part(first_seed_value, run_s, n_seeds=2):
             "policy_eval_return": [1.0, 2.0],
             "policy_best_eval_return": [1.5, 2.5],
             "policy_best_iteration": [3, 7],
+            "policy_fastest_goal_iteration": [-1, 5],
+            "policy_last_goal_iteration": [-1, 7],
         }
         for s in range(n_seeds)
     ]
