@@ -38,8 +38,16 @@ import pytest  # noqa: E402
 SHARED_RUNS = {"tiny_run": "lstm-runs", "tiny_procs_run": "lstm-runs", "tiny_ae_run": "ae-run"}
 
 
+#: modules whose module-scoped fixtures are expensive (a tiny suite, MJX references, trained
+#: AEs): their tests run on one worker, so each fixture is built once, not once per worker
+MODULE_GROUPS = ("test_reproduce.py", "test_envs.py", "test_archive.py")
+
+
 def pytest_collection_modifyitems(config, items):
     for item in items:
+        if item.path.name in MODULE_GROUPS:
+            item.add_marker(pytest.mark.xdist_group(item.path.stem))
+            continue
         defs = getattr(getattr(item, "_fixtureinfo", None), "name2fixturedefs", {})
         groups = [
             g
