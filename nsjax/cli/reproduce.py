@@ -111,6 +111,10 @@ UNIQUE_ALL = "per_seed[].unique_vs_all"
 MAZE_Q = ("--iterations", "12", "--chunk", "4", "--n-snapshots", "4")
 OPEN_Q = ("--iterations", "12", "--chunk", "4", "--n-snapshots", "10")
 ARCHIVE_Q = ("--archive-batches", "15", "--archive-actors", "4")
+#: the host envs' (ur5, walker) quick profile: 2 policies of 2 short iterations
+HOST_Q = ("--iterations", "2", "--chunk", "2", "--policies", "2", "--n-steps", "128")
+HOST_Q += ("--n-envs", "4", "--n-eval-episodes", "2", "--archive-batches", "4")
+HOST_Q += ("--archive-actors", "2", "--n-snapshots", "2")
 
 
 def _unique_row(thesis: float, text: str, source: str, of: str) -> Figure:
@@ -312,26 +316,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 "per_seed[].distinct_ik_configurations_sampled",
             ),
         ),
-        quick=(
-            "--iterations",
-            "2",
-            "--chunk",
-            "2",
-            "--policies",
-            "2",
-            "--n-steps",
-            "128",
-            "--n-envs",
-            "4",
-            "--n-eval-episodes",
-            "2",
-            "--archive-batches",
-            "4",
-            "--archive-actors",
-            "2",
-            "--n-snapshots",
-            "2",
-        ),
+        quick=HOST_Q,
         quick_seeds=1,
         ik_sampled=8,
         threshold=0.25,
@@ -361,26 +346,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
             ),
         ),
         seeds=2,
-        quick=(
-            "--iterations",
-            "2",
-            "--chunk",
-            "2",
-            "--policies",
-            "2",
-            "--n-steps",
-            "128",
-            "--n-envs",
-            "4",
-            "--n-eval-episodes",
-            "2",
-            "--archive-batches",
-            "4",
-            "--archive-actors",
-            "2",
-            "--n-snapshots",
-            "2",
-        ),
+        quick=HOST_Q,
         quick_seeds=1,
     ),
     # -- Swimmer: fitness only, and 4 novel policies after it (section 6.4, fig. 16)
