@@ -112,6 +112,12 @@ class ArchiveConfig:
         "train the AE on shuffled windows (--no-archive-shuffle: in collection order, actor "
         "after actor, as the thesis's code)",
     )
+    archive_channels: tuple[int, ...] = _f(
+        (),
+        "the observation channels the archive's windows keep (indices; none given: all). "
+        "E.g. 0 1 on the mazes: the position (x, y) alone, without the velocities (issue 20's "
+        "lead 5: at the dead end the velocity channels carry 95-99 percent of the archive's error)",
+    )
     archive_precision: str = _f(
         "float32",
         "the archive's scoring matmuls: float32, or bfloat16 (bfloat16 operands, float32 "
@@ -305,6 +311,12 @@ def validate(cfg: RunConfig) -> None:
         ),
         (cfg.archive.alpha_history >= 1, "--alpha-history must be at least 1"),
         (
+            all(c >= 0 for c in cfg.archive.archive_channels)
+            and len(set(cfg.archive.archive_channels)) == len(cfg.archive.archive_channels),
+            "--archive-channels must be distinct observation indices, 0 or more, got "
+            f"{' '.join(map(str, cfg.archive.archive_channels))}",
+        ),
+        (
             cfg.archive.archive_precision in ("float32", "bfloat16"),
             "--archive-precision must be float32 or bfloat16, not "
             f"{cfg.archive.archive_precision!r}",
@@ -360,7 +372,7 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any) -> No
                 type=int,
                 nargs="+",
                 default=None,
-                help=f"{f.metadata['help']} (default {' '.join(map(str, default))})",
+                help=f"{f.metadata['help']} (default {' '.join(map(str, default)) or 'none'})",
             )
         else:
             group.add_argument(

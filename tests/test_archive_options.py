@@ -217,3 +217,33 @@ def test_channel_errors_add_up_to_the_archives_error():
     one = jax.tree.map(lambda p: p[int(slot[0])], params)
     err = np.asarray((module.apply(one, windows[:1]) - windows[:1]) ** 2).reshape(w, d)
     assert float(parts[0, 0]) == pytest.approx(err[:, :2].sum() / (w * d), rel=1e-5)
+
+
+def test_archive_channels_keep_only_the_chosen_observation_channels():
+    """``--archive-channels 0 1``: the AE reads windows of channels 0 and 1 alone, so the other
+    channels cannot change the score; its score equals a 2-channel archive's on the sliced
+    states; a channel the env lacks is a one-line error."""
+    rng = np.random.default_rng(4)
+    n, d = 3, 4
+    sliced = _term(dataclasses.replace(TINY, archive_channels=(0, 1)), n, d)
+    assert sliced.obs_size == 2 and sliced.module.features == TINY.window * 2
+    state = sliced.init(jax.random.key(5)).replace(count=jnp.int32(1))
+    tr = _transition(rng, 9, n, d)
+    score = jax.jit(sliced.score)
+    _, s1, _, _ = score(state, tr, jnp.int32(0))
+    noisy = tr._replace(next_obs=tr.next_obs.at[..., 2:].add(100.0))  # the "velocities"
+    _, s2, _, _ = score(state, noisy, jnp.int32(0))
+    np.testing.assert_array_equal(np.asarray(s1), np.asarray(s2))
+    assert np.abs(np.asarray(s1)).max() > 0  # windows were scored
+    two = _term(TINY, n, 2)  # the same AE on states that only have the two channels
+    _, ref, _, _ = jax.jit(two.score)(state, tr._replace(next_obs=tr.next_obs[..., :2]), 0)
+    np.testing.assert_allclose(np.asarray(s1), np.asarray(ref), rtol=1e-6, atol=1e-7)
+    # the collection cuts the same channels
+    cut = ar.cut_windows(tr._replace(next_obs=ar.select_channels(tr.next_obs, (0, 1))), 4, 2)
+    assert cut[0].shape == (2, 4 * 2)
+    with pytest.raises(ValueError, match="archive-channels 0 4"):
+        _term(dataclasses.replace(TINY, archive_channels=(0, 4)), n, d)
+    with pytest.raises(ValueError, match="archive-channels"):
+        validate(
+            RunConfig(novelty="ae", archive=dataclasses.replace(TINY, archive_channels=(1, 1)))
+        )

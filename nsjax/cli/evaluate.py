@@ -572,19 +572,31 @@ def dead_end(run, result: dict[str, Any]) -> None:
     nets = ppo.make_networks(cfg.ppo, env.action_size)
     length = config_lib.episode_length(cfg)
     w, d = cfg.archive.window, env.observation_size
-    module = ar.make_module(w * d, cfg.archive.archive_hidden)
+    kept = tuple(cfg.archive.archive_channels) or tuple(range(d))  # the AE's channels
+    module = ar.make_module(w * len(kept), cfg.archive.archive_hidden)
+    # position (x, y) and velocity (vx, vy) as indices into the kept channels; a group the
+    # archive does not see (--archive-channels 0 1: the velocities) contributes 0
+    groups = [tuple(i for i, c in enumerate(kept) if c in g) for g in ((0, 1), (2, 3))]
     key = jax.random.key(0)
+
+    def windows_of(states, done):
+        return ar.sliding_windows(
+            jnp.zeros((w, 1, states.shape[-1])), jnp.zeros((1,), jnp.int32), states, done
+        )[:2]
 
     @jax.jit
     def score(actor, params, count):
         start = jax.vmap(env.reset)(jax.random.split(key, 1))
         _, tr = rollout(env, nets, ppo.Params(actor, None), start, start, key, length, True)
-        windows, valid, _, _ = ar.sliding_windows(
-            jnp.zeros((w, 1, d)), jnp.zeros((1,), jnp.int32), tr.next_obs, tr.done
-        )
+        full, valid = windows_of(tr.next_obs, tr.done)  # all channels: the dead-end test
+        seen, _ = windows_of(ar.select_channels(tr.next_obs, kept), tr.done)
         valid = valid[:, 0] & (first_episode(tr.done)[:, 0] > 0)
-        x, parts, _ = ar.channel_errors(module, params, count, windows[:, 0], ((0, 1), (2, 3)))
-        return windows[:, 0].reshape(length, w, d), valid, x, parts
+        x, seen_parts, _ = ar.channel_errors(
+            module, params, count, seen[:, 0], [g for g in groups if g]
+        )
+        it = iter(seen_parts)
+        parts = jnp.stack([next(it) if g else jnp.zeros_like(x) for g in groups])
+        return full[:, 0].reshape(length, w, d), valid, x, parts
 
     mu_all, sigma_all = run.metric("ae_mu"), run.metric("ae_sigma")
     rows = []

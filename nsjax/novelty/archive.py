@@ -302,6 +302,7 @@ def collect_windows(
     length: int,
     sampled: bool = True,
     lanes: int | None = None,
+    channels: tuple[int, ...] = (),
 ) -> tuple[jax.Array, jax.Array]:
     """Non-overlapping state windows of A actors (stacked parameters ``[A, ...]``), actions
     sampled (``sampled=False``: the mean action), for a linear AE's training (thesis section
@@ -316,7 +317,8 @@ def collect_windows(
     ``lanes``: at most this many envs stepped at a time per actor, in passes
     (``nsjax.rollout.rollout_in_passes``: the windows do not depend on ``lanes``); None: all of
     an actor's envs at once (``rollout``). Every lane is released at the end (host envs are
-    reused by the next pass and actor).
+    reused by the next pass and actor). ``channels``: the observation channels the windows keep
+    (``select_channels``; empty: all), so ``obs_dim`` above is their number.
     """
     n_actors = jax.tree.leaves(actors)[0].shape[0]
     per_actor = -(-n_windows // n_actors)
@@ -334,11 +336,18 @@ def collect_windows(
             release(env, final)
         else:
             tr = rollout_in_passes(env, nets, params, start, key_roll, length, lanes, not sampled)
-        return cut_windows(tr, window, per_actor)
+        states = select_channels(tr.next_obs, channels)
+        return cut_windows(tr._replace(next_obs=states), window, per_actor)
 
     keys = jax.random.split(key, n_actors)
     windows, n_valid = jax.lax.map(one, (actors, keys))  # [A, per_actor, F], [A]
     return windows.reshape(-1, windows.shape[-1])[:n_windows], n_valid
+
+
+def select_channels(states: jax.Array, channels: tuple[int, ...]) -> jax.Array:
+    """The observation channels ``channels`` of ``states [..., d]`` (``[..., len(channels)]``);
+    all of them when ``channels`` is empty (``--archive-channels``)."""
+    return states[..., jnp.asarray(channels, jnp.int32)] if channels else states
 
 
 def cut_windows(tr: Transition, window: int, n: int) -> tuple[jax.Array, jax.Array]:
@@ -400,12 +409,18 @@ class ArchiveNovelty(NoveltyTerm):
         capacity: int,
         share: float = 1.0,
     ):
+        if any(c >= obs_size for c in cfg.archive_channels):
+            raise ValueError(
+                f"--archive-channels {' '.join(map(str, cfg.archive_channels))}: this env's "
+                f"observations have {obs_size} channels (0 to {obs_size - 1})"
+            )
         self.cfg = cfg
-        self.obs_size = obs_size
+        self.channels = tuple(cfg.archive_channels)
+        self.obs_size = len(self.channels) or obs_size  # the channels a window keeps
         self.n_envs = n_envs
         self.capacity = capacity
         self.share = share
-        self.module = make_module(cfg.window * obs_size, cfg.archive_hidden)
+        self.module = make_module(cfg.window * self.obs_size, cfg.archive_hidden)
 
     @property
     def per_env(self) -> bool:
@@ -453,7 +468,7 @@ class ArchiveNovelty(NoveltyTerm):
     ) -> tuple[ArchiveState, jax.Array, jax.Array, dict[str, jax.Array]]:
         del iteration
         windows, valid, buffer, filled = sliding_windows(
-            state.buffer, state.filled, tr.next_obs, tr.done
+            state.buffer, state.filled, select_channels(tr.next_obs, self.channels), tr.done
         )
         t_len, n = valid.shape
         flat = windows.reshape(t_len * n, -1)
@@ -508,11 +523,11 @@ class ArchiveNovelty(NoveltyTerm):
         if not self.scores_evaluation:
             return state, fitness, {}
         t_len, e = ev.done.shape
-        d = ev.next_obs.shape[-1]
+        states = select_channels(ev.next_obs, self.channels)
         windows, valid, _, _ = sliding_windows(
-            jnp.zeros((self.cfg.window, e, d), jnp.float32),
+            jnp.zeros((self.cfg.window, e, states.shape[-1]), jnp.float32),
             jnp.zeros((e,), jnp.int32),
-            ev.next_obs,
+            states,
             ev.done,
         )
         alive = first_episode(ev.done)  # [L, E]
@@ -564,6 +579,7 @@ class ArchiveNovelty(NoveltyTerm):
             ctx.episode_length,
             self.cfg.archive_sampled,
             ctx.lanes,
+            self.channels,
         )
         state, metrics = self.add(state, windows, key_train)
         metrics["ae_windows_valid"] = n_valid
