@@ -561,10 +561,12 @@ def dead_end(run, result: dict[str, Any]) -> None:
     from nsjax.rollout import first_episode, rollout
 
     cfg = run.config
-    if cfg.env != "maze" or cfg.novelty not in config_lib.ARCHIVE_NOVELTY or cfg.policies < 2:
+    has_archive = (Path(run.path) / rundir.CHECKPOINTS / "archive").is_dir()
+    if cfg.env != "maze" or not has_archive or cfg.policies < 2:
         raise rundir.RunDirError(
-            f"--dead-end takes a Deceptive Maze run of --novelty ae or both with --policies 2 or "
-            f"more; {run.path} is {cfg.env} / {cfg.novelty} with {cfg.policies} policies"
+            f"--dead-end takes a Deceptive Maze run with an archive (--novelty ae or both, "
+            f"--policies 2 or more); {run.path} is {cfg.env} / {cfg.novelty} with "
+            f"{cfg.policies} policies"
         )
     archive = rundir.load_params(run.path, "archive")
     finals = rundir.load_params(run.path, "policies")
