@@ -31,6 +31,43 @@ def padded(name):
     return np.pad(xy, ((0, T - len(xy)), (0, 0)), mode="edge"), len(xy)
 
 
+def summary_json(best: list[list[int]], ret, has_success=True, **times) -> dict:
+    """A summary.json of ``nsjax.summary.Summary``'s schema: seed s's policies' best
+    iterations ``best[s]`` (its run's best: the first), returns from ``ret [S, iterations]``,
+    the rest zeros."""
+    from nsjax.summary import SeedSummary, Summary
+
+    seeds = [
+        SeedSummary(
+            seed=s,
+            final_eval_return=float(ret[s][-1]),
+            final_eval_success=0.0,
+            best_eval_return=float(ret[s][its[0]]),
+            best_iteration=int(its[0]),
+            best_eval_success=0.0,
+            first_success_iteration=None,
+            first_eval_success_iteration=None,
+            policy_best_iteration=[int(i) for i in its],
+        )
+        for s, its in enumerate(best)
+    ]
+    return Summary(
+        env="maze",
+        novelty="lstm",
+        seeds=seeds,
+        iterations=len(ret[0]) // len(best[0]),  # per policy
+        policies=len(best[0]),
+        policy_info=[],
+        env_steps=0,
+        steps_per_second=times.get("steps_per_second", 0.0),
+        run_seconds=0.0,
+        compile_seconds=times.get("compile_seconds", 0.0),
+        has_success=has_success,
+        device="cpu",
+        devices=1,
+    ).to_json()
+
+
 def write_run(path: Path, summary: bool = True) -> Path:
     cfg = config_lib.RunConfig.for_env(
         "maze", seeds=S, iterations=ITERS, n_envs=N, n_steps=T, n_snapshots=3, out=str(path)
@@ -74,14 +111,13 @@ def write_run(path: Path, summary: bool = True) -> Path:
         snapshot_len=eval_len[:, snap],
     )
     if summary:
+        ret = [[10.0 * s + it for it in range(ITERS)] for s in range(S)]
         rundir.write_summary(
             path,
-            {
-                # each policy's best iteration: seed 0's is the "left" snapshot at 3
-                "seeds": [{"seed": s, "policy_best_iteration": [3 - 2 * s]} for s in range(S)],
-                "steps_per_second": 1234.0,
-                "compile_seconds": 5.0,
-            },
+            # each policy's best iteration: seed 0's is the "left" snapshot at 3
+            summary_json(
+                [[3 - 2 * s] for s in range(S)], ret, steps_per_second=1234.0, compile_seconds=5.0
+            ),
         )
     return path
 
@@ -206,7 +242,7 @@ def write_policies_run(path: Path, best=(3, 5)) -> Path:
         policy_xy=eval_xy[:, pol],
         policy_len=eval_len[:, pol],
     )
-    rundir.write_summary(path, {"seeds": [{"seed": 0, "policy_best_iteration": list(best)}]})
+    rundir.write_summary(path, summary_json([list(best)], [[1.0] * n_it]))
     return path
 
 

@@ -146,6 +146,21 @@ def _has(a) -> bool:
     return bool(np.size(a)) and not bool(np.all(np.isnan(a)))
 
 
+def read_summary(run) -> Any:
+    """``run``'s summary.json as the typed ``nsjax.summary.Summary``; ``RunDirError`` with one
+    line for a summary that does not fit the schema."""
+    from nsjax import rundir
+    from nsjax.summary import Summary
+
+    try:
+        return Summary.from_json(run.summary)
+    except (KeyError, TypeError, ValueError) as e:
+        raise rundir.RunDirError(
+            f"{run.path / rundir.SUMMARY} does not fit summary.json's schema "
+            f"({type(e).__name__}: {e}); train the run again"
+        ) from None
+
+
 def snapshot_distances(xy, lengths):
     """``[S, K, K]`` Frechet matrices of the ``[S, K, T, 2]`` snapshot trajectories."""
     import jax
@@ -165,14 +180,13 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     from nsjax import rundir
     from nsjax.analysis import metrics, stats
 
-    cfg, tr = run.config, run.trajectories
+    cfg, tr, summary = run.config, run.trajectories, read_summary(run)
     s_count = cfg.seeds
     is_maze = cfg.env == "maze"
     ret = run.metric("eval_return")
     ev_succ = run.metric("eval_success")
     tr_succ = run.metric("success_rate")
-    # train.py records whether the env has a goal; older or hand-made runs: whatever is there
-    has_success = bool(run.summary.get("has_success", _has(ev_succ) or _has(tr_succ)))
+    has_success = summary.has_success  # train.py records whether the env has a goal
     compared = "policies" if cfg.policies > 1 else "snapshots"
     prefix = "policy" if cfg.policies > 1 else "snapshot"
     if f"{prefix}_xy" not in tr:
@@ -189,7 +203,6 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
 
     is_ur5 = cfg.env == "ur5"
     ik_configs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else None
-    summary_seeds = run.summary.get("seeds") or [{}] * s_count  # train.py's per-seed summary
     seeds = []
     for s in range(s_count):
         cons = metrics.unique_consecutive_mask(dist[s], threshold)
@@ -225,8 +238,9 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
                 distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
             )
-            best_its = summary_seeds[s].get("policy_best_iteration")
-            if best_its is not None:  # each policy's best-evaluated iteration (train.py's)
+            # each policy's best-evaluated iteration (train.py's; older runs: none)
+            best_its = summary.seeds[s].policy_best_iteration if s < len(summary.seeds) else []
+            if best_its:
                 best_paths = [eval_paths[i] for i in best_its]
                 # the thesis's way: final, best, fastest and last goal-reaching model of each
                 models = metrics.thesis_models(
@@ -296,11 +310,6 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             agg["distinct_ik_configurations_sampled_mean"] = float(
                 np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
             )
-    summary = {
-        key: run.summary[key]
-        for key in ("steps_per_second", "compile_seconds")
-        if key in run.summary
-    }
     return {
         "run_dir": str(run.path),
         "env": cfg.env,
@@ -311,7 +320,10 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
         "threshold": threshold,
         "per_seed": seeds,
         "aggregate": agg,
-        "summary": summary,
+        "summary": {
+            "steps_per_second": summary.steps_per_second,
+            "compile_seconds": summary.compile_seconds,
+        },
     }
 
 
@@ -320,15 +332,15 @@ def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None
     from nsjax import config as config_lib
     from nsjax.analysis import metrics
 
-    seeds = run.summary.get("seeds", [])
-    if s >= len(seeds) or "best_iteration" not in seeds[s]:
+    seeds = read_summary(run).seeds
+    if s >= len(seeds):
         return None
     # the run's last iteration (of its last policy), as the best one counts over the whole run
-    it, last = int(seeds[s]["best_iteration"]), config_lib.total_iterations(run.config) - 1
+    it, last = int(seeds[s].best_iteration), config_lib.total_iterations(run.config) - 1
     tr = run.trajectories
     row: dict[str, Any] = {
         "iteration": it,
-        "eval_return": float(seeds[s]["best_eval_return"]),
+        "eval_return": float(seeds[s].best_eval_return),
         "final_eval_return": float(ret[s, last]),
     }
     if ev_succ is not None:
@@ -401,9 +413,9 @@ def rerun(run) -> list[dict[str, Any]]:
         "best": policy.load_actors(run.path, "best"),
         "last": policy.load_actors(run.path, last),
     }
-    out = []
+    out, summary = [], read_summary(run)
     for s in range(cfg.seeds):
-        best_it = int(run.summary["seeds"][s]["best_iteration"])
+        best_it = int(summary.seeds[s].best_iteration)
         for which, it in (("best", best_it), ("last", last)):
             key = step_keys(iteration_key(run_keys[s], it)).eval
             actor = jax.tree.map(lambda x, s=s: x[s], actors[which])
@@ -443,7 +455,7 @@ def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
 
     cfg, path = run.config, run.path
     n_s, n_p, n_it = cfg.seeds, cfg.policies, cfg.iterations
-    summ = run.summary["seeds"]
+    summ = read_summary(run).seeds
     pol_its = [int(i) for i in run.trajectories.get("policy_iterations", [n_it - 1])]
     if n_p > 1:
         final = rundir.load_params(path, "policies")
@@ -457,12 +469,12 @@ def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
             ("fastest", "policy_fastest_goal_iteration"),
             ("last", "policy_last_goal_iteration"),
         ):
-            out[name] = (m[name], [[int(i) for i in summ[s][key]] for s in range(n_s)])
+            out[name] = (m[name], [[int(i) for i in getattr(summ[s], key)] for s in range(n_s)])
     elif (path / rundir.CHECKPOINTS / "best").exists():
         best = rundir.load_params(path, "best")  # [S, ...]
         its = [[-1] * n_p for _ in range(n_s)]
         for s in range(n_s):
-            it = int(summ[s]["best_iteration"])
+            it = int(summ[s].best_iteration)
             its[s][it // n_it] = it
         out["best"] = (jax.tree.map(lambda x: np.repeat(x[:, None], n_p, axis=1), best), its)
     return out

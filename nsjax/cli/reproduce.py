@@ -656,8 +656,9 @@ def evaluate_job(job: Job, plots: bool = True) -> dict:
 def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
     """The report's rows of ``job``: one per figure of its experiment."""
     from nsjax.analysis import stats
+    from nsjax.summary import Summary
 
-    summary = json.loads((job.path / "summary.json").read_text())
+    summary = Summary.from_json(json.loads((job.path / "summary.json").read_text()))
     cfg = json.loads((job.path / "config.json").read_text())
     rows = []
     for fig in job.exp.figures:
@@ -684,7 +685,7 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
                 "policies": cfg["policies"],
                 "iterations": cfg["iterations"],
                 "profile": profile,
-                "wall_s": summary.get("compile_seconds", 0.0) + summary.get("run_seconds", 0.0),
+                "wall_s": summary.compile_seconds + summary.run_seconds,
                 "trained_now": job.trained,
                 "run_dir": str(job.path),
                 "figures": [str(job.path / f) for f in result.get("figures", [])],

@@ -442,38 +442,43 @@ def _compiled_marker(kick):
     return kick_and_mark
 
 
-def print_summary(summary: dict, run_path: Path) -> None:
+def print_summary(summary_json: dict, run_path: Path) -> None:
+    """The end of a run: its steps per second and each seed's returns (``summary_json``:
+    summary.json's content, which ``runner.run`` and ``sweep.merge`` return)."""
+    from nsjax.summary import Summary
+
+    summary = Summary.from_json(summary_json)
     print(f"\nrun directory: {run_path}")
-    if summary.get("policies", 1) > 1:
-        print(f"{summary['policies']} policies of {summary['iterations']} iterations each")
+    if summary.policies > 1:
+        print(f"{summary.policies} policies of {summary.iterations} iterations each")
     print(
-        f"{summary['env_steps']:,} training env steps in {summary['run_seconds']:.1f} s: "
-        f"{summary['steps_per_second']:,.0f} steps/s (compile {summary['compile_seconds']:.1f} s, "
+        f"{summary.env_steps:,} training env steps in {summary.run_seconds:.1f} s: "
+        f"{summary.steps_per_second:,.0f} steps/s (compile {summary.compile_seconds:.1f} s, "
         "excluded)"
     )
-    succ = summary["has_success"]
+    succ = summary.has_success
     head = f"{'seed':>4}  {'final eval':>11}  {'best eval':>10}  {'at iter':>7}"
     if succ:
         head += f"  {'best at goal':>12}  {'first success (train / eval)':>29}"
     print(head)
     dash = lambda v: "-" if v is None else str(v)
-    for s in summary["seeds"]:
+    for s in summary.seeds:
         line = (
-            f"{s['seed']:>4}  {s['final_eval_return']:>11.2f}  {s['best_eval_return']:>10.2f}"
-            f"  {s['best_iteration']:>7}"
+            f"{s.seed:>4}  {s.final_eval_return:>11.2f}  {s.best_eval_return:>10.2f}"
+            f"  {s.best_iteration:>7}"
         )
         if succ:
-            at_goal = "yes" if s["best_eval_success"] > 0 else "no"
-            a, b = dash(s["first_success_iteration"]), dash(s["first_eval_success_iteration"])
+            at_goal = "yes" if s.best_eval_success > 0 else "no"
+            a, b = dash(s.first_success_iteration), dash(s.first_eval_success_iteration)
             line += f"  {at_goal:>12}  {a:>14} / {b:<12}"
-        if summary.get("policies", 1) > 1:
-            line += "  per policy: " + " ".join(f"{r:.1f}" for r in s["policy_eval_return"])
+        if summary.policies > 1:
+            line += "  per policy: " + " ".join(f"{r:.1f}" for r in s.policy_eval_return)
         print(line)
     if succ:
-        n = len(summary["seeds"])
-        solved = sum(s["first_success_iteration"] is not None for s in summary["seeds"])
-        best_ok = sum(s["best_eval_success"] > 0 for s in summary["seeds"])
-        final_ok = sum(s["final_eval_success"] > 0 for s in summary["seeds"])
+        n = len(summary.seeds)
+        solved = sum(s.first_success_iteration is not None for s in summary.seeds)
+        best_ok = sum(s.best_eval_success > 0 for s in summary.seeds)
+        final_ok = sum(s.final_eval_success > 0 for s in summary.seeds)
         print(f"goal reached during training in {solved} of {n} seeds")
         print(
             f"the best policy reaches the goal in {best_ok} of {n} seeds "
