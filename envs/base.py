@@ -35,6 +35,10 @@ On top of Brax's ``Env`` an nsjax env (``NSEnv``) declares:
 * ``park(state)``: the state a finished evaluation lane continues from (its steps no longer
   count). The state itself by default (the lane restarts: free on a vectorised simulator); a
   host env returns a state whose steps touch no simulator. ``envs.base.park(env, state)``.
+* ``binds_simulators``: each lane binds a simulator outside JAX (a host env), so many-lane
+  work runs in passes of the evaluation's lanes (``envs.base.binds_simulators(env)``);
+* ``simulator_counts()``: the simulators it created and those still bound, or ``None``
+  (``envs.base.simulator_counts(env)``).
 
 All actions live in ``[-1, 1]^action_size``; the trainer clips sampled actions to these bounds
 before the env sees them.
@@ -49,7 +53,7 @@ import jax
 
 from envs import _import_mjx_quietly
 from envs.facts import ACTION_HIGH, ACTION_LOW, terminated
-from envs.hooks import park, release, repeat_first
+from envs.hooks import binds_simulators, park, release, repeat_first, simulator_counts
 
 _import_mjx_quietly()  # brax imports mujoco.mjx: without its "Failed to import warp" lines
 
@@ -64,9 +68,11 @@ __all__ = [
     "Wrapper",
     "EpisodeWrapper",
     "NSEnv",
+    "binds_simulators",
     "park",
     "release",
     "repeat_first",
+    "simulator_counts",
     "terminated",
 ]
 
@@ -82,6 +88,10 @@ class NSEnv(Env, abc.ABC):
     deterministic_reset: bool = False
     #: the MuJoCo model, for rendering (None for host envs)
     mj_model: Any = None
+    #: each lane binds a simulator that lives outside JAX (host envs): work over many lanes at
+    #: once (the AE's window collection) goes in passes of the evaluation's lanes, so no more
+    #: simulators live than training and evaluation bind (False: every lane at once)
+    binds_simulators: bool = False
 
     @abc.abstractmethod
     def behavior(self, state: State) -> jax.Array:
@@ -102,3 +112,8 @@ class NSEnv(Env, abc.ABC):
     def release(self, state: State) -> None:
         """Free what the dropped batched ``state`` holds outside JAX (nothing here)."""
         del state
+
+    def simulator_counts(self) -> dict[str, int] | None:
+        """The simulators outside JAX that this env created: ``{"created": n, "live_at_end":
+        n}`` (summary.json's ``host_envs``); None here (the state lives in JAX)."""
+        return None

@@ -11,6 +11,9 @@ no-op for an env without one:
   the same start (the UR5's evaluation episodes are one episode);
 * ``release(env, state)``: free what a dropped batched state holds outside JAX (a host env's
   simulator returns to the pool).
+* ``binds_simulators(env)``: whether each lane binds a simulator outside JAX (a host env);
+* ``simulator_counts(env)``: ``{"created": n, "live_at_end": n}`` simulators of a host env,
+  ``None`` for an env whose state lives in JAX.
 """
 
 from __future__ import annotations
@@ -35,3 +38,14 @@ def release(env: Any, state: Any) -> None:
     fn = getattr(env, "release", None)
     if fn is not None:
         fn(state)
+
+
+def binds_simulators(env: Any) -> bool:
+    """``env.binds_simulators`` (found through wrappers); False for an env without it."""
+    return bool(getattr(env, "binds_simulators", False))
+
+
+def simulator_counts(env: Any) -> dict[str, int] | None:
+    """``env.simulator_counts()`` (found through wrappers); None for an env without it."""
+    fn = getattr(env, "simulator_counts", None)
+    return None if fn is None else fn()

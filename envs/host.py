@@ -526,6 +526,9 @@ class HostEnv(NSEnv):
     when ``has_success``.
     """
 
+    #: every lane binds one of the pool's simulators
+    binds_simulators = True
+
     def __init__(self, spec: GymSpec, workers: int = 0):
         self.spec = spec
         self.pool = HostPool(spec, workers)
@@ -629,6 +632,11 @@ class HostEnv(NSEnv):
         unbound or whose episode ended are left alone (``HostPool.release``)."""
         h = state.pipeline_state
         self._release_call(h.key, h.env, h.t)
+
+    def simulator_counts(self) -> dict[str, int]:
+        """The pool's simulators: created by this process (the most ever bound at once) and
+        still bound."""
+        return {"created": self.pool.n_envs(), "live_at_end": self.pool.n_live()}
 
     def close(self) -> None:
         """Stop the workers and close the host envs."""

@@ -40,7 +40,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from envs.hooks import release
+from envs.hooks import binds_simulators, release
 from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
@@ -273,9 +273,10 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         return fresh.replace(novelty=novelty)
 
     ending = [t for t in terms if t.ends_policy]
-    # host envs: the AE's windows are collected in passes of as many lanes as the evaluation
-    # has, so no more host envs live than training and evaluation use (MJX: all at once)
-    collect_lanes = cfg.ppo.n_eval_episodes if env.backend == "host" else None
+    # an env whose lanes bind simulators (host envs): the AE's windows are collected in passes
+    # of as many lanes as the evaluation has, so no more of them live than training and
+    # evaluation use (MJX: all at once)
+    collect_lanes = cfg.ppo.n_eval_episodes if binds_simulators(env) else None
     policy_end = PolicyEnd(env=env, nets=nets, episode_length=ep_len, lanes=collect_lanes)
 
     def end_policy(

@@ -37,6 +37,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
+from envs.hooks import binds_simulators, simulator_counts
 from nsjax import config as config_lib
 from nsjax import keys as keys_lib
 from nsjax import rundir
@@ -295,10 +296,8 @@ def run(
     """
     from tensorboardX import SummaryWriter
 
-    import envs
-
     writer_proc = devices_lib.writes_files()
-    host = envs.is_host(cfg.env, cfg.backend)
+    host = binds_simulators(env)  # a host env: its simulators step on this process's CPU
     place = devices_lib.choose(cfg.seeds, devices, host_env=host)
     trainer = trainer or make_train(cfg, env)
     events = schedule(cfg)
@@ -553,7 +552,6 @@ def _write_results(
             )
         )
     run_s = rec.meta["run_seconds"]
-    pool = getattr(env, "pool", None)  # a host env's simulators (envs.host.HostPool)
     summary = Summary(
         env=cfg.env,
         novelty=cfg.novelty,
@@ -568,10 +566,8 @@ def _write_results(
         has_success=bool(env.has_success),
         device=str(jax.devices()[0]),
         devices=jax.device_count(),
-        # created by this process: the most that were ever bound at once
-        host_envs=None
-        if pool is None
-        else {"created": pool.n_envs(), "live_at_end": pool.n_live()},
+        # a host env's simulators created by this process: the most ever bound at once
+        host_envs=simulator_counts(env),
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary
