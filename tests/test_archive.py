@@ -228,10 +228,16 @@ def trainer():
 
 
 @pytest.fixture(scope="module")
-def policy1(trainer):
+def chunk(trainer):
+    """``run_chunk`` of 2 iterations, compiled once for the tests below."""
+    return jax.jit(functools.partial(trainer.run_chunk, n=2))
+
+
+@pytest.fixture(scope="module")
+def policy1(trainer, chunk):
     """A state at the start of policy 1: policy 0 trained 2 iterations, its AE archived."""
     state = trainer.init(jax.random.key(0))
-    state, info = jax.jit(trainer.run_chunk, static_argnums=2)(state, jax.random.key(1), 2)
+    state, info = chunk(state, jax.random.key(1))
     state, m = jax.jit(trainer.end_policy)(state, info.actor, jax.random.key(2))
     return state, jax.jit(trainer.start_policy)(state, jax.random.key(3)), m
 
@@ -253,15 +259,16 @@ def test_end_and_start_policy(trainer, policy1):
     assert max(jax.tree.leaves(same)) == 0.0
 
 
-def test_the_archive_changes_the_advantages(trainer, policy1):
-    """Policy 1's step with its archive gives other rewards and another PPO update than the
-    same step with the archive emptied (a novelty term must reach GAE, docs/THESIS.md)."""
+def test_the_archive_changes_the_advantages(chunk, policy1):
+    """Policy 1's first step with its archive gives other rewards and another PPO update than
+    the same step with the archive emptied (a novelty term must reach GAE, docs/THESIS.md);
+    the policy-0 chunk's program, its first iteration compared."""
     _, state, _ = policy1
     empty = state.replace(novelty={"ae": state.novelty["ae"].replace(count=jnp.int32(0))})
-    step = jax.jit(trainer.step)
-    s_with, i_with = step(state, jax.random.key(4))
-    s_none, i_none = step(empty, jax.random.key(4))
-    m, m0 = i_with.metrics, i_none.metrics
+    s_with, i_with = chunk(state, jax.random.key(4))
+    s_none, i_none = chunk(empty, jax.random.key(4))
+    m = {k: v[0] for k, v in i_with.metrics.items()}  # the first iteration's
+    m0 = {k: v[0] for k, v in i_none.metrics.items()}
     assert float(m0["reward_mean"]) == pytest.approx(float(m0["task_reward_mean"]))
     assert float(m["task_reward_mean"]) == pytest.approx(float(m0["task_reward_mean"]))
     assert abs(float(m["reward_mean"]) - float(m["task_reward_mean"])) > 1e-4
