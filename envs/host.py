@@ -3,12 +3,15 @@ and the UR5 arm live in their own simulators, Box2D and PyBullet).
 
 ``HostEnv(spec)`` follows the contract of ``envs.base``: ``reset(key)`` and ``step(state,
 action)`` are jit- and vmap-able JAX functions; the simulator runs on the host. Every call
-crosses to the host through ONE ordered ``jax.experimental.io_callback`` per batched call:
+crosses to the host through ONE ordered host callback per batched call:
 ``jax.custom_batching.custom_vmap`` hides the callback from ``vmap`` (whose own rule for an
 unordered io_callback would loop over the lanes one by one, and refuses an ordered one), so any
 number of ``vmap`` axes (seeds x envs) reach the host as one ``[M, ...]`` batch of lanes.
-An ordered io_callback is never dropped, duplicated or reordered, as a stateful step needs
-(``jax.pure_callback`` may be).
+An ordered callback is never dropped, duplicated or reordered, as a stateful step needs
+(``jax.pure_callback`` may be). The callback is ``jax.experimental.io_callback``'s own lowering
+(``mlir.emit_python_callback`` with its ordered effect) without the ``device_put`` of every
+argument that ``io_callback`` adds on each call (``_host_call``: 30 us against 450 us per call
+on a loaded core; where this JAX lacks those internals, plain ``io_callback``).
 
 How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state``):
 
@@ -483,6 +486,67 @@ class HostHandle:
     xy: jax.Array  # [2] float32 behaviour after the last step (or the reset)
 
 
+def _make_host_call():
+    """The primitive behind ``_host_call``, or ``None`` where this JAX lacks the internals it
+    needs (then ``io_callback`` is used). It is ``io_callback(..., ordered=True)`` lowered the
+    same way (``emit_python_callback`` threading io_callback's ordered-effect token, the same op
+    sharding), except that the callback gets the NumPy arrays the runtime hands over: no
+    ``device_put`` of the arguments into JAX arrays and back on every call."""
+    try:
+        from jax._src import callback as jax_callback
+        from jax.extend.core import Primitive
+        from jax.interpreters import mlir
+
+        effect = jax_callback._OrderedIOEffect
+        op_sharding = jax_callback._callback_op_sharding
+        token_set, emit = mlir.TokenSet, mlir.emit_python_callback
+    except (ImportError, AttributeError):
+        return None
+
+    prim = Primitive("nsjax_host_call")
+    prim.multiple_results = True
+
+    def abstract(*avals, fn, shapes):
+        return [jax.core.ShapedArray(s.shape, s.dtype) for s in shapes], {effect}
+
+    def impl(*args, fn, shapes):  # outside jit: call the host function directly
+        outs = fn(*(np.asarray(a) for a in args))
+        return [jnp.asarray(np.asarray(o, s.dtype)) for o, s in zip(outs, shapes, strict=True)]
+
+    def lower(ctx, *args, fn, shapes):
+        token = ctx.tokens_in.get(effect)
+        sharding = op_sharding(ctx.module_context.axis_context, None, ctx.avals_out)
+        result, token, _ = emit(
+            ctx,
+            fn,
+            token,
+            list(args),
+            ctx.avals_in,
+            ctx.avals_out,
+            has_side_effect=True,
+            returns_token=True,
+            sharding=sharding,
+        )
+        ctx.set_tokens_out(ctx.tokens_in.update_tokens(token_set({effect: token})))
+        return result
+
+    prim.def_effectful_abstract_eval(abstract)
+    prim.def_impl(impl)
+    mlir.register_lowering(prim, lower)
+    return prim
+
+
+_HOST_CALL = _make_host_call()
+
+
+def _host_call(fn: Callable, shapes: tuple, *args: jax.Array) -> tuple[jax.Array, ...]:
+    """``io_callback(fn, shapes, *args, ordered=True)``, without its per-call ``device_put``
+    (``_make_host_call``); ``fn`` gets NumPy arrays and returns one array per shape."""
+    if _HOST_CALL is None:
+        return io_callback(fn, shapes, *args, ordered=True)
+    return tuple(_HOST_CALL.bind(*args, fn=fn, shapes=tuple(shapes)))
+
+
 def _batched_callback(fn: Callable, lane_in: tuple[int, ...], lane_out: tuple) -> Callable:
     """A JAX function of per-lane arrays (``lane_in[i]`` = trailing dims of arg i) that, under
     any number of ``vmap`` axes, calls ``fn`` ONCE with all lanes flattened to ``[M, ...]``
@@ -491,8 +555,8 @@ def _batched_callback(fn: Callable, lane_in: tuple[int, ...], lane_out: tuple) -
     def host(*args):
         lead = args[0].shape[: args[0].ndim - lane_in[0]]
         m = int(np.prod(lead, dtype=np.int64))
-        flat = [
-            np.asarray(a).reshape((m,) + a.shape[a.ndim - n :])
+        flat = [  # copies: the runtime's buffers are not the host function's to keep
+            np.array(a).reshape((m,) + a.shape[a.ndim - n :])
             for a, n in zip(args, lane_in, strict=True)
         ]
         outs = fn(*flat)
@@ -505,7 +569,7 @@ def _batched_callback(fn: Callable, lane_in: tuple[int, ...], lane_out: tuple) -
     def call(*args):
         lead = args[0].shape[: args[0].ndim - lane_in[0]]
         shapes = tuple(jax.ShapeDtypeStruct(lead + s.shape, s.dtype) for s in lane_out)
-        return io_callback(host, shapes, *args, ordered=True)
+        return _host_call(host, shapes, *args)
 
     @call.def_vmap
     def _rule(axis_size, in_batched, *args):
@@ -625,7 +689,7 @@ class HostEnv(NSEnv):
 
     def release(self, state: State) -> None:
         """Free the host envs bound by ``state`` (any batch shape: ``[...]`` lanes), which the
-        caller drops: one ordered io_callback, after every step before it. Lanes that are
+        caller drops: one ordered host callback, after every step before it. Lanes that are
         unbound or whose episode ended are left alone (``HostPool.release``)."""
         h = state.pipeline_state
         self._release_call(h.key, h.env, h.t)

@@ -128,6 +128,24 @@ def test_workers_step_the_same_envs(walker_run):
         env.close()
 
 
+def test_the_direct_host_call_equals_io_callback(walker_run, monkeypatch):
+    """The adapter's callback (``envs.host._host_call``: io_callback's lowering without its
+    per-call device_put) is in use on this JAX, and plain ``io_callback`` steps the same."""
+    import envs.host
+
+    assert envs.host._HOST_CALL is not None
+    _, keys, acts, first, traj = walker_run
+    monkeypatch.setattr(envs.host, "_HOST_CALL", None)  # read when the step is traced
+    env = envs.make("walker", episode_length=100)
+    try:
+        first2, traj2 = jax.device_get(_rollout_fn(env)(keys, acts[:30]))
+        np.testing.assert_array_equal(first2.obs, first.obs)
+        for k in ("obs", "reward", "done", "xy", "handle"):
+            np.testing.assert_array_equal(traj2[k], traj[k][:30])
+    finally:
+        env.close()
+
+
 def _host_episode(pool_envs, seed, actions):
     """One episode of seed ``seed`` on host env 0 of ``pool_envs`` (an ``envs.host._Envs``):
     the reset observation, then every step's obs, reward, done flags and behaviour, flat."""
