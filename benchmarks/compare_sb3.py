@@ -10,9 +10,13 @@ the same hyperparameters and times it against ``nsjax.trainer.make_train`` on th
   callback that runs 8 deterministic evaluation episodes (``evaluate_policy`` on 8 envs, one
   episode each). Envs: Gymnasium-Robotics PointMaze on ``envs.maze.DECEPTIVE_MAP`` (no position
   noise, 1024 steps, observation [x, y, vx, vy], reward 1 - d/5 and the 2500 goal bonus, as
-  ``envs/maze.py``), Gymnasium ``Swimmer-v5`` (1024 steps) and Gymnasium ``BipedalWalker-v3``
-  (``walker``: n_steps and episodes of 1536 steps, thesis Table 10; nsjax steps it through the
-  host-callback adapter in its own process, ``envs/host.py``).
+  ``envs/maze.py``), Gymnasium ``Swimmer-v5`` (1024 steps), Gymnasium ``BipedalWalker-v3``
+  (``walker``: n_steps and episodes of 1536 steps, thesis Table 10) and the PyBullet UR5 reach
+  task (``ur5``: ``envs.ur5.UR5Reach``, the Gymnasium env that nsjax's ``ur5`` steps, in a
+  512-step ``TimeLimit``; n_steps 512, Table 10). nsjax steps the walker and the UR5 through
+  the host-callback adapter in its own process (``envs/host.py``), its 8 identical UR5
+  evaluation episodes once (``repeat_first``: the UR5's reset is the fixed neutral pose), where
+  SB3's ``evaluate_policy`` steps all 8.
 * ``ae`` (K = 1 and 5 AEs, ``ae1``/``ae5``): a vec-env wrapper keeps each env's last 32 states;
   every step, each full window (32 x obs_dim, no normalisation) goes through the K linear AEs
   (encoder 512-256-128-64-32, decoder back, ReLU), the lowest MSE is squashed with the running
@@ -36,6 +40,7 @@ figure.
     pip install -e '.[compare]'
     python benchmarks/compare_sb3.py --envs maze swimmer --novelty none ae1 ae5 lstm --seeds 1 5
     python benchmarks/compare_sb3.py --envs walker --novelty none --seeds 1 --rounds 1
+    python benchmarks/compare_sb3.py --envs ur5 --novelty none --seeds 1 --rounds 2
 """
 
 from __future__ import annotations
@@ -49,7 +54,8 @@ import time
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
 N_ENVS, WINDOW = 8, 32
-N_STEPS = {"maze": 1024, "swimmer": 1024, "walker": 1536}  # Table 10: steps per env = episode
+#: Table 10: steps per env = episode
+N_STEPS = {"maze": 1024, "swimmer": 1024, "walker": 1536, "ur5": 512}
 MAZE_DISTANCE_SCALE, MAZE_BONUS = 5.0, 2500.0
 
 
@@ -64,8 +70,14 @@ def make_gym_env(name: str):
         return gym.make("Swimmer-v5", max_episode_steps=N_STEPS[name])
     if name == "walker":
         return gym.make("BipedalWalker-v3", max_episode_steps=N_STEPS[name])
+    if name == "ur5":
+        from envs.ur5 import UR5Reach
+
+        return gym.wrappers.TimeLimit(UR5Reach(), max_episode_steps=N_STEPS[name])
     if name != "maze":
-        raise SystemExit(f"error: --envs {name}: the comparison covers maze, swimmer and walker")
+        raise SystemExit(
+            f"error: --envs {name}: the comparison covers maze, swimmer, walker and ur5"
+        )
     import gymnasium_robotics
 
     from envs.maze import DECEPTIVE_MAP

@@ -50,7 +50,9 @@ How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state
 
 Host envs may run in ``workers`` processes (forked from multiprocessing's fork server; each owns
 a share of the envs; a batched step is split between them), so that both cores of a small CPU
-step envs. A host env that raises, or a worker that dies, ends the call with ``HostEnvError``
+step envs; ``workers="auto"`` (train.py's default) is one worker beside this process, which
+steps a share too, where the CPU affinity holds a free core (``auto_workers``). A host env
+that raises, or a worker that dies, ends the call with ``HostEnvError``
 naming the env and the cause (JAX raises it as an ``XlaRuntimeError`` carrying that message;
 ``host_error`` reads it back, and ``train.py`` prints it on one line, exit code 5, the run's
 last checkpoint kept for ``--resume``), never a hang.
@@ -85,6 +87,7 @@ __all__ = [
     "HostHandle",
     "HostPool",
     "host_error",
+    "auto_workers",
     "host_seed",
 ]
 
@@ -294,24 +297,48 @@ class _Worker:
         self.conn.close()
 
 
+def auto_workers() -> int:
+    """``workers="auto"``: 1 (one worker process beside this one, each stepping half of the
+    envs) when this process's CPU affinity (``os.sched_getaffinity``: ``taskset``, ``--pin``)
+    holds more than one core, else 0. A sweep's processes are pinned to one core each, so
+    they step their envs in process."""
+    return 1 if len(os.sched_getaffinity(0)) > 1 else 0
+
+
+#: ``HostPool.owner`` of an env being stepped in the current call
+_BUSY = (b"", -1)
+
+
 class HostPool:
     """The host envs behind one ``HostEnv``: binds lanes to envs and steps them.
 
     ``workers = 0`` steps the envs in this process; ``workers = n`` in n processes (spawned on
-    the first step), new envs going to the worker with the fewest.
+    the first step), new envs going to the worker with the fewest; ``"auto"``:
+    ``auto_workers()`` workers and this process too (it steps its share while the worker
+    steps the rest), i.e. both cores of a 2-core machine, or in process on one core. Which
+    process steps an env changes no number: an episode depends on its seed alone.
     """
 
-    def __init__(self, spec: GymSpec, workers: int = 0, poll_s: float = 0.5):
-        if workers < 0:
-            raise ValueError(f"workers must be 0 or more, got {workers}")
+    def __init__(self, spec: GymSpec, workers: int | str = 0, poll_s: float = 0.5):
+        share = workers == "auto"
+        if share:
+            workers = auto_workers()
+        if not isinstance(workers, int) or workers < 0:
+            raise ValueError(f"workers must be 0 or more, or 'auto', got {workers!r}")
         self.spec, self.n_workers, self.poll_s = spec, workers, poll_s
         self.scratch = _Envs(spec)  # resets for reset(key) and the spaces
-        self.local = _Envs(spec) if workers == 0 else None
+        # this process's envs (index n_workers in ``where``), when it steps any
+        self.local = _Envs(spec) if workers == 0 or share else None
         self.workers: list[_Worker] = []
         self.where: list[tuple[int, int]] = []  # env handle -> (worker, index there)
-        self.per_worker = [0] * max(workers, 1)
+        self.per_worker = [0] * (workers + (self.local is not None))
         self.owner: list[tuple[bytes, int] | None] = []  # env handle -> (key, t) or free
         self.free: list[int] = []
+        # free envs of this process that ``reset`` left at a seed, not stepped since: handle ->
+        # (seed, reset observation), seed -> handle, handle -> behaviour
+        self.fresh: dict[int, tuple[int, np.ndarray]] = {}
+        self.fresh_seed: dict[int, int] = {}
+        self.fresh_xy: dict[int, np.ndarray] = {}
         self.time_limit: int | None = None
         self.lanes_stepped = 0  # host env steps taken (parked lanes not counted)
         self.closed = False
@@ -324,19 +351,58 @@ class HostPool:
 
     def reset(self, key_data: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``key_data [M, k]`` -> observations ``[M, obs_dim]`` and behaviours ``[M, 2]`` of
-        envs reset with the seeds of the keys (no env is bound)."""
-        obs, xy = zip(*(self.scratch.reset(0, host_seed(k)) for k in key_data), strict=True)
+        envs reset with the seeds of the keys (no env is bound). The reset is done on a free
+        env of this process where one is idle (``fresh``: the lane that binds that seed takes
+        it without a second reset), else on a scratch env."""
+        obs, xy = [], []
+        for k in key_data:
+            seed = host_seed(k)
+            h = self.fresh_seed.get(seed)
+            if h is None:
+                h = self._idle()
+                if h is None:
+                    o, x = self.scratch.reset(0, seed)
+                else:
+                    o, x = self.local.reset(self.where[h][1], seed)
+                    self.fresh[h], self.fresh_seed[seed], self.fresh_xy[h] = (seed, o), h, x
+            else:  # that seed's reset is waiting on a free env
+                o, x = self.fresh[h][1], self.fresh_xy[h]
+            obs.append(o)
+            xy.append(x)
         return np.stack(obs), np.stack(xy).astype(np.float32)
 
-    def _bind(self) -> int:
+    def _idle(self) -> int | None:
+        """A free env of this process that no ``reset`` holds (``None``: there is none)."""
+        if self.local is None:
+            return None
+        for h in reversed(self.free):
+            if self.where[h][0] == self.n_workers and h not in self.fresh:
+                return h
+        return None
+
+    def _bind(self, seed: int) -> tuple[int, np.ndarray | None]:
+        """An env for a lane starting episode ``seed``: ``(handle, reset observation)`` of the
+        free env a ``reset`` left at that seed (no reset needed), else ``(handle, None)`` of
+        another free env, or of a new one, to be reset with the seed."""
+        h = self.fresh_seed.pop(seed, None)
+        if h is not None:
+            self.free.remove(h)
+            self.fresh_xy.pop(h)
+            return h, self.fresh.pop(h)[1]
+        for at in range(len(self.free) - 1, -1, -1):  # a free env no reset holds, else any
+            if self.free[at] not in self.fresh:
+                return self.free.pop(at), None
         if self.free:
-            return self.free.pop()
+            h = self.free.pop()
+            del self.fresh_seed[self.fresh.pop(h)[0]]
+            self.fresh_xy.pop(h)
+            return h, None
         h = len(self.owner)
         w = int(np.argmin(self.per_worker))
         self.where.append((w, self.per_worker[w]))
         self.per_worker[w] += 1
         self.owner.append(None)
-        return h
+        return h, None
 
     def _start_workers(self) -> None:
         if self.closed:
@@ -344,97 +410,110 @@ class HostPool:
         if self.n_workers and not self.workers:
             self.workers = [_Worker(self.spec, i, self.poll_s) for i in range(self.n_workers)]
 
+    def _run_local(self, jobs: list) -> list[tuple]:
+        try:
+            return self.local.run(jobs)
+        except Exception as e:
+            raise HostEnvError(
+                f"a host env raised: {type(e).__name__}: {e}\n{traceback.format_exc()}"
+            ) from e
+
     def step(self, key_data, env, t, obs, action):
         """One step of M lanes: ``key_data [M, k]`` (the episode's reset key), ``env [M]``
         (bound handle or -1), ``t [M]`` (steps taken in the episode), ``obs [M, obs_dim]`` (the
         state's observation, checked on binding), ``action [M, act_dim]`` (already in the env's
         bounds). Returns ``(obs, reward, done, xy, success, env, t)`` arrays of M lanes."""
         self._start_workers()
-        m = len(env)
         key_data = np.ascontiguousarray(key_data)
-        ids = [k.tobytes() for k in key_data]  # the episode's name (its reset key)
-        handles, resets = [], []
-        for i in range(m):
-            h, ti = int(env[i]), int(t[i])
-            if h in (PARKED, SHADOW):  # a finished evaluation lane, a copy: not stepped
-                if h == SHADOW and i == 0:
-                    raise HostEnvError("lane 0 repeats a lane (repeat_first) but none is before it")
-                handles.append(h)
-                resets.append(None)
+        handles, ts = np.asarray(env).tolist(), np.asarray(t).tolist()
+        owner, where = self.owner, self.where
+        width = key_data.shape[1] * key_data.itemsize
+        raw = key_data.tobytes()
+        ids: list[bytes] = [b""] * len(handles)  # the episode's name (its reset key)
+        resets: dict[int, int] = {}  # lane -> seed of the reset before its step
+        checks: dict[int, tuple] = {}  # lane -> (seed, reset obs) of an env bound reset
+        live: list[int] = []  # lanes stepped on a host env
+        jobs: dict[int, list] = {}  # worker -> [(lane, job)]
+        for i, h in enumerate(handles):
+            if h == PARKED:  # a finished evaluation lane: not stepped
                 continue
+            if h == SHADOW:  # a copy of the lane before it: not stepped
+                if i == 0:
+                    raise HostEnvError("lane 0 repeats a lane (repeat_first) but none is before it")
+                continue
+            ids[i] = raw[i * width : (i + 1) * width]
             if h < 0:
-                if ti != 0:
+                if ts[i] != 0:
                     raise HostEnvError(f"lane {i}: an unbound host env state must have t = 0")
-                h = self._bind()
-                resets.append(host_seed(key_data[i]))
-            else:
-                if h >= len(self.owner) or self.owner[h] != (ids[i], ti):
-                    raise HostEnvError(
-                        f"lane {i}: the state of host env {h} (episode seed "
-                        f"{host_seed(key_data[i])}, step {ti})"
-                        " does not match the env: a host env state can be stepped once, and not"
-                        " after its episode ended (reset it; the rollout does)"
-                    )
-                resets.append(None)
-            handles.append(h)
-            self.owner[h] = (ids[i], -1)  # busy until stepped
-        live = [h for h in handles if h >= 0]
-        if len(set(live)) != len(live):
+                seed = host_seed(key_data[i])
+                h, reset_obs = self._bind(seed)
+                handles[i] = h
+                if reset_obs is None:
+                    resets[i] = seed
+                else:  # reset already (a ``reset`` of this seed on this env)
+                    checks[i] = (seed, reset_obs)
+            elif h >= len(owner) or owner[h] != (ids[i], ts[i]):
+                raise HostEnvError(
+                    f"lane {i}: the state of host env {h} (episode seed "
+                    f"{host_seed(key_data[i])}, step {ts[i]})"
+                    " does not match the env: a host env state can be stepped once, and not"
+                    " after its episode ended (reset it; the rollout does)"
+                )
+            owner[h] = _BUSY  # until stepped
+            live.append(i)
+            w, j = where[h]
+            jobs.setdefault(w, []).append((i, (j, resets.get(i), action[i])))
+        if len({handles[i] for i in live}) != len(live):
             raise HostEnvError("two lanes of one call hold the same host env state")
         self.lanes_stepped += len(live)
 
-        jobs: dict[int, list] = {}
-        for i, h in enumerate(handles):
-            if h < 0:
-                continue
-            w, j = self.where[h]
-            jobs.setdefault(w, []).append((i, (j, resets[i], action[i])))
-        results: list[Any] = [
-            (obs[i], 0.0, True, False, np.zeros(2, np.float32), False, None)
-            if h == PARKED
-            else None
-            for i, h in enumerate(handles)
-        ]
-        if self.local is not None:
-            try:
-                done_jobs = self.local.run([job for _, job in jobs.get(0, [])])
-            except Exception as e:
-                raise HostEnvError(
-                    f"a host env raised: {type(e).__name__}: {e}\n{traceback.format_exc()}"
-                ) from e
-            for (i, _), r in zip(jobs.get(0, []), done_jobs, strict=True):
-                results[i] = r
-        else:
-            for w, lanes in jobs.items():
-                self.workers[w].send([job for _, job in lanes])
-            for w, lanes in jobs.items():
+        results: list[Any] = [None] * len(handles)
+        remote = [(w, lanes) for w, lanes in jobs.items() if w < self.n_workers]
+        for w, lanes in remote:  # the workers step while this process steps its share
+            self.workers[w].send([job for _, job in lanes])
+        mine = jobs.get(self.n_workers, [])
+        try:
+            if mine:
+                for (i, _), r in zip(mine, self._run_local([j for _, j in mine]), strict=True):
+                    results[i] = r
+        finally:  # (on a local error, the workers' answers are still read: none is left over)
+            for w, lanes in remote:
                 for (i, _), r in zip(lanes, self.workers[w].recv(), strict=True):
                     results[i] = r
 
-        for i, h in enumerate(handles):  # a copy repeats the lane before it (its source)
-            if h == SHADOW:
-                results[i] = results[i - 1]
-        out_obs = np.stack([r[0] for r in results])
-        reward = np.asarray([r[1] for r in results], np.float32)
-        done = np.asarray([r[2] or r[3] for r in results], np.float32)
-        xy = np.stack([r[4] for r in results]).astype(np.float32)
-        success = np.asarray([r[5] for r in results], np.float32)
+        out_obs = np.array(obs, np.float32)  # a parked lane keeps its observation
+        m = len(handles)
+        reward, done = np.zeros(m, np.float32), np.zeros(m, np.float32)
+        xy, success = np.zeros((m, 2), np.float32), np.zeros(m, np.float32)
         t_new = np.asarray(t, np.int32) + 1
+        limit = self.time_limit
         for i, h in enumerate(handles):
-            if h < 0:
+            if h == PARKED:
+                done[i] = 1.0
                 continue
-            if resets[i] is not None and not np.array_equal(results[i][6], obs[i]):
+            if h == SHADOW:  # a copy repeats the lane before it (its source)
+                out_obs[i], reward[i], done[i] = out_obs[i - 1], reward[i - 1], done[i - 1]
+                xy[i], success[i] = xy[i - 1], success[i - 1]
+                continue
+            r_obs, r_reward, term, trunc, r_xy, r_success, reset_obs = results[i]
+            out_obs[i], reward[i], xy[i] = r_obs, r_reward, r_xy
+            ended = term or trunc
+            done[i], success[i] = float(ended), float(r_success)
+            if i in checks:
+                seed, reset_obs = checks[i]
+            else:
+                seed = resets.get(i)
+            if seed is not None and not np.array_equal(reset_obs, obs[i]):
                 raise HostEnvError(
-                    f"host env reset(seed={resets[i]}) gave another observation than the first "
+                    f"host env reset(seed={seed}) gave another observation than the first "
                     "reset with that seed: the adapter needs envs whose reset depends on the "
                     "seed alone"
                 )
-            ends = done[i] > 0 or (self.time_limit is not None and t_new[i] >= self.time_limit)
-            if ends:
-                self.owner[h] = None
+            if ended or (limit is not None and ts[i] + 1 >= limit):
+                owner[h] = None
                 self.free.append(h)
             else:
-                self.owner[h] = (ids[i], int(t_new[i]))
+                owner[h] = (ids[i], ts[i] + 1)
         return out_obs, reward, done, xy, success, np.asarray(handles, np.int32), t_new
 
     def release(self, key_data, env, t) -> tuple[np.ndarray]:
@@ -586,11 +665,12 @@ class HostEnv(NSEnv):
     """A Gymnasium env (``GymSpec``) as an nsjax env; see the module docstring.
 
     Observation ``[obs_dim]`` float32 (the env's, cast), action ``[act_dim]`` in ``[-1, 1]``.
-    ``workers``: processes stepping the host envs (0: this process). Metrics: ``{'success'}``
+    ``workers``: processes stepping the host envs (0: this process; ``"auto"``: ``HostPool``).
+    Metrics: ``{'success'}``
     when ``has_success``.
     """
 
-    def __init__(self, spec: GymSpec, workers: int = 0):
+    def __init__(self, spec: GymSpec, workers: int | str = 0):
         self.spec = spec
         self.pool = HostPool(spec, workers)
         obs_space, act_space = self.pool.spaces()

@@ -31,7 +31,7 @@ class NativeSwimmer(HostEnv):
     episode_length = 1024
     has_success = False
 
-    def __init__(self, workers: int = 0, **kwargs):
+    def __init__(self, workers: int | str = 0, **kwargs):
         super().__init__(GymSpec(make="Swimmer-v5", behavior=swimmer_xy, kwargs=kwargs), workers)
 
 
@@ -99,6 +99,6 @@ class NativeMaze(HostEnv):
     episode_length = 1024
     has_success = True
 
-    def __init__(self, workers: int = 0, **kwargs):
+    def __init__(self, workers: int | str = 0, **kwargs):
         spec = GymSpec(make=make_point_maze, behavior=ball_xy, kwargs=kwargs, success=_maze_success)
         super().__init__(spec, workers)

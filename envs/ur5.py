@@ -218,6 +218,6 @@ class UR5(HostEnv):
     #: position is set to fixed values"): every reset is the neutral pose
     deterministic_reset = True
 
-    def __init__(self, workers: int = 0, **overrides):
+    def __init__(self, workers: int | str = 0, **overrides):
         spec = GymSpec(make=UR5Reach, behavior=ee_xy, kwargs=overrides, success=reach_success)
         super().__init__(spec, workers)

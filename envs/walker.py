@@ -45,6 +45,6 @@ class Walker(HostEnv):
     episode_length = 1536
     has_success = False
 
-    def __init__(self, workers: int = 0, hardcore: bool = False):
+    def __init__(self, workers: int | str = 0, hardcore: bool = False):
         kwargs = {"hardcore": True} if hardcore else {}
         super().__init__(GymSpec(make=FreshWorldWalker, behavior=hull_xy, kwargs=kwargs), workers)

@@ -193,7 +193,10 @@ class RunConfig:
         "and ur5 always run on the host",
     )
     host_workers: int = _f(
-        0, "host envs (walker, ur5, native): worker processes stepping them; 0: this process"
+        -1,
+        "host envs (walker, ur5, native): worker processes stepping them; 0: this process; "
+        "-1: auto, one worker beside this process (each stepping half) when the CPU affinity "
+        "(taskset, --pin) has a second core, else 0. The numbers are the same either way",
     )
     n_snapshots: int = _f(10, "intermediate policies saved at even intervals")
     chunk: int = _f(5, "iterations scanned inside one jit call between progress reports")
@@ -221,7 +224,8 @@ def make_env(cfg: RunConfig, workers: int | None = None) -> Any:
         raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
     overrides: dict[str, Any] = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
     if envs.is_host(cfg.env, cfg.backend):
-        overrides["workers"] = cfg.host_workers if workers is None else workers
+        n = cfg.host_workers if workers is None else workers
+        overrides["workers"] = "auto" if n == -1 else n
     if cfg.backend != "mjx":
         overrides["backend"] = cfg.backend
     return envs.make(cfg.env, episode_length=episode_length(cfg), **overrides)
@@ -282,7 +286,10 @@ def validate(cfg: RunConfig) -> None:
         (cfg.n_steps >= 2, f"--n-steps must be at least 2, got {cfg.n_steps}"),
         (cfg.episode_length >= 0, "--episode-length must be 0 (= n_steps) or positive"),
         (cfg.chunk >= 1, f"--chunk must be at least 1, got {cfg.chunk}"),
-        (cfg.host_workers >= 0, f"--host-workers must be 0 or more, got {cfg.host_workers}"),
+        (
+            cfg.host_workers >= -1,
+            f"--host-workers must be 0 or more, or -1 (auto), got {cfg.host_workers}",
+        ),
         (cfg.backend in ("mjx", "native"), f"--backend must be mjx or native, not {cfg.backend}"),
         (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
         (cfg.ppo.minibatch_size >= 1, "--minibatch-size must be at least 1"),

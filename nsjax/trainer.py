@@ -160,9 +160,10 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         # 1. rollout (env state carried over; episodes that end restart from a fresh state),
         # and the deterministic evaluation of the same policy (the fitness of thesis 6.2,
         # taken at the end of each rollout as the thesis's callback did), in one scan
+        if fused_eval:  # (first: a host env pool resets these on the free envs they bind)
+            eval_state = reset_batch(jax.random.split(key_eval, cfg.ppo.n_eval_episodes))
         reset_state = reset_batch(jax.random.split(key_reset, cfg.n_envs))
         if fused_eval:
-            eval_state = reset_batch(jax.random.split(key_eval, cfg.ppo.n_eval_episodes))
             env_state, tr, ev_tr = rollout_and_evaluate_transitions(
                 env,
                 nets,

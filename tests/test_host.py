@@ -128,6 +128,79 @@ def test_workers_step_the_same_envs(walker_run):
         env.close()
 
 
+def test_auto_workers_step_half_the_envs_here_with_the_same_numbers(walker_run, monkeypatch):
+    """``workers="auto"`` with a free core: one worker process and this process, each stepping
+    half of the envs, with the numbers of the in-process run."""
+    import envs.host
+
+    _, keys, acts, first, traj = walker_run
+    monkeypatch.setattr(envs.host, "auto_workers", lambda: 1)
+    env = envs.make("walker", episode_length=100, workers="auto")
+    try:
+        _, traj2 = jax.device_get(_rollout_fn(env)(keys, acts[:40]))
+        for k in ("obs", "reward", "done", "xy", "handle"):
+            np.testing.assert_array_equal(traj2[k], traj[k][:40])
+        assert len(env.pool.workers) == 1 and env.pool.local is not None
+        assert env.pool.per_worker == [3, 3]  # 3 envs in the worker, 3 in this process
+    finally:
+        env.close()
+
+
+def test_auto_workers_follow_the_cpu_affinity(monkeypatch):
+    import envs.host
+
+    monkeypatch.setattr(envs.host.os, "sched_getaffinity", lambda pid: {0, 1})
+    assert envs.host.auto_workers() == 1
+    monkeypatch.setattr(envs.host.os, "sched_getaffinity", lambda pid: {1})
+    assert envs.host.auto_workers() == 0
+    with pytest.raises(ValueError, match="'auto'"):
+        envs.host.HostPool(GymSpec(make=Counter, behavior=counter_xy), workers="two")
+
+
+class _CountingCounter(Counter):
+    resets = 0
+
+    def reset(self, *, seed=None, options=None):
+        type(self).resets += 1
+        return super().reset(seed=seed, options=options)
+
+
+def test_a_reset_on_a_free_env_is_not_done_again_when_its_lane_binds():
+    """``HostPool.reset`` resets idle free envs of this process (else the scratch env); the lane
+    that binds the seed takes that env without a second reset, with the numbers of a pool that
+    resets on binding."""
+    from envs.host import HostPool
+
+    spec = GymSpec(make=_CountingCounter, behavior=counter_xy, kwargs={"length": 50})
+    keys = np.arange(8, dtype=np.uint32).reshape(4, 2)
+    act = np.full((2, 1), 0.5, np.float32)
+
+    def run(pool, free_first):
+        if free_first:  # two envs bound, stepped once and released: two idle free envs
+            obs, _ = pool.reset(keys[:2])
+            out = pool.step(keys[:2], np.full(2, -1), np.zeros(2, np.int32), obs, act)
+            pool.release(keys[:2], out[5], out[6])
+        obs, xy = pool.reset(keys[2:])
+        resets = _CountingCounter.resets
+        out = pool.step(keys[2:], np.full(2, -1), np.zeros(2, np.int32), obs, act)
+        out = pool.step(keys[2:], out[5], out[6], out[0], act)
+        return obs, xy, out, _CountingCounter.resets - resets
+
+    warm, cold = HostPool(spec), HostPool(spec)
+    try:
+        obs, xy, out, resets = run(warm, True)
+        assert resets == 0 and not warm.fresh and warm.n_envs() == 2
+        obs2, xy2, out2, resets2 = run(cold, False)
+        assert resets2 == 2  # (the scratch env took the resets) one reset per binding
+        np.testing.assert_array_equal(obs, obs2)
+        np.testing.assert_array_equal(xy, xy2)
+        for a, b in zip(out[:5] + out[6:], out2[:5] + out2[6:], strict=True):
+            np.testing.assert_array_equal(a, b)
+    finally:
+        warm.close()
+        cold.close()
+
+
 def test_the_direct_host_call_equals_io_callback(walker_run, monkeypatch):
     """The adapter's callback (``envs.host._host_call``: io_callback's lowering without its
     per-call device_put) is in use on this JAX, and plain ``io_callback`` steps the same."""

@@ -85,6 +85,25 @@ def test_train_host_envs_with_workers(tmp_path, env, novelty):
 
 
 @pytest.mark.slow
+def test_the_default_auto_workers_train_the_same_run_as_in_process(tmp_path, monkeypatch):
+    """train.py's default ``--host-workers -1`` (auto) with a free core: one worker process
+    beside the run's, each stepping half of the envs; the run's numbers are those of
+    ``--host-workers 0``."""
+    import envs.host
+
+    here = _run(tmp_path / "in-process", "walker", "none", "--host-workers", "0")
+    made = []
+    monkeypatch.setattr(envs.host, "auto_workers", lambda: made.append(1) or 1)
+    auto = _run(tmp_path / "auto", "walker", "none")
+    assert made  # the default went through auto_workers
+    assert auto.config.host_workers == -1
+    keys = [k for k in here.metrics[0] if k != "steps_per_second"]
+    assert "eval_return" in keys
+    for a, b in zip(auto.metrics, here.metrics, strict=True):
+        assert {k: a[k] for k in keys} == {k: b[k] for k in keys}
+
+
+@pytest.mark.slow
 def test_a_killed_host_worker_stops_the_run_and_resume_finishes_it(tmp_path):
     # the walker on one worker process, which SIGKILLs itself at its 40th batch of steps:
     # inside iteration 1 (32 batches per iteration), after the checkpoint of iteration 0
