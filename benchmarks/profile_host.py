@@ -14,6 +14,7 @@ calls run slower than without it; the split is of samples, not of the undisturbe
 
     pip install py-spy
     taskset -c 1 python benchmarks/profile_host.py --env walker --novelty none --out /tmp/walker.txt
+    taskset -c 1 python benchmarks/profile_host.py --seconds 300 --out /tmp/walker.txt  # 5 minutes
     python benchmarks/profile_host.py --split /tmp/walker.txt      # the split of a saved profile
 """
 
@@ -25,6 +26,7 @@ import os
 import signal
 import subprocess
 import sys
+import threading
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
@@ -45,10 +47,15 @@ GROUPS = [
     ("JAX callback glue", ("jax/_src/callback.py", "XlaFfiPythonCpuCallback")),
 ]
 OTHER = "XLA and the rest"
+IDLE = "waiting (a thread blocked in a syscall outside the groups above; left out of the %)"
+#: leaf frames of a thread that waits rather than works (the timed call's thread waiting for
+#: XLA shows up so, where py-spy's own idle detection lets it through)
+WAITS = ("syscall", "futex", "pthread_cond_wait", "epoll_wait")
 
 
 def split(path: str) -> list[tuple[str, int]]:
-    """``[(group, samples)]`` of a py-spy raw profile, in ``GROUPS`` order, ``OTHER`` last."""
+    """``[(group, samples)]`` of a py-spy raw profile, in ``GROUPS`` order, then ``OTHER`` and
+    ``IDLE``."""
     counts: collections.Counter = collections.Counter()
     with open(path) as f:
         for line in f:
@@ -60,16 +67,19 @@ def split(path: str) -> list[tuple[str, int]]:
             group = next(
                 (g for g, keys in GROUPS if any(k in fr for fr in frames for k in keys)), OTHER
             )
+            if group == OTHER and frames[-1].startswith(WAITS):
+                group = IDLE
             counts[group] += int(n)
-    return [(g, counts[g]) for g, _ in GROUPS] + [(OTHER, counts[OTHER])]
+    return [(g, counts[g]) for g, _ in GROUPS] + [(OTHER, counts[OTHER]), (IDLE, counts[IDLE])]
 
 
 def print_split(path: str) -> None:
     rows = split(path)
-    total = sum(n for _, n in rows) or 1
+    total = sum(n for g, n in rows if g != IDLE) or 1
     for g, n in rows:
-        print(f"{100 * n / total:6.1f}%  {n:6d}  {g}")
-    print(f"{total} samples ({path})")
+        share = f"{100 * n / total:6.1f}%" if g != IDLE else " " * 7
+        print(f"{share}  {n:6d}  {g}")
+    print(f"{total} samples at work ({path})")
 
 
 def main(argv=None) -> int:
@@ -79,6 +89,12 @@ def main(argv=None) -> int:
     p.add_argument("--iterations", type=int, default=1, help="iterations per call")
     p.add_argument("--calls", type=int, default=2, help="profiled calls")
     p.add_argument("--rate", type=int, default=200, help="py-spy samples per second")
+    p.add_argument(
+        "--seconds",
+        type=float,
+        default=0.0,
+        help="stop py-spy after this many seconds, the calls going on unprofiled (0: the calls)",
+    )
     p.add_argument("--out", default="host_profile.txt", help="py-spy raw output")
     p.add_argument("--split", metavar="PROFILE", help="only print the split of a saved profile")
     a = p.parse_args(argv)
@@ -92,10 +108,14 @@ def main(argv=None) -> int:
     cmd = ["py-spy", "record", "--native", "--pid", str(os.getpid()), "--format", "raw"]
     spy = subprocess.Popen(cmd + ["--rate", str(a.rate), "-o", a.out])
     time.sleep(2.0)  # py-spy attached
-    times = [run.call() for _ in range(a.calls)]
+    times: list[float] = []
+    calls = threading.Thread(target=lambda: times.extend(run.call() for _ in range(a.calls)))
+    calls.start()
+    calls.join(timeout=a.seconds or None)
     spy.send_signal(signal.SIGINT)
     spy.wait()
-    print(f"profiled calls: {', '.join(f'{t:.1f}' for t in times)} s (py-spy slows them)")
+    calls.join()
+    print(f"calls: {', '.join(f'{t:.1f}' for t in times)} s (py-spy slows them)")
     print_split(a.out)
     return 0
 

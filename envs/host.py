@@ -65,6 +65,7 @@ from __future__ import annotations
 import atexit
 import dataclasses
 import logging
+import math
 import multiprocessing as mp
 import os
 import signal
@@ -633,7 +634,7 @@ def _batched_callback(fn: Callable, lane_in: tuple[int, ...], lane_out: tuple) -
 
     def host(*args):
         lead = args[0].shape[: args[0].ndim - lane_in[0]]
-        m = int(np.prod(lead, dtype=np.int64))
+        m = math.prod(lead)
         flat = [  # copies: the runtime's buffers are not the host function's to keep
             np.array(a).reshape((m,) + a.shape[a.ndim - n :])
             for a, n in zip(args, lane_in, strict=True)
