@@ -20,6 +20,8 @@ from typing import Any
 ALPHA_RESETS = ("early", "code")
 ALPHA_FITNESS = ("task", "mixed")
 NOVELTY_STATS = ("pooled", "per-env")
+#: the LSTM recurrence's implementations (nsjax.networks.LSTM_KERNELS)
+LSTM_KERNELS = ("auto", "jax", "numba")
 
 
 def _f(default: Any, help: str, **kw) -> Any:
@@ -62,6 +64,13 @@ class LSTMConfig:
     )
     eps_decay: float = _f(0.01, "novelty scale eps = exp(-eps_decay * iteration)")
     novelty_weight: float = _f(0.5, "reward = (1 - w) r_task + w * eps * score")
+    lstm_kernel: str = _f(
+        "auto",
+        "the LSTM recurrence's loops: jax (pure JAX), numba (nsjax/lstm_numba.py, CPU, needs "
+        "numba), auto (numba when it imports and the backend is a CPU, else jax); the same "
+        "result to float32 rounding",
+        choices=LSTM_KERNELS,
+    )
 
 
 @dataclass(frozen=True)
@@ -325,6 +334,10 @@ def validate(cfg: RunConfig) -> None:
             f"not {cfg.archive.novelty_stats}",
         ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
+        (
+            cfg.lstm.lstm_kernel in LSTM_KERNELS,
+            f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",
+        ),
     ]
     for ok, msg in checks:
         if not ok:

@@ -20,6 +20,8 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from nsjax import config as config_lib
+
 
 def _householder_q(a: jax.Array) -> jax.Array:
     """The orthonormal factor ``Q [m, k]`` of ``a [m, k]`` (m >= k) whose ``R`` has a positive
@@ -216,14 +218,48 @@ def _lstm_bwd(res, dys):
 
 lstm_recurrence.defvjp(_lstm_fwd, _lstm_bwd)
 
+#: the LSTM recurrence's implementations (``--lstm-kernel``): ``jax`` the pure-JAX
+#: ``lstm_recurrence`` above, ``numba`` its loops in ``nsjax.lstm_numba`` (CPU only, numba
+#: optional), ``auto`` numba when it imports and the backend is a CPU, else jax
+LSTM_KERNELS = config_lib.LSTM_KERNELS
+
+
+def resolve_lstm_kernel(kernel: str) -> str:
+    """``auto`` -> ``numba`` when numba imports and JAX's default backend is a CPU, else
+    ``jax``; ``jax`` and ``numba`` as given (``numba`` without numba installed is an error)."""
+    from nsjax import lstm_numba
+
+    if kernel not in LSTM_KERNELS:
+        raise ValueError(f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {kernel!r}")
+    if kernel == "auto":
+        cpu = jax.default_backend() == "cpu"
+        return "numba" if cpu and lstm_numba.available() else "jax"
+    if kernel == "numba" and not lstm_numba.available():
+        raise ValueError(
+            "--lstm-kernel numba needs numba (pip install numba) and a jaxlib whose FFI it "
+            "speaks; use --lstm-kernel jax or auto"
+        )
+    return kernel
+
+
+def _recurrence(kernel: str, dtype):
+    if kernel == "numba" and dtype == jnp.float32:  # the kernel is float32 only
+        from nsjax.lstm_numba import lstm_recurrence_numba
+
+        return lstm_recurrence_numba
+    if kernel in ("jax", "numba"):
+        return lstm_recurrence
+    raise ValueError(f"an LSTM module's kernel is jax or numba (resolved), not {kernel!r}")
+
 
 class _SegmentLSTM(nn.Module):
     """One LSTM layer (gates as thesis eq. 18) over ``x [T, d]``; the carry is zeroed where
     ``starts [T]`` is 1. The input projection of all T steps is one matmul outside the
     recurrence, so each sequential step is one small matmul and the gates
-    (``lstm_recurrence``)."""
+    (``lstm_recurrence``, or with ``kernel="numba"`` the same recurrence in numba)."""
 
     features: int
+    kernel: str = "jax"
 
     @nn.compact
     def __call__(self, x: jax.Array, starts: jax.Array) -> jax.Array:
@@ -231,7 +267,8 @@ class _SegmentLSTM(nn.Module):
         init = _torch_uniform(h)
         x_proj = nn.Dense(4 * h, kernel_init=init, bias_init=init, name="input")(x)  # [T, 4h]
         w_h = self.param("recurrent", init, (h, 4 * h))
-        return lstm_recurrence(x_proj, w_h, 1.0 - starts.astype(x_proj.dtype))
+        keep = 1.0 - starts.astype(x_proj.dtype)
+        return _recurrence(self.kernel, x_proj.dtype)(x_proj, w_h, keep)
 
 
 def segment_ends(starts: jax.Array) -> jax.Array:
@@ -258,19 +295,22 @@ class LSTMAutoencoder(nn.Module):
     """LSTM-AE over one env's sequence: ``(x [T, obs_dim], starts [T]) -> recon [T, obs_dim]``.
 
     Each episode segment (a run of steps from a ``starts`` flag to the next) is encoded to the
-    encoder's output at its last step and decoded from that code alone.
+    encoder's output at its last step and decoded from that code alone. ``kernel``: the
+    recurrence's implementation, ``jax`` or ``numba`` (``resolve_lstm_kernel``); both give the
+    same result and gradient to float32 rounding.
     """
 
     obs_dim: int
     enc_hidden: int = 8
     dec_hidden: int = 16
+    kernel: str = "jax"
 
     @nn.compact
     def __call__(self, x: jax.Array, starts: jax.Array) -> jax.Array:
         starts = starts.astype(bool).at[0].set(True)
-        enc = _SegmentLSTM(self.enc_hidden, name="encoder")(x, starts)
+        enc = _SegmentLSTM(self.enc_hidden, kernel=self.kernel, name="encoder")(x, starts)
         code = broadcast_segment_last(enc, starts)
-        dec = _SegmentLSTM(self.dec_hidden, name="decoder")(code, starts)
+        dec = _SegmentLSTM(self.dec_hidden, kernel=self.kernel, name="decoder")(code, starts)
         return nn.Dense(self.obs_dim, name="output")(dec)
 
 

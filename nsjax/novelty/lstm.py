@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import optax
 
 from nsjax.config import LSTMConfig
-from nsjax.networks import LSTMAutoencoder
+from nsjax.networks import LSTMAutoencoder, resolve_lstm_kernel
 from nsjax.novelty.base import NoveltyTerm
 from nsjax.rollout import Transition, episode_starts
 
@@ -99,7 +99,9 @@ class LSTMNovelty(NoveltyTerm):
     def __init__(self, cfg: LSTMConfig, obs_size: int, first_weight: float | None = None):
         self.cfg = cfg
         self.first_weight = first_weight
-        self.module = LSTMAutoencoder(obs_size, cfg.enc_hidden, cfg.dec_hidden)
+        #: ``jax`` or ``numba``: ``cfg.lstm_kernel`` resolved (``resolve_lstm_kernel``)
+        self.kernel = resolve_lstm_kernel(cfg.lstm_kernel)
+        self.module = LSTMAutoencoder(obs_size, cfg.enc_hidden, cfg.dec_hidden, kernel=self.kernel)
         self.optimizer = optax.chain(
             optax.clip_by_global_norm(cfg.ae_grad_clip), optax.adam(cfg.ae_lr)
         )
