@@ -66,9 +66,9 @@ class LSTMConfig:
     novelty_weight: float = _f(0.5, "reward = (1 - w) r_task + w * eps * score")
     lstm_kernel: str = _f(
         "auto",
-        "the LSTM recurrence's loops: jax (pure JAX), numba (nsjax/lstm_numba.py, CPU, needs "
-        "numba), auto (numba when it imports and the backend is a CPU, else jax); the same "
-        "result to float32 rounding",
+        "the LSTM-AE recurrence's implementation: jax (pure JAX), numba (its backward loop in "
+        "numba, nsjax/lstm_numba.py; CPU; needs numba), auto (numba when it imports and the "
+        "backend is a CPU, else jax); the same result to float32 rounding",
         choices=LSTM_KERNELS,
     )
 

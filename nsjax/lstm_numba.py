@@ -9,7 +9,9 @@ backward pass run by numba instead of an XLA ``while`` loop. Why only that loop:
   a step (hidden 8), the forward loop's fused ones about 0.2 us (docs/BENCHMARKS.md, issue 21).
 * A numba loop pays nanoseconds per step for multiply-adds, but its ``exp``/``tanh`` are
   scalar library calls: a numba forward (80 of them a step at hidden 16) measured 2.3x slower
-  than XLA's vectorised forward. The backward loop needs no transcendental function (the
+  than XLA's forward; with a vectorisable rational ``tanh`` (Eigen's) it tied with XLA's
+  (0.3-0.4 ms CPU a 1,024-step layer both) and made the update 2-3% faster, so the forward
+  stays XLA's, with XLA's own transcendental functions. The backward loop needs none (the
   gates are recomputed for all T steps at once, vectorised, as in ``_lstm_bwd``).
 
 The kernel is called from the jitted program through XLA's typed FFI (``jax.ffi.ffi_call``):
