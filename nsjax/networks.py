@@ -8,7 +8,8 @@
   episode segment is the code; decoder = that code repeated over the segment into one LSTM
   layer (hidden 16) and a linear layer to ``obs_dim``. Sequences may hold several episodes
   (an early-terminated one and the start of the next): ``starts`` marks each episode's first
-  step, and no state crosses that boundary in either direction.
+  step, and no state crosses that boundary in either direction. ``kernel="numba"`` runs the
+  recurrence's backward loop in numba (``nsjax.lstm_numba``, ``--lstm-kernel``).
 """
 
 from __future__ import annotations
@@ -219,8 +220,9 @@ def _lstm_bwd(res, dys):
 lstm_recurrence.defvjp(_lstm_fwd, _lstm_bwd)
 
 #: the LSTM recurrence's implementations (``--lstm-kernel``): ``jax`` the pure-JAX
-#: ``lstm_recurrence`` above, ``numba`` its loops in ``nsjax.lstm_numba`` (CPU only, numba
-#: optional), ``auto`` numba when it imports and the backend is a CPU, else jax
+#: ``lstm_recurrence`` above, ``numba`` the same with its backward loop in numba
+#: (``nsjax.lstm_numba``; CPU only, numba optional), ``auto`` numba when it imports and the
+#: backend is a CPU, else jax
 LSTM_KERNELS = config_lib.LSTM_KERNELS
 
 
@@ -256,7 +258,7 @@ class _SegmentLSTM(nn.Module):
     """One LSTM layer (gates as thesis eq. 18) over ``x [T, d]``; the carry is zeroed where
     ``starts [T]`` is 1. The input projection of all T steps is one matmul outside the
     recurrence, so each sequential step is one small matmul and the gates
-    (``lstm_recurrence``, or with ``kernel="numba"`` the same recurrence in numba)."""
+    (``lstm_recurrence``; with ``kernel="numba"`` the same with its backward loop in numba)."""
 
     features: int
     kernel: str = "jax"

@@ -38,8 +38,9 @@ def _vmapped(fn):
 
 
 @needs_numba
-@pytest.mark.parametrize("h", [8, 16])
-def test_numba_recurrence_matches_jax_under_vmap_and_jit(h):
+def test_numba_recurrence_matches_jax_under_vmap_and_jit():
+    """Hidden 8 here; the autoencoder test below runs both widths (8 and 16)."""
+    h = 8
     x_proj, w_h, keep = _case(h)
     weights = jax.random.normal(jax.random.key(7), (2, 3, 40, h))
 
