@@ -91,6 +91,27 @@ def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_pat
     assert eval_cli.main([str(out), "--no-plots", "--out", str(tmp_path / "eval")]) == 0
 
 
+def test_a_partial_resume_keeps_each_process_to_its_own_log(one_process, two_procs, tmp_path):
+    """``--resume`` of a sweep whose process 0 finished and process 1 did not: only process 1
+    runs again, its output goes to its own ``procs/p1.log`` (process 0's log is untouched) and
+    the merged run is the same as the uninterrupted one."""
+    import shutil
+
+    out = tmp_path / "partial"
+    shutil.copytree(two_procs, out)
+    for f in (out / rundir.SUMMARY, out / sweep.PROCS / "p1" / rundir.SUMMARY):
+        f.unlink()
+    logs = out / sweep.PROCS
+    p0_log = (logs / "p0.log").read_bytes()
+    (logs / "p1.log").write_text("the interrupted run's log\n")
+    assert train.main(["--resume", str(out), "--quiet"]) == 0
+    assert (logs / "p0.log").read_bytes() == p0_log
+    p1_log = (logs / "p1.log").read_text()
+    assert "interrupted" not in p1_log and str(logs / "p1") in p1_log, p1_log[-2000:]
+    assert (logs / "p1" / rundir.SUMMARY).is_file()
+    _same_per_seed(one_process, out)
+
+
 @pytest.mark.slow  # its own compile (~40 s) would take the default run past 10 minutes
 def test_two_devices_give_the_same_per_seed_results(one_process, tmp_path):
     out = tmp_path / "devices"

@@ -276,18 +276,18 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
     if not resume:
         rundir.write_config(run_path, cfg)
         sweep.prepare(cfg, run_path, procs)
-    args = []
+    args: dict[int, list[str]] = {}  # process i -> its train.py flags (those left to run)
     for i in range(procs):
         part_cfg = run_path / sweep.PROCS / f"p{i}.json"
         part = run_path / sweep.PROCS / f"p{i}"
         if (part / rundir.SUMMARY).is_file():
             continue  # finished before the interruption
         if resume and checkpoint.steps(part):
-            args.append(["--resume", str(part)])
+            args[i] = ["--resume", str(part)]
         else:  # not started, or stopped before its first checkpoint: start it over
             shutil.rmtree(part, ignore_errors=True)
-            args.append(["--config", str(part_cfg), "--out", str(part)])
-        args[-1] += _child_flags(ns)
+            args[i] = ["--config", str(part_cfg), "--out", str(part)]
+        args[i] += _child_flags(ns)
     bar = _bar(ns, cfg)
     last = [0]
 

@@ -108,52 +108,59 @@ def _pythonpath() -> str:
 
 def launch(
     run_path: Path,
-    child_args: list[list[str]],
+    children: dict[int, list[str]],
     pin: list[int] | None = None,
     report=lambda done, total: None,
     poll_s: float = 1.0,
 ) -> None:
-    """Run ``train.py`` once per entry of ``child_args`` (each pinned to one core of ``pin``,
-    default every available core, in turn), stdout and stderr to ``procs/p<i>.log``. Compiles
-    are paid once: every process uses one persistent XLA compilation cache (``CACHE``), and the
-    processes with process 0's number of seeds (the same programs) start once process 0 has
-    compiled (it touches ``procs/p0.compiled``), so they load its programs instead. Report
-    ``(iterations done by the slowest, total)`` as they go. ``SweepError`` (one line) when a
-    process fails: the others are stopped, every file they wrote is kept."""
+    """Run ``train.py`` once per entry of ``children``: process ``i`` (its config
+    ``procs/p<i>.json``, its run ``procs/p<i>``) -> its train.py arguments. A ``--resume`` passes
+    only the processes left to run, so the keys need not be ``0 .. k-1``: each process's log
+    (``procs/p<i>.log``), config and progress are its own, by its number ``i``; the cores of
+    ``pin`` (default every available core) go to the processes in turn, in order of ``i``.
+    Compiles are paid once: every process uses one persistent XLA compilation cache
+    (``CACHE``), and the processes with the first process's number of seeds (the same
+    programs) start once it has compiled (it touches ``procs/p<i>.compiled``), so they load its
+    programs instead. Report ``(iterations done by the slowest, total)`` as they go.
+    ``SweepError`` (one line) when a process fails: the others are stopped, every file they
+    wrote is kept."""
     pool = pin or cores()
     logs_dir = Path(run_path) / PROCS
-    cfgs = [json.loads((logs_dir / f"p{i}.json").read_text()) for i in range(len(child_args))]
-    total = config_lib.total_iterations(config_lib.from_dict(cfgs[0]))
+    ids = sorted(children)
+    cfgs = {i: json.loads((logs_dir / f"p{i}.json").read_text()) for i in ids}
+    first = ids[0]
+    total = config_lib.total_iterations(config_lib.from_dict(cfgs[first]))
     env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_pythonpath())
     env.setdefault("JAX_COMPILATION_CACHE_DIR", str((logs_dir / CACHE).absolute()))
     env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     env.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    marker = logs_dir / "p0.compiled"
+    marker = logs_dir / f"p{first}.compiled"
     marker.unlink(missing_ok=True)
-    children: list = [None] * len(child_args)
+    core = {i: pool[k % len(pool)] for k, i in enumerate(ids)}
+    running: dict[int, tuple] = {}
 
     def start(i: int) -> None:
         log = open(logs_dir / f"p{i}.log", "w")
-        cmd = [sys.executable, "-m", "nsjax.cli.train", *child_args[i]]
-        cmd += ["--pin", str(pool[i % len(pool)]), "--procs", "1"]
-        child_env = dict(env, **({COMPILED_ENV: str(marker)} if i == 0 else {}))
+        cmd = [sys.executable, "-m", "nsjax.cli.train", *children[i]]
+        cmd += ["--pin", str(core[i]), "--procs", "1"]
+        child_env = dict(env, **({COMPILED_ENV: str(marker)} if i == first else {}))
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
-        children[i] = (proc, log)
+        running[i] = (proc, log)
 
-    # process 0 compiles first; those of its shape wait for it and load its programs from the
-    # cache, the others (an uneven split: another program) start at once
-    waiting = [i for i in range(1, len(cfgs)) if cfgs[i]["seeds"] == cfgs[0]["seeds"]]
-    for i in range(len(cfgs)):
+    # the first process compiles first; those of its shape wait for it and load its programs
+    # from the cache, the others (an uneven split: another program) start at once
+    waiting = [i for i in ids[1:] if cfgs[i]["seeds"] == cfgs[first]["seeds"]]
+    for i in ids:
         if i not in waiting:
             start(i)
     try:
         while True:
-            if waiting and (marker.exists() or children[0][0].poll() == 0):
+            if waiting and (marker.exists() or running[first][0].poll() == 0):
                 for i in waiting:
                     start(i)
                 waiting = []
-            codes = [c[0].poll() if c else None for c in children]
-            for i, code in enumerate(codes):
+            codes = {i: running[i][0].poll() if i in running else None for i in ids}
+            for i, code in codes.items():
                 if code not in (None, 0):
                     c = cfgs[i]
                     last = _last_line(logs_dir / f"p{i}.log")
@@ -163,13 +170,13 @@ def launch(
                         f"mend the cause, then `python train.py --resume {run_path}` continues "
                         "every process from its last checkpoint"
                     )
-            done = min(_rows(Path(c["out"])) // c["seeds"] for c in cfgs)
+            done = min(_rows(Path(c["out"])) // c["seeds"] for c in cfgs.values())
             report(done, total)
-            if not waiting and all(code == 0 for code in codes):
+            if not waiting and all(code == 0 for code in codes.values()):
                 return
             time.sleep(poll_s)
     finally:
-        for c, log in filter(None, children):
+        for c, log in running.values():
             if c.poll() is None:
                 c.terminate()
                 try:
