@@ -191,14 +191,19 @@ def test_bootstrap_mean():
         stats.bootstrap_mean(x, level=1.0)
 
 
-def test_a_sweep_starts_its_other_processes_once_process_0_compiled(tiny_procs_run):
-    """``--procs``: process 0 marks its compile done; process 1 (the same program) starts
-    after it: the config.json it writes first is younger than the mark."""
+def test_a_sweep_starts_its_processes_by_the_cores_it_has(tiny_procs_run):
+    """``--procs 2``: each process marks its compile done (``procs/p<i>.compiled``); on one
+    core process 1 (the same program) starts after process 0's mark (the config.json it writes
+    first is younger), to load its programs; with a core each both start at once
+    (``sweep.stages``, tested in test_sweep.py)."""
+    from nsjax.driver import sweep
+
     procs = tiny_procs_run / "procs"
-    marker = procs / "p0.compiled"
-    assert marker.is_file()
-    assert (procs / "p1" / "config.json").stat().st_mtime >= marker.stat().st_mtime
-    assert (procs / "p0" / "config.json").stat().st_mtime <= marker.stat().st_mtime
+    marks = [procs / f"p{i}.compiled" for i in (0, 1)]
+    assert all(m.is_file() for m in marks)
+    assert (procs / "p0" / "config.json").stat().st_mtime <= marks[0].stat().st_mtime
+    if len(sweep.cores()) == 1:
+        assert (procs / "p1" / "config.json").stat().st_mtime >= marks[0].stat().st_mtime
 
 
 def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):

@@ -28,6 +28,16 @@ def test_split_and_default_procs():
     assert sweep.default_procs(64, "cpu") == len(os.sched_getaffinity(0))
 
 
+def test_processes_wait_for_a_compile_only_where_they_outnumber_the_cores():
+    """``sweep.stages``: a core each, all start at once; more processes than cores, the first
+    of each number of seeds (each program) compiles and the others of its size wait for it."""
+    assert sweep.stages({0: 5, 1: 5}, 2) == {}
+    assert sweep.stages({0: 3, 1: 2}, 2) == {}
+    assert sweep.stages({0: 5, 1: 5}, 1) == {1: 0}
+    assert sweep.stages({0: 3, 1: 3, 2: 2, 3: 2}, 2) == {1: 0, 3: 2}
+    assert sweep.stages({1: 2, 3: 2, 4: 2}, 2) == {3: 1, 4: 1}  # a partial --resume
+
+
 @pytest.fixture
 def one_process(tiny_run):
     return tiny_run

@@ -47,9 +47,11 @@ LOG = "log.txt"
 UNSTACKED = ("snapshot_iterations", "policy_iterations")
 PARAMS = ("final", "best", "snapshots", "policies", "archive", "models")
 #: the sweep's persistent XLA compilation cache, ``procs/xla-cache`` (unless
-#: JAX_COMPILATION_CACHE_DIR names one): process 0 compiles, the others load its programs
+#: JAX_COMPILATION_CACHE_DIR names one): a --resume or a later sweep of the same shapes loads
+#: the programs its processes compiled (``stages``)
 CACHE = "xla-cache"
-#: the file a train.py process touches once its programs are compiled (``nsjax.cli.train``)
+#: the file a train.py process touches once its programs are compiled (``nsjax.cli.train``):
+#: ``procs/p<i>.compiled``
 COMPILED_ENV = "NSJAX_COMPILED_MARKER"
 
 
@@ -74,6 +76,29 @@ def split(seeds: int, procs: int) -> list[tuple[int, int]]:
         out.append((first, n))
         first += n
     return out
+
+
+def stages(seeds: dict[int, int], n_cores: int) -> dict[int, int]:
+    """Which processes of a sweep wait for another's compile: ``{i: the process i waits for}``,
+    from ``seeds`` (process -> its number of seeds) and the cores they share.
+
+    With a core for every process none waits: each compiles its own programs on its own core
+    at the same time as the others, and waiting for another's compile would cost a process that
+    whole compile and save it nothing, the core being there. (The cache is filled by whichever
+    finishes first, for a ``--resume`` or a later sweep of the same shapes.) Where processes
+    outnumber the cores, they would share cores anyway: the first process of each number of
+    seeds (each number of seeds is another program: the arrays are ``[seeds, ...]``) compiles,
+    the others with its number of seeds start once it has, and load its programs."""
+    if len(seeds) <= n_cores:
+        return {}
+    first: dict[int, int] = {}  # number of seeds -> the process that compiles its programs
+    waits = {}
+    for i in sorted(seeds):
+        if seeds[i] in first:
+            waits[i] = first[seeds[i]]
+        else:
+            first[seeds[i]] = i
+    return waits
 
 
 def part_dirs(run_path: Path) -> list[Path]:
@@ -119,23 +144,24 @@ def launch(
     (``procs/p<i>.log``), config and progress are its own, by its number ``i``; the cores of
     ``pin`` (default every available core) go to the processes in turn, in order of ``i``.
     Compiles are paid once: every process uses one persistent XLA compilation cache
-    (``CACHE``), and the processes with the first process's number of seeds (the same
-    programs) start once it has compiled (it touches ``procs/p<i>.compiled``), so they load its
-    programs instead. Report ``(iterations done by the slowest, total)`` as they go.
+    (``CACHE``); with a core per process all start at once, else those that share a program
+    start when its first process has compiled (``stages``; it touches ``procs/p<i>.compiled``)
+    and load its programs. Report ``(iterations done by the slowest, total)`` as they go.
     ``SweepError`` (one line) when a process fails: the others are stopped, every file they
     wrote is kept."""
     pool = pin or cores()
     logs_dir = Path(run_path) / PROCS
     ids = sorted(children)
     cfgs = {i: json.loads((logs_dir / f"p{i}.json").read_text()) for i in ids}
-    first = ids[0]
-    total = config_lib.total_iterations(config_lib.from_dict(cfgs[first]))
+    total = config_lib.total_iterations(config_lib.from_dict(cfgs[ids[0]]))
     env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_pythonpath())
     env.setdefault("JAX_COMPILATION_CACHE_DIR", str((logs_dir / CACHE).absolute()))
     env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
     env.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    marker = logs_dir / f"p{first}.compiled"
-    marker.unlink(missing_ok=True)
+    marker = {i: logs_dir / f"p{i}.compiled" for i in ids}
+    for m in marker.values():
+        m.unlink(missing_ok=True)
+    waits = stages({i: cfgs[i]["seeds"] for i in ids}, len(set(pool)))
     core = {i: pool[k % len(pool)] for k, i in enumerate(ids)}
     running: dict[int, tuple] = {}
 
@@ -143,22 +169,21 @@ def launch(
         log = open(logs_dir / f"p{i}.log", "w")
         cmd = [sys.executable, "-m", "nsjax.cli.train", *children[i]]
         cmd += ["--pin", str(core[i]), "--procs", "1"]
-        child_env = dict(env, **({COMPILED_ENV: str(marker)} if i == first else {}))
+        child_env = dict(env, **{COMPILED_ENV: str(marker[i])})
         proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
         running[i] = (proc, log)
 
-    # the first process compiles first; those of its shape wait for it and load its programs
-    # from the cache, the others (an uneven split: another program) start at once
-    waiting = [i for i in ids[1:] if cfgs[i]["seeds"] == cfgs[first]["seeds"]]
-    for i in ids:
-        if i not in waiting:
-            start(i)
+    waiting = sorted(waits)
     try:
+        for i in ids:
+            if i not in waits:
+                start(i)
         while True:
-            if waiting and (marker.exists() or running[first][0].poll() == 0):
-                for i in waiting:
+            for i in list(waiting):
+                j = waits[i]
+                if marker[j].exists() or running[j][0].poll() == 0:
                     start(i)
-                waiting = []
+                    waiting.remove(i)
             codes = {i: running[i][0].poll() if i in running else None for i in ids}
             for i, code in codes.items():
                 if code not in (None, 0):
