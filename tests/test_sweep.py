@@ -122,6 +122,43 @@ def test_a_partial_resume_keeps_each_process_to_its_own_log(one_process, two_pro
     _same_per_seed(one_process, out)
 
 
+def _cmdline(pid: str) -> bytes:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read()
+    except OSError:
+        return b""
+
+
+def test_a_terminated_sweep_stops_its_processes(tmp_path):
+    """SIGTERM to ``train.py --procs 2`` stops its training processes too (they stay
+    resumable) instead of leaving them to train on unseen; train.py exits 143."""
+    import signal
+    import time
+
+    out = tmp_path / "terminated"
+    cmd = [sys.executable, os.path.join(ROOT, "train.py"), *ARGS, "--procs", "2"]
+    proc = subprocess.Popen(
+        cmd + ["--out", str(out)],
+        env=dict(os.environ, PYTHONPATH=ROOT),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    kids = f"/proc/{proc.pid}/task/{proc.pid}/children"
+    children: list[str] = []
+    deadline = time.monotonic() + 300
+    while not children and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        try:
+            pids = open(kids).read().split()
+            children = [c for c in pids if b"nsjax.cli.train" in _cmdline(c)]
+        except OSError:
+            pass
+    assert children, "train.py --procs 2 started no process"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) == 143
+    assert not [c for c in children if b"nsjax.cli.train" in _cmdline(c)]
+
+
 @pytest.mark.slow  # its own compile (~40 s) would take the default run past 10 minutes
 def test_two_devices_give_the_same_per_seed_results(one_process, tmp_path):
     out = tmp_path / "devices"

@@ -24,8 +24,10 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -174,6 +176,11 @@ def launch(
         running[i] = (proc, log)
 
     waiting = sorted(waits)
+    # SIGTERM (a kill, a scheduler) ends the sweep through the ``finally`` below, which stops
+    # the processes (each resumable), instead of leaving them to train on unseen
+    term = None
+    if threading.current_thread() is threading.main_thread():
+        term = signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
         for i in ids:
             if i not in waits:
@@ -209,6 +216,8 @@ def launch(
                 except subprocess.TimeoutExpired:
                     c.kill()
             log.close()
+        if term is not None:
+            signal.signal(signal.SIGTERM, term)
 
 
 def _rows(part: Path) -> int:
