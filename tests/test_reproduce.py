@@ -139,6 +139,23 @@ def test_another_config_in_the_directory_is_moved_aside(suite, tmp_path):
     assert json.loads((out / "open-lstm-fit.old0" / "config.json").read_text())["iterations"] == 3
 
 
+def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path):
+    """``Progress``: after each run, [done/total] (reused runs count as done), the runs left and
+    the time left from the mean wall of those trained so far over the runs at a time."""
+    lines = []
+    prog = reproduce.Progress(total=5, to_train=4, procs=2, say=lines.append)
+    exp = reproduce.EXPERIMENTS[0]
+    job = reproduce.Job(exp, tmp_path, [], {}, wall_s=60.0)
+    prog.finished(job, True)
+    assert lines[-1] == f"[2/5] {exp.name}: trained in 60 s; 3 runs left, about 1.5 min left"
+    job.wall_s = 180.0
+    prog.finished(job, False)  # mean 120 s, 2 left, 2 at a time: 2 min
+    assert lines[-1] == f"[2/5] {exp.name}: FAILED in 180 s; 2 runs left, about 2.0 min left"
+    prog.finished(job, True)
+    prog.finished(job, True)
+    assert lines[-1] == f"[4/5] {exp.name}: trained in 180 s; 0 runs left"
+
+
 @pytest.mark.parametrize(
     "argv, what",
     [

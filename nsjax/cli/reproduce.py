@@ -581,7 +581,10 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
     prog = Progress(len(jobs), len(todo), procs, say)
     failed = []
     if todo:
-        say(f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time)")
+        say(
+            f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time; "
+            "the time left is estimated once one has finished)"
+        )
     if procs == 1:
         for job in todo:
             say(f"training {job.exp.name}: train.py {' '.join(_train_argv(job))}")
