@@ -15,8 +15,8 @@ import pytest
 
 from nsjax import rundir
 from nsjax.analysis import stats
+from nsjax.cli import docblocks, reproduce
 from nsjax.cli import evaluate as eval_cli
-from nsjax.cli import reproduce
 
 ONLY = ["open-lstm-fit", "open-ae-fit-p10"]
 KEY = {"open-lstm-fit": "unique_consecutive", "open-ae-fit-p10": "unique_vs_all"}
@@ -139,6 +139,34 @@ def test_another_config_in_the_directory_is_moved_aside(suite, tmp_path):
     assert json.loads((out / "open-lstm-fit.old0" / "config.json").read_text())["iterations"] == 3
 
 
+def test_a_report_block_is_filled_from_the_reports_json():
+    """``nsjax.cli.docblocks``: a marked block takes its table's rows of the JSON (the old text
+    goes), a table the report lacks says so, the text around the blocks stays."""
+    rep = json.loads(docblocks.REPORT.read_text())  # the committed report, less its ur5 rows
+    rep = dict(rep, rows=[r for r in rep["rows"] if r["table"] != "ur5"])
+    rep["tables"] = [t for t in rep["tables"] if t != "ur5"]
+    table = rep["rows"][0]["table"]
+    text = f"intro\n<!-- report:{table} -->\nold 9.9\n<!-- /report -->\nhand: 3.2\n"
+    text += "<!-- report:ur5 -->\n<!-- /report -->\n"
+    new = docblocks.fill(text, rep)
+    body = lambda t, table: t.split(f"<!-- report:{table} -->")[1].split("<!-- /report -->")[0]
+    got = body(new, table)
+    rows = [r for r in rep["rows"] if r["table"] == table]
+    assert "old 9.9" not in got and f"profile **{rep['profile']}**" in got
+    for row in rows:
+        assert row["figure"] in got and row["title"] in got
+        assert f"**{reproduce._fmt(row['mean'])}** [{reproduce._fmt(row['ci_low'])}," in got
+    others = {r["title"] for r in rep["rows"]} - {r["title"] for r in rows}
+    assert rep["commit"]["commit"][:12] in got and not any(f"| {t} |" in got for t in others)
+    assert "Not in the report yet" in body(new, "ur5")
+    assert new.startswith("intro\n") and "\nhand: 3.2\n" in new
+    assert docblocks.fill(new, rep) == new
+    changed = dict(rep, rows=[dict(rows[0], mean=1.25)])
+    assert "**1.25**" in body(docblocks.fill(new, changed), table)
+    with pytest.raises(ValueError, match="table-99"):
+        docblocks.fill("<!-- report:table-99 -->\n<!-- /report -->", rep)
+
+
 def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path):
     """``Progress``: after each run, [done/total] (reused runs count as done), the runs left and
     the time left from the mean wall of those trained so far over the runs at a time."""
@@ -154,6 +182,14 @@ def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path):
     prog.finished(job, True)
     prog.finished(job, True)
     assert lines[-1] == f"[4/5] {exp.name}: trained in 180 s; 0 runs left"
+
+
+def test_the_docs_quote_the_committed_report():
+    """README.md's and docs/RESULTS.md's report blocks hold the committed
+    docs/REPRODUCTION.json's rows (``python -m nsjax.cli.docblocks`` refreshes them)."""
+    assert docblocks.main(["--check"]) == 0
+    texts = [d.read_text() for d in docblocks.DOCS]
+    assert all(docblocks.BLOCK.search(t) for t in texts)
 
 
 @pytest.mark.parametrize(

@@ -981,6 +981,11 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         f"wrote {ns.report} and {js}: {len(rows)} figures of {len(done)} runs "
         f"in {report['wall_s']:.0f} s"
     )
+    from nsjax.cli import docblocks
+
+    if js.resolve() == docblocks.REPORT.resolve():  # the committed report: its quotes too
+        for doc in docblocks.sync(js):
+            say(f"filled {doc.relative_to(ROOT)}'s report blocks from {js}")
     if failed:
         say(f"failed: {', '.join(j.exp.name for j in failed)} (their logs say why)")
         return 1
