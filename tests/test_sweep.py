@@ -28,6 +28,16 @@ def test_split_and_default_procs():
     assert sweep.default_procs(64, "cpu") == len(os.sched_getaffinity(0))
 
 
+def test_processes_wait_for_a_compile_only_where_they_outnumber_the_cores():
+    """``sweep.stages``: a core each, all start at once; more processes than cores, the first
+    of each number of seeds (each program) compiles and the others of its size wait for it."""
+    assert sweep.stages({0: 5, 1: 5}, 2) == {}
+    assert sweep.stages({0: 3, 1: 2}, 2) == {}
+    assert sweep.stages({0: 5, 1: 5}, 1) == {1: 0}
+    assert sweep.stages({0: 3, 1: 3, 2: 2, 3: 2}, 2) == {1: 0, 3: 2}
+    assert sweep.stages({1: 2, 3: 2, 4: 2}, 2) == {3: 1, 4: 1}  # a partial --resume
+
+
 @pytest.fixture
 def one_process(tiny_run):
     return tiny_run
@@ -89,6 +99,64 @@ def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_pat
     assert rundir.read_summary(out)["procs"] == 2
     _same_per_seed(one_process, out)
     assert eval_cli.main([str(out), "--no-plots", "--out", str(tmp_path / "eval")]) == 0
+
+
+def test_a_partial_resume_keeps_each_process_to_its_own_log(one_process, two_procs, tmp_path):
+    """``--resume`` of a sweep whose process 0 finished and process 1 did not: only process 1
+    runs again, its output goes to its own ``procs/p1.log`` (process 0's log is untouched) and
+    the merged run is the same as the uninterrupted one."""
+    import shutil
+
+    out = tmp_path / "partial"
+    shutil.copytree(two_procs, out)
+    for f in (out / rundir.SUMMARY, out / sweep.PROCS / "p1" / rundir.SUMMARY):
+        f.unlink()
+    logs = out / sweep.PROCS
+    p0_log = (logs / "p0.log").read_bytes()
+    (logs / "p1.log").write_text("the interrupted run's log\n")
+    assert train.main(["--resume", str(out), "--quiet"]) == 0
+    assert (logs / "p0.log").read_bytes() == p0_log
+    p1_log = (logs / "p1.log").read_text()
+    assert "interrupted" not in p1_log and str(logs / "p1") in p1_log, p1_log[-2000:]
+    assert (logs / "p1" / rundir.SUMMARY).is_file()
+    _same_per_seed(one_process, out)
+
+
+def _cmdline(pid: str) -> bytes:
+    try:
+        return open(f"/proc/{pid}/cmdline", "rb").read()
+    except OSError:
+        return b""
+
+
+def test_a_terminated_sweep_stops_its_processes(tmp_path):
+    """SIGTERM to ``train.py --procs 2`` stops its training processes too (they stay
+    resumable) instead of leaving them to train on unseen; train.py exits 143."""
+    import signal
+    import time
+
+    out = tmp_path / "terminated"
+    cmd = [sys.executable, os.path.join(ROOT, "train.py"), *ARGS, "--procs", "2"]
+    proc = subprocess.Popen(
+        cmd + ["--out", str(out)],
+        env=dict(os.environ, PYTHONPATH=ROOT),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    kids = f"/proc/{proc.pid}/task/{proc.pid}/children"
+    children: list[str] = []
+    deadline = time.monotonic() + 300
+    while not children and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        try:
+            pids = open(kids).read().split()
+            children = [c for c in pids if b"nsjax.cli.train" in _cmdline(c)]
+        except OSError:
+            pass
+    assert children, "train.py --procs 2 started no process"
+    proc.send_signal(signal.SIGTERM)
+    assert proc.wait(60) == 143
+    assert not [c for c in children if b"nsjax.cli.train" in _cmdline(c)]
 
 
 @pytest.mark.slow  # its own compile (~40 s) would take the default run past 10 minutes

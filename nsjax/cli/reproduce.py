@@ -581,7 +581,10 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
     prog = Progress(len(jobs), len(todo), procs, say)
     failed = []
     if todo:
-        say(f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time)")
+        say(
+            f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time; "
+            "the time left is estimated once one has finished)"
+        )
     if procs == 1:
         for job in todo:
             say(f"training {job.exp.name}: train.py {' '.join(_train_argv(job))}")
@@ -979,6 +982,11 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         f"wrote {ns.report} and {js}: {len(rows)} figures of {len(done)} runs "
         f"in {report['wall_s']:.0f} s"
     )
+    from nsjax.cli import docblocks
+
+    if js.resolve() == docblocks.REPORT.resolve():  # the committed report: its quotes too
+        for doc in docblocks.sync(js):
+            say(f"filled {doc.relative_to(ROOT)}'s report blocks from {js}")
     if failed:
         say(f"failed: {', '.join(j.exp.name for j in failed)} (their logs say why)")
         return 1
