@@ -32,6 +32,8 @@ from __future__ import annotations
 import ctypes
 import functools
 import importlib.util
+import re
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -146,10 +148,27 @@ def numba_installed() -> bool:
     return importlib.util.find_spec("numba") is not None
 
 
+def _jaxlib_ffi_api() -> tuple[int, int] | None:
+    """``(XLA_FFI_API_MAJOR, XLA_FFI_API_MINOR)`` of the installed jaxlib's FFI header, or
+    None if it cannot be read."""
+    try:
+        text = (Path(jax.ffi.include_dir()) / "xla" / "ffi" / "api" / "c_api.h").read_text()
+        major = re.search(r"#define XLA_FFI_API_MAJOR (\d+)", text)
+        minor = re.search(r"#define XLA_FFI_API_MINOR (\d+)", text)
+        return int(major.group(1)), int(minor.group(1))
+    except (OSError, AttributeError, ValueError):
+        return None
+
+
 @functools.cache
 def available() -> bool:
-    """Whether the kernel is ready: numba imports and the FFI target registered (once)."""
+    """Whether the kernel is ready: numba imports, the installed jaxlib speaks the FFI API
+    this handler was written against (the same major version, a minor one at least as new:
+    minor versions only add to the structs' ends), and the FFI targets registered (once)."""
     if not numba_installed():
+        return False
+    api = _jaxlib_ffi_api()
+    if api is None or api[0] != _FFI_API[0] or api[1] < _FFI_API[1]:
         return False
     try:
         _, handler = _compiled()

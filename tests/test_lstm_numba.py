@@ -146,6 +146,11 @@ def test_kernel_choice_and_the_fallback(monkeypatch):
     )
     assert not lstm_numba.numba_installed()
     assert not lstm_numba.available.__wrapped__()  # the check itself, not its cached answer
+    monkeypatch.undo()
+    # a jaxlib whose FFI API this handler does not speak (simulated): not available
+    assert lstm_numba._jaxlib_ffi_api() is not None
+    monkeypatch.setattr(lstm_numba, "_jaxlib_ffi_api", lambda: (1, 0))
+    assert not lstm_numba.available.__wrapped__()
     monkeypatch.setattr(lstm_numba, "available", lambda: False)
     assert resolve_lstm_kernel("auto") == "jax"
     with pytest.raises(ValueError, match="pip install numba"):
