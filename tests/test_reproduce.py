@@ -266,3 +266,25 @@ def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):
     for name in ("p0", "p1", "p10", sweep.CACHE):
         (tmp_path / sweep.PROCS / name).mkdir(parents=True)
     assert [p.name for p in sweep.part_dirs(tmp_path)] == ["p0", "p1", "p10"]
+
+
+def test_a_profile_overrides_a_flag_in_place_never_names_it_twice():
+    assert reproduce.override(["--env", "maze", "--policies", "5"], ["--policies", "3"]) == [
+        "--env",
+        "maze",
+        "--policies",
+        "3",
+    ]
+    assert reproduce.override(["--a", "1"], ["--hidden", "16", "8", "--b", "-1"]) == [
+        "--a",
+        "1",
+        "--hidden",
+        "16",
+        "8",
+        "--b",
+        "-1",
+    ]
+    for exp in reproduce.EXPERIMENTS:
+        for profile in ("full", "quick", "tiny"):
+            named = [f for f in reproduce.train_flags(exp, profile, None, 0) if f[:2] == "--"]
+            assert len(named) == len(set(named)), (exp.name, profile, named)

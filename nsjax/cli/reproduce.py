@@ -34,7 +34,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from pathlib import Path
@@ -263,6 +263,15 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 "Table 12",
                 "per_seed[].distinct_paths_best",
             ),
+            Figure(
+                "distinct successful paths of 2, the thesis's models (each policy's final, "
+                "best, fastest and last goal-reaching)",
+                _key("distinct_paths_thesis"),
+                1.6,
+                "1.6 of 2",
+                "Table 12, the models the thesis's code saves",
+                "per_seed[].distinct_paths_thesis",
+            ),
         ),
         quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
     ),
@@ -413,14 +422,38 @@ AE_TINY = ("--policies", "2", "--window", "8", "--archive-hidden", "16", "8")
 AE_TINY += ("--archive-batches", "4", "--archive-batch-size", "16", "--archive-actors", "2")
 
 
+def _groups(flags: Sequence[str]) -> list[list[str]]:
+    """``["--a", "1", "--b", "2", "3"]`` -> ``[["--a", "1"], ["--b", "2", "3"]]``."""
+    out: list[list[str]] = []
+    for f in flags:
+        if f.startswith("--") or not out:
+            out.append([f])
+        else:
+            out[-1].append(f)
+    return out
+
+
+def override(flags: Sequence[str], extra: Sequence[str]) -> list[str]:
+    """``flags`` with ``extra``'s flags put in: a flag already there takes ``extra``'s values in
+    its place (so a command never names a flag twice), a new one is appended."""
+    groups = _groups(flags)
+    for g in _groups(extra):
+        at = [i for i, h in enumerate(groups) if h[0] == g[0]]
+        if at:
+            groups[at[0]] = g
+        else:
+            groups.append(g)
+    return [f for g in groups for f in g]
+
+
 def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> list[str]:
     """The train.py flags of ``exp`` in ``profile`` (without --out)."""
     n = seeds or (exp.quick_seeds if profile in ("quick", "tiny") else exp.seeds)
     flags = list(exp.flags)
     if profile == "quick":
-        flags += exp.quick
+        flags = override(flags, exp.quick)
     elif profile == "tiny":
-        flags += TINY + (AE_TINY if exp.is_archive() else ())
+        flags = override(flags, TINY + (AE_TINY if exp.is_archive() else ()))
     return flags + ["--seeds", str(n), "--seed", str(seed)]
 
 
