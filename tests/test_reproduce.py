@@ -189,22 +189,3 @@ def test_bootstrap_mean():
     assert np.isnan(stats.bootstrap_mean([None]).mean) and stats.bootstrap_mean([]).n == 0
     with pytest.raises(ValueError):
         stats.bootstrap_mean(x, level=1.0)
-
-
-def test_a_sweep_starts_its_other_processes_once_process_0_compiled(tiny_procs_run):
-    """``--procs``: process 0 marks its compile done; process 1 (the same program) starts
-    after it: the config.json it writes first is younger than the mark."""
-    procs = tiny_procs_run / "procs"
-    marker = procs / "p0.compiled"
-    assert marker.is_file()
-    assert (procs / "p1" / "config.json").stat().st_mtime >= marker.stat().st_mtime
-    assert (procs / "p0" / "config.json").stat().st_mtime <= marker.stat().st_mtime
-
-
-def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):
-    """``procs/xla-cache`` (the sweep's compilation cache) sits beside the process runs."""
-    from nsjax.driver import sweep
-
-    for name in ("p0", "p1", "p10", sweep.CACHE):
-        (tmp_path / sweep.PROCS / name).mkdir(parents=True)
-    assert [p.name for p in sweep.part_dirs(tmp_path)] == ["p0", "p1", "p10"]

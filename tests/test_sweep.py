@@ -91,6 +91,23 @@ def test_procs_2_gives_the_same_per_seed_results(one_process, two_procs, tmp_pat
     assert eval_cli.main([str(out), "--no-plots", "--out", str(tmp_path / "eval")]) == 0
 
 
+def test_a_sweep_starts_its_other_processes_once_process_0_compiled(tiny_procs_run):
+    """``--procs``: process 0 marks its compile done; process 1 (the same program) starts
+    after it: the config.json it writes first is younger than the mark."""
+    procs = tiny_procs_run / "procs"
+    marker = procs / "p0.compiled"
+    assert marker.is_file()
+    assert (procs / "p1" / "config.json").stat().st_mtime >= marker.stat().st_mtime
+    assert (procs / "p0" / "config.json").stat().st_mtime <= marker.stat().st_mtime
+
+
+def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):
+    """``procs/xla-cache`` (the sweep's compilation cache) sits beside the process runs."""
+    for name in ("p0", "p1", "p10", sweep.CACHE):
+        (tmp_path / sweep.PROCS / name).mkdir(parents=True)
+    assert [p.name for p in sweep.part_dirs(tmp_path)] == ["p0", "p1", "p10"]
+
+
 @pytest.mark.slow  # its own compile (~40 s) would take the default run past 10 minutes
 def test_two_devices_give_the_same_per_seed_results(one_process, tmp_path):
     out = tmp_path / "devices"
