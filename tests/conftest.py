@@ -24,6 +24,15 @@ def _cache_dir() -> str:
     return path
 
 
+#: XLA's CPU backend without LLVM's optimisation passes (-O0): the tests' seconds are compile
+#: seconds (a tiny run's init + chunk: 43 s of CPU against 58 s), their runs milliseconds. The
+#: same XLA programs, compiled without LLVM's optimisations; the whole session and the train.py
+#: processes it starts use it, so runs compared bit for bit are compiled alike. An XLA_FLAGS
+#: that sets the level itself is kept.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
+
 os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _cache_dir())
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
 os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
