@@ -244,30 +244,6 @@ def test_bootstrap_mean():
         stats.bootstrap_mean(x, level=1.0)
 
 
-def test_a_sweep_starts_its_processes_by_the_cores_it_has(tiny_procs_run):
-    """``--procs 2``: each process marks its compile done (``procs/p<i>.compiled``); on one
-    core process 1 (the same program) starts after process 0's mark (the config.json it writes
-    first is younger), to load its programs; with a core each both start at once
-    (``sweep.stages``, tested in test_sweep.py)."""
-    from nsjax.driver import sweep
-
-    procs = tiny_procs_run / "procs"
-    marks = [procs / f"p{i}.compiled" for i in (0, 1)]
-    assert all(m.is_file() for m in marks)
-    assert (procs / "p0" / "config.json").stat().st_mtime <= marks[0].stat().st_mtime
-    if len(sweep.cores()) == 1:
-        assert (procs / "p1" / "config.json").stat().st_mtime >= marks[0].stat().st_mtime
-
-
-def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):
-    """``procs/xla-cache`` (the sweep's compilation cache) sits beside the process runs."""
-    from nsjax.driver import sweep
-
-    for name in ("p0", "p1", "p10", sweep.CACHE):
-        (tmp_path / sweep.PROCS / name).mkdir(parents=True)
-    assert [p.name for p in sweep.part_dirs(tmp_path)] == ["p0", "p1", "p10"]
-
-
 def test_a_profile_overrides_a_flag_in_place_never_names_it_twice():
     assert reproduce.override(["--env", "maze", "--policies", "5"], ["--policies", "3"]) == [
         "--env",

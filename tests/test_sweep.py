@@ -159,6 +159,26 @@ def test_a_terminated_sweep_stops_its_processes(tmp_path):
     assert not [c for c in children if b"nsjax.cli.train" in _cmdline(c)]
 
 
+def test_a_sweep_starts_its_processes_by_the_cores_it_has(tiny_procs_run):
+    """``--procs 2``: each process marks its compile done (``procs/p<i>.compiled``); on one
+    core process 1 (the same program) starts after process 0's mark (the config.json it writes
+    first is younger), to load its programs; with a core each both start at once
+    (``sweep.stages``, tested in test_sweep.py)."""
+    procs = tiny_procs_run / "procs"
+    marks = [procs / f"p{i}.compiled" for i in (0, 1)]
+    assert all(m.is_file() for m in marks)
+    assert (procs / "p0" / "config.json").stat().st_mtime <= marks[0].stat().st_mtime
+    if len(sweep.cores()) == 1:
+        assert (procs / "p1" / "config.json").stat().st_mtime >= marks[0].stat().st_mtime
+
+
+def test_the_sweeps_cache_is_not_a_process_directory(tmp_path):
+    """``procs/xla-cache`` (the sweep's compilation cache) sits beside the process runs."""
+    for name in ("p0", "p1", "p10", sweep.CACHE):
+        (tmp_path / sweep.PROCS / name).mkdir(parents=True)
+    assert [p.name for p in sweep.part_dirs(tmp_path)] == ["p0", "p1", "p10"]
+
+
 @pytest.mark.slow  # its own compile (~40 s) would take the default run past 10 minutes
 def test_two_devices_give_the_same_per_seed_results(one_process, tmp_path):
     out = tmp_path / "devices"
