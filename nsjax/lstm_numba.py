@@ -213,23 +213,11 @@ def _fwd(x_proj, w_h, keep):
 
 
 def _bwd(res, dys):
-    from nsjax.networks import _gates
+    from nsjax.networks import lstm_backward_coefficients
 
     x_proj, ys, cs, w_h, keep = res
-    h = w_h.shape[0]
-    zeros = jnp.zeros((1, h), ys.dtype)
-    k = keep[:, None]
-    # as nsjax.networks._lstm_bwd: every step's carry and gates at once, then the loop
-    c_prev = jnp.concatenate([zeros, cs[:-1]], axis=0) * k
-    y_prev = jnp.concatenate([zeros, ys[:-1]], axis=0) * k
-    i, f, g, o = _gates(x_proj + y_prev @ w_h)
-    tc = jnp.tanh(cs)
-    dc_from_dy = o * (1.0 - tc * tc)
-    dz_coef = jnp.concatenate(
-        [g * i * (1.0 - i), c_prev * f * (1.0 - f), i * (1.0 - g * g), tc * o * (1.0 - o)],
-        axis=-1,
-    )
-    dz = backward_loop(dys, dc_from_dy, dz_coef, f * k, keep, w_h.T)
+    y_prev, dc_from_dy, dz_coef, carry_f = lstm_backward_coefficients(x_proj, ys, cs, w_h, keep)
+    dz = backward_loop(dys, dc_from_dy, dz_coef, carry_f, keep, w_h.T)
     return dz, y_prev.T @ dz, jnp.zeros_like(keep)
 
 

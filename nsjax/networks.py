@@ -184,8 +184,12 @@ def _lstm_fwd(x_proj, w_h, keep):
     return ys, (x_proj, ys, cs, w_h, keep)
 
 
-def _lstm_bwd(res, dys):
-    x_proj, ys, cs, w_h, keep = res
+def lstm_backward_coefficients(x_proj, ys, cs, w_h, keep):
+    """The vectorised part of ``lstm_recurrence``'s backward pass, for all T steps at once:
+    ``(y_prev [T, h], dc_from_dy [T, h], dz_coef [T, 4h], carry_f [T, h])``: each step's
+    starting output (zeroed at an episode's start), ``dc += dy * dc_from_dy``, ``dz = [dc, dc,
+    dc, dy] * dz_coef`` and the cell carry's factor. The reverse loop (here, or numba's in
+    ``nsjax.lstm_numba``) takes it from there."""
     h = w_h.shape[0]
     zeros = jnp.zeros((1, h), ys.dtype)
     k = keep[:, None]
@@ -199,8 +203,14 @@ def _lstm_bwd(res, dys):
         [g * i * (1.0 - i), c_prev * f * (1.0 - f), i * (1.0 - g * g), tc * o * (1.0 - o)],
         axis=-1,
     )
+    return y_prev, dc_from_dy, dz_coef, f * k
+
+
+def _lstm_bwd(res, dys):
+    x_proj, ys, cs, w_h, keep = res
+    h = w_h.shape[0]
+    y_prev, dc_from_dy, dz_coef, carry_f = lstm_backward_coefficients(x_proj, ys, cs, w_h, keep)
     w_t = w_h.T
-    carry_f = f * k
 
     def body(carry, inp):
         dy_next, dc_next = carry
