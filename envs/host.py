@@ -33,11 +33,12 @@ How a JAX state names its host env (``HostHandle``, the state's ``pipeline_state
   io_callback after every step before it. The rollout releases its evaluation lanes (some
   restarted and are mid-episode when the scan ends), ``collect_windows`` every collection lane
   at the end of its pass, the trainer the old training states at ``start_policy`` and
-  ``restart_envs``. A freed env is reset with the next binding's seed and reused (so an env's
-  episode must depend on its seed alone, not on what the env ran before: a test holds the
-  walker and the UR5 to it), and the pool never holds more envs than lanes were ever bound
-  at once: (training + evaluation lanes) x seeds in a run (``HostPool.n_envs``; ``n_live``
-  counts the bound ones).
+  ``restart_envs``, the runner the last training states at the end of a run (whose
+  ``simulator_counts()["live_at_end"]`` is then 0). A freed env is reset with the next
+  binding's seed and reused (so an env's episode must depend on its seed alone, not on what
+  the env ran before: a test holds the walker and the UR5 to it), and the pool never holds
+  more envs than lanes were ever bound at once: (training + evaluation lanes) x seeds in a
+  run (``HostPool.n_envs``; ``n_live`` counts the bound ones).
 * releasing a state that is unbound, or whose episode already ended (its env perhaps bound
   again since), does nothing; stepping a released state is refused like any stale copy.
 * ``park(state)`` marks a lane parked (``env = PARKED``): its steps touch no host env (same

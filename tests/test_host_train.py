@@ -26,7 +26,7 @@ AE = ["--policies", "2", "--window", "8", "--archive-hidden", "16", "8", "--arch
 AE += ["--archive-batch-size", "16", "--archive-actors", "2"]
 
 
-def _run(out, env, novelty, *extra, policies=1):
+def _run(out, env, novelty, *extra, policies=1, length=32):
     args = ["--env", env, "--novelty", novelty, "--seeds", "2", "--procs", "1", "--out", str(out)]
     assert train.main(args + TINY + list(extra)) == 0
     run = rundir.load(out)
@@ -34,25 +34,34 @@ def _run(out, env, novelty, *extra, policies=1):
     ev = run.metric("eval_return")
     assert np.all(np.isfinite(ev)) and not np.allclose(ev[0], ev[1])  # seeds differ
     xy = run.trajectories["eval_xy"]
-    assert xy.shape == (2, 2 * policies, 32, 2) and np.all(np.isfinite(xy))
+    assert xy.shape == (2, 2 * policies, length, 2) and np.all(np.isfinite(xy))
     assert np.ptp(xy[0, 0, :, 0]) > 0  # the behaviour moved
     return run
 
 
 @pytest.fixture(scope="module")
 def ur5_run(tmp_path_factory):
-    """Two policies of ``--novelty ae`` on the UR5 (episodes of 32 steps, 2 training and 2
-    evaluation lanes per seed; the archive's 64 windows need 8 envs per actor and seed)."""
-    return _run(tmp_path_factory.mktemp("runs") / "ur5", "ur5", "ae", *AE, policies=2)
+    """Two policies of ``--novelty ae`` on the UR5, its envs stepped by one worker process
+    beside the run's (episodes of 24 steps in rollouts of 32, so every training lane is in its
+    second episode when an iteration ends; 2 training and 2 evaluation lanes per seed; the
+    archive's 64 windows need 11 envs per actor and seed)."""
+    out = tmp_path_factory.mktemp("runs") / "ur5"
+    extra = [*AE, "--episode-length", "24", "--host-workers", "1"]
+    return _run(out, "ur5", "ae", *extra, policies=2, length=24)
 
 
 def test_host_envs_stay_within_training_and_evaluation_lanes(ur5_run):
     # the evaluation lanes that restart, every collection lane (passes of 2 lanes), the first
-    # policy's training envs are all released and reused: (2 training + 1 evaluation env) x 2
-    # seeds, whatever the policies and windows (8 collection envs x 2 actors x 2 seeds were
-    # bound at once before); the UR5's 2 identical evaluation episodes step one env
-    # (repeat_first); the training episodes are n_steps long and end with the run
-    assert ur5_run.summary["host_envs"] == {"created": (2 + 1) * 2, "live_at_end": 0}
+    # policy's training envs are all released and reused: (2 training + 2 evaluation lanes) x 2
+    # seeds, whatever the policies and windows (11 collection envs x 2 actors x 2 seeds were
+    # bound at once before): a collection pass of 2 lanes runs while the training lanes, in
+    # mid-episode, hold theirs (the UR5's 2 identical evaluation episodes step one env,
+    # repeat_first, tests/test_ur5.py). The last training states (mid-episode) are released
+    # when the run ends, so none is bound then: a simulator still bound was leaked by a state
+    # dropped without a release (the count is the run's process's, whose table binds the
+    # worker's envs too)
+    assert ur5_run.config.host_workers == 1
+    assert ur5_run.summary["host_envs"] == {"created": (2 + 2) * 2, "live_at_end": 0}
     valid = np.asarray(ur5_run.summary["policy_info"][0]["ae_windows_valid"])  # [seeds, actors]
     assert valid.shape == (2, 2) and np.all(valid >= 32)  # each actor's share of the 64
 

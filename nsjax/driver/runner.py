@@ -21,7 +21,9 @@ checkpointed: the last good checkpoint is kept, the rows of the bad chunk are wr
 
 Host envs (walker, ur5, ``--backend native``) keep their simulators' state outside JAX: a
 resumed run restarts their training episodes at the checkpoint (fresh starts drawn from the
-iteration's key), so it trains on, but its numbers differ from an uninterrupted run's.
+iteration's key), so it trains on, but its numbers differ from an uninterrupted run's. At the
+end of a run its last training states are released (``envs.base.release``), so summary.json's
+``host_envs.live_at_end`` counts the simulators of states dropped without a release: 0.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from envs.hooks import binds_simulators, simulator_counts
+from envs.hooks import binds_simulators, release, simulator_counts
 from nsjax import config as config_lib
 from nsjax import keys as keys_lib
 from nsjax import rundir
@@ -467,6 +469,9 @@ def run(
         _fault_injection(k)
     if writer is not None:
         writer.close()
+    if host:  # the run is over: its last training episodes' simulators go back to the pool
+        jax.jit(lambda env_state: release(env, env_state))(state.env_state)
+        jax.effects_barrier()  # (the release is an ordered host callback: done before counting)
     final_state = place.fetch(state)
     if not writer_proc:
         return {}
@@ -566,7 +571,9 @@ def _write_results(
         has_success=bool(env.has_success),
         device=str(jax.devices()[0]),
         devices=jax.device_count(),
-        # a host env's simulators created by this process: the most ever bound at once
+        # a host env's simulators created by this process (the most ever bound at once) and
+        # those still bound once the run released its last training states: 0 unless a state
+        # was dropped without its simulator being released
         host_envs=simulator_counts(env),
     ).to_json()
     rundir.write_summary(run_path, summary)
