@@ -184,6 +184,51 @@ def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path):
     assert lines[-1] == f"[4/5] {exp.name}: trained in 180 s; 0 runs left"
 
 
+def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_path):
+    """``Progress.tick``: every ``every_s`` a line on the run in training, read from the
+    metrics.jsonl that train.py appends after each chunk: its iteration and policy and the time
+    left for it and for the suite; nothing while it has trained nothing new."""
+    lines = []
+    prog = reproduce.Progress(total=3, to_train=2, procs=1, say=lines.append, every_s=60)
+    exp = reproduce.EXPERIMENTS[0]
+    job = reproduce.Job(exp, tmp_path, [], {"iterations": 20, "policies": 2})
+
+    def rows(first, n):  # n iterations of 2 seeds, policy of each
+        with open(tmp_path / rundir.METRICS, "a") as f:
+            for i in range(first, first + n):
+                for s in range(2):
+                    f.write(json.dumps({"iteration": i, "seed": s, "policy": i // 20}) + "\n")
+
+    prog.started(job, now=0.0)
+    prog.tick(now=70.0)
+    assert lines == []  # compiling: no row yet
+    rows(0, 10)
+    prog.tick(now=100.0)
+    assert lines == []  # under a minute since the last tick
+    prog.tick(now=140.0)
+    # 10 of 40 iterations in 140 s: 420 s left for it; the one run not started at this run's
+    # estimated wall (560 s, no run finished yet)
+    assert lines == [
+        f"{exp.name}: iteration 10/40, policy 1/2, 2 min in; "
+        "about 7 min left for it, 16 min for the suite"
+    ]
+    prog.tick(now=240.0)
+    assert len(lines) == 1  # nothing new to say
+    rows(10, 20)
+    with open(tmp_path / rundir.METRICS, "a") as f:
+        f.write('{"iteration": 31, "se')  # a row being written is not read
+    prog.tick(now=300.0)
+    assert lines[-1] == (
+        f"{exp.name}: iteration 30/40, policy 2/2, 5 min in; "
+        "about 2 min left for it, 8 min for the suite"
+    )
+    job.wall_s = 400.0
+    prog.finished(job, True)
+    rows(30, 10)
+    prog.tick(now=400.0)
+    assert len(lines) == 3 and "trained" in lines[-1]  # a finished run is not watched
+
+
 def test_the_docs_quote_the_committed_report():
     """README.md's and docs/RESULTS.md's report blocks hold the committed
     docs/REPRODUCTION.json's rows (``python -m nsjax.cli.docblocks`` refreshes them)."""

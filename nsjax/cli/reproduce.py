@@ -14,7 +14,10 @@ A run directory that is already finished with the experiment's config is reused;
 damaged (an unreadable config, summary, metrics or trajectories) or holds another config is
 reported, moved aside to ``<name>.old<k>`` and trained again. ``--procs P`` trains P
 experiments at a time, each a ``train.py --procs 1`` process pinned to its own core; one
-persistent XLA compilation cache (``<out>/xla-cache``) serves every run of the suite.
+persistent XLA compilation cache (``<out>/xla-cache``) serves every run of the suite. Progress
+(``Progress``): a line after each run (the runs done and left, the time left), and every
+minute one on each run in training, read from the metrics.jsonl that train.py appends after
+each chunk (its iteration and policy, the time left for it and for the suite).
 
 Profiles: ``full`` (the thesis's sizes, hours on a 2-core CPU), ``--quick`` (smaller sizes,
 labelled as such in the report: checks that everything runs) and a hidden ``--tiny`` (the
@@ -581,16 +584,139 @@ def _child_env(cache: Path) -> dict:
     return env
 
 
-class Progress:
-    """Runs done and left, and the time left estimated from the runs trained so far."""
+#: seconds between the lines on a run in training (``Progress.tick``)
+WATCH_S = 60.0
 
-    def __init__(self, total: int, to_train: int, procs: int, say: Callable[[str], None]):
+
+def iterations_done(path: Path) -> tuple[int, int] | None:
+    """``(iterations done, policy)`` of the run directory ``path`` from the last row of its
+    metrics.jsonl (a row per iteration and seed, ``iteration`` counted over the policies, as
+    train.py appends them after every chunk); None before the first row."""
+    from nsjax import rundir
+
+    try:
+        with open(Path(path) / rundir.METRICS, "rb") as f:
+            f.seek(0, os.SEEK_END)
+            f.seek(max(f.tell() - 65536, 0))
+            tail = f.read().splitlines()
+    except OSError:
+        return None
+    for line in reversed(tail):  # the last whole row (one being written is cut)
+        try:
+            row = json.loads(line)
+            return int(row["iteration"]) + 1, int(row.get("policy", 0))
+        except (ValueError, KeyError, TypeError):
+            continue
+    return None
+
+
+def _dur(s: float) -> str:
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 2 * 3600:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
+
+
+@dataclass
+class RunWatch:
+    """A run in training, watched through its metrics.jsonl (``Progress.tick``)."""
+
+    job: Job
+    t0: float  # when this invocation started it
+    done0: int  # iterations its metrics.jsonl held then (a resumed run's earlier ones)
+    said: int  # iterations done at the last line on it
+
+    @property
+    def total(self) -> int:
+        return int(self.job.config.get("iterations", 0)) * int(self.job.config.get("policies", 1))
+
+
+class Progress:
+    """Runs done and left, and the time left estimated from the runs trained so far; every
+    ``every_s`` seconds a line on each run in training that has trained iterations since its
+    last one (none when nothing moved): its iteration and policy, the time left for it (its
+    pace in this invocation, the compile included) and for the suite (the runs not started at
+    the mean wall of those trained so far, or this run's estimated wall while none has
+    finished, over the runs at a time)."""
+
+    def __init__(
+        self,
+        total: int,
+        to_train: int,
+        procs: int,
+        say: Callable[[str], None],
+        every_s: float = WATCH_S,
+    ):
         self.total, self.left, self.procs, self.say = total, to_train, procs, say
         self.done = total - to_train
         self.walls: list[float] = []
         self.t0 = time.perf_counter()
+        self.every_s, self.last_tick = every_s, None
+        self.watches: dict[str, RunWatch] = {}
+        self.lock = threading.Lock()
+
+    def started(self, job: Job, now: float | None = None) -> None:
+        """``job`` starts training (a resumed run: from the iterations its directory holds)."""
+        now = time.perf_counter() if now is None else now
+        got = iterations_done(job.path) if job.state == "resume" else None
+        done0 = got[0] if got else 0
+        with self.lock:
+            self.watches[job.exp.name] = RunWatch(job, now, done0, done0)
+            if self.last_tick is None:
+                self.last_tick = now
+
+    def run_line(self, w: RunWatch, now: float) -> str | None:
+        """The line on run ``w`` at time ``now``; None when it trained nothing since the last."""
+        got = iterations_done(w.job.path)
+        if got is None or got[0] <= w.said:
+            return None
+        done, policy = got
+        w.said = done
+        total, elapsed = w.total, now - w.t0
+        pols = int(w.job.config.get("policies", 1))
+        where = f"iteration {done}/{total}" + (f", policy {policy + 1}/{pols}" if pols > 1 else "")
+        line = f"{w.job.exp.name}: {where}, {_dur(elapsed)} in"
+        if done <= w.done0 or done >= total:
+            return line
+        run_left = elapsed / (done - w.done0) * (total - done)
+        waiting = self.left - len(self.watches)  # runs not started yet
+        per = sum(self.walls) / len(self.walls) if self.walls else elapsed + run_left
+        suite_left = run_left + per * max(waiting, 0) / self.procs
+        return f"{line}; about {_dur(run_left)} left for it, {_dur(suite_left)} for the suite"
+
+    def tick(self, now: float | None = None) -> None:
+        """Say ``run_line`` of every run in training, at most once every ``every_s``."""
+        now = time.perf_counter() if now is None else now
+        with self.lock:
+            if self.last_tick is None or now - self.last_tick < self.every_s:
+                return
+            self.last_tick = now
+            lines = [self.run_line(w, now) for w in self.watches.values()]
+        for line in lines:
+            if line:
+                self.say(line)
+
+    @contextlib.contextmanager
+    def ticking(self, poll_s: float = 1.0):
+        """``tick`` on a thread while the body runs (a run trained in this process)."""
+        stop = threading.Event()
+
+        def loop():
+            while not stop.wait(poll_s):
+                self.tick()
+
+        thread = threading.Thread(target=loop, name="reproduce-progress", daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            stop.set()
+            thread.join()
 
     def finished(self, job: Job, ok: bool) -> None:
+        with self.lock:
+            self.watches.pop(job.exp.name, None)
         self.done += ok
         self.left -= 1
         if job.wall_s is not None:
@@ -616,13 +742,15 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
     if todo:
         say(
             f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time; "
-            "the time left is estimated once one has finished)"
+            f"a line on each run in training every {prog.every_s:.0f} s)"
         )
     if procs == 1:
         for job in todo:
             say(f"training {job.exp.name}: train.py {' '.join(_train_argv(job))}")
             t = time.perf_counter()
-            code = _train_here(job)
+            prog.started(job, t)
+            with prog.ticking():
+                code = _train_here(job)
             job.wall_s, job.trained = time.perf_counter() - t, code == 0
             if code:
                 failed.append(job)
@@ -649,7 +777,9 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
                     cmd, stdout=log, stderr=subprocess.STDOUT, env=_child_env(cache)
                 )
                 running[slot] = (job, proc, log, time.perf_counter())
+                prog.started(job)
             time.sleep(0.5)
+            prog.tick()
             for slot, (job, proc, log, t) in list(running.items()):
                 code = proc.poll()
                 if code is None:
