@@ -227,6 +227,20 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     rows(30, 10)
     prog.tick(now=400.0)
     assert len(lines) == 3 and "trained" in lines[-1]  # a finished run is not watched
+    # a resumed run: its pace counts the iterations of this invocation only, from those its
+    # checkpoint kept (train.py --resume cuts metrics.jsonl back to them: 20 of 40 here)
+    job.state = "resume"
+    prog.started(job, now=1000.0)
+    (tmp_path / rundir.METRICS).write_text("")
+    rows(0, 20)
+    prog.tick(now=1100.0)
+    assert len(lines) == 3
+    rows(20, 10)  # 10 iterations in 200 s: 10 left, 200 s
+    prog.tick(now=1200.0)
+    assert lines[-1] == (
+        f"{exp.name}: iteration 30/40, policy 2/2, 3 min in; "
+        "about 3 min left for it, 3 min for the suite"
+    )
 
 
 def test_the_docs_quote_the_committed_report():

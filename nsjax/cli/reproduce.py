@@ -669,6 +669,8 @@ class Progress:
     def run_line(self, w: RunWatch, now: float) -> str | None:
         """The line on run ``w`` at time ``now``; None when it trained nothing since the last."""
         got = iterations_done(w.job.path)
+        if got is not None and got[0] < w.done0:  # a resume cut metrics.jsonl to its checkpoint
+            w.done0 = w.said = got[0]
         if got is None or got[0] <= w.said:
             return None
         done, policy = got
