@@ -243,6 +243,31 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     )
 
 
+def test_sigterm_in_a_host_callback_stops_the_suite_with_143_in_one_line(capsys):
+    """``_term_as_exit``: a SIGTERM whose SystemExit surfaces as another error (JAX raises the
+    SystemExit of a handler that ran inside a host env's callback as its runtime error) ends
+    the suite with exit code 143 and one line; other errors pass through untouched."""
+    import os
+    import signal
+
+    def callback_then_jax():  # the handler runs inside the callback; JAX wraps what it raised
+        try:
+            os.kill(os.getpid(), signal.SIGTERM)  # (its handler runs before kill returns)
+        except SystemExit as e:
+            raise RuntimeError(f"CpuCallback error calling callback: SystemExit: {e}") from e
+
+    with pytest.raises(SystemExit) as got:
+        with reproduce._term_as_exit():
+            callback_then_jax()
+    assert got.value.code == 143
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("reproduce: stopped by SIGTERM")
+    with pytest.raises(ValueError, match="not a signal"):
+        with reproduce._term_as_exit():
+            raise ValueError("not a signal")
+    assert signal.getsignal(signal.SIGTERM) is not reproduce._on_term  # the old one is back
+
+
 def test_the_docs_quote_the_committed_report():
     """README.md's and docs/RESULTS.md's report blocks hold the committed
     docs/REPRODUCTION.json's rows (``python -m nsjax.cli.docblocks`` refreshes them)."""

@@ -1092,16 +1092,39 @@ def main(argv: list[str] | None = None) -> int:
         return _run(ns, argv, jobs, procs, profile, out, cache, t0, say)
 
 
+#: set once SIGTERM arrived (``_term_as_exit``)
+_TERMINATED = threading.Event()
+
+
+def _on_term(*_) -> None:
+    _TERMINATED.set()
+    sys.exit(143)
+
+
 @contextlib.contextmanager
 def _term_as_exit():
     """SIGTERM raises SystemExit while the suite trains, so its ``finally`` stops the
-    children (each resumable); the previous handler comes back after."""
+    children (each resumable); the previous handler comes back after. A run trained in this
+    process on a host env (``--procs 1``) takes the signal inside a host callback, whose
+    SystemExit JAX raises as its runtime error: once SIGTERM arrived, any error leaving the
+    suite is that exit (143), said in one line, not a traceback."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    old = signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    _TERMINATED.clear()
+    old = signal.signal(signal.SIGTERM, _on_term)
     try:
         yield
+    except BaseException:
+        if not _TERMINATED.is_set():
+            raise
+        print(
+            "reproduce: stopped by SIGTERM; the same command goes on (finished runs reused, "
+            "the cut one resumed from its last checkpoint)",
+            file=sys.stderr,
+            flush=True,
+        )
+        raise SystemExit(143) from None
     finally:
         signal.signal(signal.SIGTERM, old)
 
@@ -1175,6 +1198,8 @@ def _evaluate_or_redo(job: Job, plots: bool, cache: Path, logs: Path, say) -> di
             if train_all([job], 1, cache, logs, say):
                 return None
         except Exception as err:  # eval.py failing on a finished run: the others go on
+            if _TERMINATED.is_set():  # (SIGTERM in one of its host callbacks: the suite stops)
+                raise
             say(f"{job.exp.name}: evaluation failed: {type(err).__name__}: {err}")
             return None
     return None
