@@ -107,9 +107,8 @@ def robust_bests(cfg, env, got, like, done, succ, n_robust) -> None:
     from nsjax import config as config_lib
     from nsjax import ppo
     from nsjax.analysis import robust
-    from nsjax.trainer import BestPolicy
 
-    bests = _unflat(got["bests"], BestPolicy(like.params.actor, 0.0, 0))  # leaves [P, S, ...]
+    bests = _unflat(got["bests"], like.best)  # leaves [P, S, ...] (like's: the structure)
     picks = [
         (p, s, int(bests.iteration[p, s]))
         for p in range(done)

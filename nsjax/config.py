@@ -20,6 +20,12 @@ from typing import Any
 ALPHA_RESETS = ("early", "code")
 ALPHA_FITNESS = ("task", "mixed")
 NOVELTY_STATS = ("pooled", "per-env")
+#: how each policy's best actor is chosen (``--best-by``; nsjax.trainer.update_best)
+BEST_BY = ("return", "success")
+#: the envs whose evaluation starts ``--eval-start-noise`` can move (nsjax.starts.ENVS) and
+#: those with a goal, whose success ``--best-by success`` compares
+START_NOISE_ENVS = ("maze", "open-maze")
+GOAL_ENVS = ("maze", "ur5")
 #: the LSTM recurrence's implementations (nsjax.networks.LSTM_KERNELS)
 LSTM_KERNELS = ("auto", "jax", "numba")
 
@@ -202,6 +208,22 @@ class RunConfig:
     n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
+    eval_start_noise: float = _f(
+        0.0,
+        "maze, open-maze: the evaluation episodes 1.. of every iteration start from the start "
+        "moved uniformly in [-S, S]^2 (metres, e.g. 1e-4), episode 0 from the start itself; "
+        "alpha's fitness and the archive still see episode 0 alone, the thesis's deterministic "
+        "evaluation; the moved episodes feed --best-by and the eval_starts_* metrics "
+        "(docs/THESIS.md); 0: every episode from the start, as the thesis",
+    )
+    best_by: str = _f(
+        "return",
+        "which evaluated actor each policy keeps as its best: return (the highest mean "
+        "evaluation return) or success (the highest fraction of evaluation episodes that reach "
+        "the goal, ties broken by the return; envs with a goal); with --eval-start-noise over "
+        "all the evaluation episodes",
+        choices=BEST_BY,
+    )
     backend: str = _f(
         "mjx",
         "maze, swimmer: mjx, or native (the Gymnasium reference on the host adapter); walker "
@@ -307,6 +329,26 @@ def validate(cfg: RunConfig) -> None:
         ),
         (cfg.backend in ("mjx", "native"), f"--backend must be mjx or native, not {cfg.backend}"),
         (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
+        (
+            math.isfinite(cfg.eval_start_noise) and cfg.eval_start_noise >= 0,
+            "--eval-start-noise must be 0 (off) or a positive distance in metres, e.g. 1e-4, "
+            f"got {cfg.eval_start_noise}",
+        ),
+        (
+            cfg.eval_start_noise == 0 or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
+            "--eval-start-noise moves the maze ball's start: --env "
+            f"{' or '.join(START_NOISE_ENVS)} with --backend mjx only, not --env {cfg.env} "
+            f"--backend {cfg.backend}; drop it",
+        ),
+        (
+            cfg.best_by in BEST_BY,
+            f"--best-by must be one of {', '.join(BEST_BY)}, not {cfg.best_by}",
+        ),
+        (
+            cfg.best_by != "success" or cfg.env in GOAL_ENVS,
+            f"--best-by success needs an env with a goal ({', '.join(GOAL_ENVS)}); --env "
+            f"{cfg.env} has none: use --best-by return",
+        ),
         (cfg.ppo.minibatch_size >= 1, "--minibatch-size must be at least 1"),
         (
             cfg.n_envs * cfg.n_steps >= cfg.ppo.minibatch_size,

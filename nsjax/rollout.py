@@ -270,12 +270,21 @@ def summarize_episodes(tr: Transition) -> EvalResult:
 
 
 def evaluate_transitions(
-    env: Any, nets: Networks, params: Params, key: jax.Array, n_episodes: int, length: int
+    env: Any,
+    nets: Networks,
+    params: Params,
+    key: jax.Array,
+    n_episodes: int,
+    length: int,
+    start: State | None = None,
 ) -> Transition:
     """``evaluate``'s episodes before ``summarize_episodes``: ``Transition [length, E, ...]``
     (each env's first episode, then a parked lane: ``envs.base.park``). Lanes still in an
-    episode at the end are released (``envs.base.release``)."""
-    state = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
+    episode at the end are released (``envs.base.release``). ``start``: the episodes' starts
+    ``[E]`` (default: ``env.reset`` of ``jax.random.split(key, E)``)."""
+    if start is None:
+        start = jax.vmap(env.reset)(jax.random.split(key, n_episodes))
+    state = start
     state = repeat_first(env, state)
     sample = jnp.zeros((n_episodes,), jnp.float32)
     final, tr = _scan(env, nets, params, state, park(env, state), key, length, sample)

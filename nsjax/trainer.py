@@ -39,6 +39,7 @@ from typing import Any, NamedTuple
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from envs.hooks import binds_simulators, release
 from nsjax import config as config_lib
@@ -55,33 +56,73 @@ from nsjax.rollout import (
     rollout_and_evaluate_transitions,
     summarize_episodes,
 )
+from nsjax.starts import evaluation_starts, require_planar_ball
 
 
 @flax.struct.dataclass
 class BestPolicy:
-    """The actor with the best deterministic evaluation return so far (Stable-Baselines3's
+    """The actor with the best deterministic evaluation so far (Stable-Baselines3's
     ``EvalCallback`` keeps a ``best_model`` for the same reason: a policy that escaped a
-    deceptive optimum may fall back into it later, thesis figure 32)."""
+    deceptive optimum may fall back into it later, thesis figure 32).
+
+    ``--best-by return`` (the default) compares the mean evaluation return; ``--best-by
+    success`` first the fraction of evaluation episodes that reached the goal, then the
+    return (``eval_success`` is ``None`` under ``return``: the state has the layout of earlier
+    checkpoints). With ``--eval-start-noise`` both are over all the evaluation episodes, the
+    moved starts included."""
 
     actor: Any  # actor parameters, as ``TrainState.params.actor``
     eval_return: jax.Array  # [] float32, its mean evaluation return (-inf before the first)
     iteration: jax.Array  # [] int32, the iteration whose rollout it collected (-1 before)
+    eval_success: Any = None  # [] float32 with --best-by success (-inf before), else None
 
 
-def no_best(actor: Any) -> BestPolicy:
-    """The ``BestPolicy`` before any evaluation: any first return improves on it."""
-    return BestPolicy(actor=actor, eval_return=jnp.float32(-jnp.inf), iteration=jnp.int32(-1))
+def no_best(actor: Any, by: str = "return") -> BestPolicy:
+    """The ``BestPolicy`` before any evaluation (``by``: ``config.BEST_BY``): any first
+    evaluation improves on it."""
+    success = jnp.float32(-jnp.inf) if by == "success" else None
+    return BestPolicy(
+        actor=actor,
+        eval_return=jnp.float32(-jnp.inf),
+        iteration=jnp.int32(-1),
+        eval_success=success,
+    )
 
 
-def update_best(best: BestPolicy, actor: Any, eval_return: jax.Array, iteration) -> BestPolicy:
-    """``best`` with ``actor`` in its place when ``eval_return`` is strictly higher, else as is."""
+def update_best(
+    best: BestPolicy,
+    actor: Any,
+    eval_return: jax.Array,
+    iteration,
+    eval_success: jax.Array | None = None,
+) -> BestPolicy:
+    """``best`` with ``actor`` in its place when its evaluation is strictly better, else as is:
+    a higher ``eval_return []``; when ``best`` compares success (``no_best(..., "success")``),
+    a higher ``eval_success []`` or an equal one with a higher return."""
     better = eval_return > best.eval_return
+    success = None
+    if best.eval_success is not None:
+        success = jnp.asarray(eval_success, jnp.float32)
+        tie = success == best.eval_success
+        better = (success > best.eval_success) | (tie & better)
     pick = lambda new, old: jnp.where(better, new, old)
     return BestPolicy(
         actor=jax.tree.map(pick, actor, best.actor),
         eval_return=pick(eval_return, best.eval_return),
         iteration=pick(jnp.asarray(iteration, jnp.int32), best.iteration),
+        eval_success=None if success is None else pick(success, best.eval_success),
     )
+
+
+def best_of_policies(bests: BestPolicy) -> np.ndarray:
+    """``[S]``: the index of the best of each seed's policies, from ``bests`` whose leaves are
+    ``[P, S, ...]`` (NumPy), by the rule of ``update_best`` (the first of equals)."""
+    ret = np.asarray(bests.eval_return)
+    if bests.eval_success is None:
+        return np.argmax(ret, axis=0)
+    success = np.asarray(bests.eval_success)
+    top = success == success.max(axis=0, keepdims=True)
+    return np.argmax(np.where(top, ret, -np.inf), axis=0)
 
 
 @flax.struct.dataclass
@@ -139,6 +180,17 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
     reset_batch = jax.vmap(env.reset)
     ep_len = config_lib.episode_length(cfg)
     fused_eval = ep_len <= cfg.n_steps  # evaluation episodes fit in the rollout's scan
+    n_eval = cfg.ppo.n_eval_episodes
+    start_noise = cfg.eval_start_noise
+    if start_noise > 0:
+        require_planar_ball(env)
+
+    def eval_reset(key: jax.Array) -> Any:
+        """The evaluation episodes' starts ``[n_eval]``: the env's resets, or with
+        ``--eval-start-noise`` episode 0's and the others moved (``nsjax.starts``)."""
+        if start_noise > 0:
+            return evaluation_starts(env, key, n_eval, start_noise)
+        return reset_batch(jax.random.split(key, n_eval))
 
     def init(key: jax.Array) -> TrainState:
         key_params, key_env, key_terms = jax.random.split(key, 3)
@@ -151,7 +203,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             episode_return=jnp.zeros((cfg.n_envs,), jnp.float32),
             novelty={t.name: t.init(k) for t, k in zip(terms, term_keys, strict=False)},
             iteration=jnp.int32(0),
-            best=no_best(params.actor),
+            best=no_best(params.actor, cfg.best_by),
         )
 
     def step(state: TrainState, key: jax.Array) -> tuple[TrainState, StepInfo]:
@@ -161,7 +213,7 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         # and the deterministic evaluation of the same policy (the fitness of thesis 6.2,
         # taken at the end of each rollout as the thesis's callback did), in one scan
         if fused_eval:  # (first: a host env pool resets these on the free envs they bind)
-            eval_state = reset_batch(jax.random.split(key_eval, cfg.ppo.n_eval_episodes))
+            eval_state = eval_reset(key_eval)
         reset_state = reset_batch(jax.random.split(key_reset, cfg.n_envs))
         if fused_eval:
             env_state, tr, ev_tr = rollout_and_evaluate_transitions(
@@ -179,10 +231,19 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             env_state, tr = rollout(
                 env, nets, state.params, state.env_state, reset_state, key_roll, cfg.n_steps
             )
+            starts = eval_reset(key_eval) if start_noise > 0 else None
             ev_tr = evaluate_transitions(
-                env, nets, state.params, key_eval, cfg.ppo.n_eval_episodes, ep_len
+                env, nets, state.params, key_eval, n_eval, ep_len, start=starts
             )
-        ev = summarize_episodes(ev_tr)
+        ev_all = summarize_episodes(ev_tr)  # what --best-by compares: every episode
+        if start_noise > 0:
+            # alpha's fitness, the novelty terms and the run's record see episode 0 alone, from
+            # the env's own start, n_eval times: the thesis's deterministic evaluation (its
+            # 8 episodes are one), so the moved starts change which actor is kept, not training
+            ev_tr = jax.tree.map(lambda x: jnp.broadcast_to(x[:, :1], x.shape), ev_tr)
+            ev = summarize_episodes(ev_tr)
+        else:
+            ev = ev_all
 
         # 2. novelty scores, mixed into the rewards before GAE: the one place
         metrics: dict[str, jax.Array] = {}
@@ -237,6 +298,13 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             success_rate=jnp.mean(jnp.max(tr.success, axis=0)),
             eval_return=ev.ret.mean(),
             eval_success=ev.success.mean(),
+            **(
+                dict(
+                    eval_starts_return=ev_all.ret.mean(), eval_starts_success=ev_all.success.mean()
+                )
+                if start_noise > 0
+                else {}
+            ),
             reward_mean=reward.mean(),
             task_reward_mean=tr.reward.mean(),
             **info._asdict(),
@@ -248,7 +316,13 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             episode_return=episode_return,
             novelty=novelty,
             iteration=state.iteration + 1,
-            best=update_best(state.best, state.params.actor, ev.ret.mean(), state.iteration),
+            best=update_best(
+                state.best,
+                state.params.actor,
+                ev_all.ret.mean(),
+                state.iteration,
+                ev_all.success.mean(),
+            ),
         )
         out = StepInfo(
             metrics=metrics,

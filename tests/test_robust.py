@@ -102,7 +102,8 @@ def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
     (r,) = res["per_seed"]
     p0, p1 = r["robust_models"]
     assert set(p0) == {"final", "best", "fastest", "last"} and set(p1) == {"final", "best"}
-    assert p0["best"] == {"iteration": 1, "path": "right", "success": 1.0}
+    # (the moved episodes start below the corridors' gate: they name no path of their own)
+    assert p0["best"] == {"iteration": 1, "path": "right", "robust_path": "none", "success": 1.0}
     assert p0["fastest"]["path"] == "left" and p0["fastest"]["success"] < 0.5
     assert r["distinct_paths_thesis"] == 2 and r["distinct_paths_thesis_robust"] == 1
     assert r["distinct_paths_robust"] == 0
@@ -151,3 +152,13 @@ def test_eval_dead_end_split(tmp_path, monkeypatch, capsys):
     assert row["x"] == pytest.approx(x, rel=1e-4)
     assert row["score"] == pytest.approx(2 / (1 + np.exp(-(x - 0.05) / 0.02)) - 1, abs=1e-4)
     assert row["score_elsewhere"] is None
+
+
+def test_a_model_that_missed_the_exact_start_counts_by_its_moved_starts():
+    """``--best-by success`` may keep an actor whose recorded episode (the exact start) missed
+    the goal: robust, it counts for the path most of its moved episodes took."""
+    assert eval_cli.robust_path(["none", "right", "left", "right"]) == "right"
+    assert eval_cli.robust_path(["left", "right"]) == "left"  # a tie: left first
+    assert eval_cli.robust_path(["none", "none"]) == "none"
+    assert eval_cli.counted_path({"path": "left", "robust_path": "right"}) == "left"
+    assert eval_cli.counted_path({"path": "none", "robust_path": "right"}) == "right"

@@ -9,43 +9,24 @@ uniform in the square ``[-scale, scale]^2`` or Gaussian with standard deviation 
 returns the fraction that reaches the goal. A policy succeeds *robustly* when at least half of
 them do (``ROBUST_LEVEL``).
 
-The planar ball of ``envs/maze.py`` has ``qpos = (x, y)`` and ``obs = [x, y, vx, vy]``; a start
-is perturbed by moving both (its first physics step recomputes everything else from ``qpos``).
+The starts are ``nsjax.starts.perturbed_starts``'s (the training's ``--eval-start-noise`` moves
+its evaluation episodes' starts with the same code).
 """
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 
 from nsjax.ppo import Networks, Params
 from nsjax.rollout import rollout, summarize_episodes
+from nsjax.starts import NOISES, perturbed_starts
 
 #: a policy succeeds robustly when at least this fraction of the perturbed starts reaches the goal
 ROBUST_LEVEL = 0.5
 #: the perturbation of the start, metres (0.1 mm)
 DEFAULT_SCALE = 1e-4
-NOISES = ("uniform", "gaussian")
-
-
-def perturbed_starts(
-    env: Any, key: jax.Array, n: int, scale: float = DEFAULT_SCALE, noise: str = "uniform"
-) -> Any:
-    """``n`` reset states of a planar maze env with the ball moved by ``delta [n, 2]``
-    (``noise``: uniform in ``[-scale, scale]^2`` or Gaussian with sd ``scale``): a batched
-    ``State [n]``."""
-    if noise not in NOISES:
-        raise ValueError(f"noise must be one of {', '.join(NOISES)}, not {noise!r}")
-    key_reset, key_delta = jax.random.split(key)
-    base = jax.vmap(env.reset)(jax.random.split(key_reset, n))
-    if noise == "uniform":
-        delta = jax.random.uniform(key_delta, (n, 2), minval=-scale, maxval=scale)
-    else:
-        delta = scale * jax.random.normal(key_delta, (n, 2))
-    data = base.pipeline_state
-    data = data.replace(qpos=data.qpos.at[:, :2].add(delta))
-    return base.replace(pipeline_state=data, obs=base.obs.at[:, :2].add(delta))
 
 
 def robust_success(
@@ -62,4 +43,34 @@ def robust_success(
     return jax.lax.map(one, actors)
 
 
-__all__ = ["DEFAULT_SCALE", "ROBUST_LEVEL", "perturbed_starts", "robust_success"]
+class RobustEpisodes(NamedTuple):
+    """The episodes of ``robust_episodes``: M actors from n starts each."""
+
+    success: jax.Array  # [M, n] 1.0 where the episode reached the goal
+    xy: jax.Array  # [M, T, n, 2] the ball's positions (valid for the first ``length`` steps)
+    length: jax.Array  # [M, n] steps until the episode ended
+
+
+def robust_episodes(
+    env: Any, nets: Networks, actors: Any, starts: Any, length: int, key: jax.Array
+) -> RobustEpisodes:
+    """``robust_success``'s episodes with their trajectories (``T = length``), so the path a
+    model takes from the moved starts can be named (``metrics.maze_path``)."""
+
+    def one(actor):
+        _, tr = rollout(env, nets, Params(actor, None), starts, starts, key, length, True)
+        ev = summarize_episodes(tr)
+        return RobustEpisodes(success=ev.success, xy=tr.xy, length=ev.length)
+
+    return jax.lax.map(one, actors)
+
+
+__all__ = [
+    "DEFAULT_SCALE",
+    "NOISES",
+    "ROBUST_LEVEL",
+    "RobustEpisodes",
+    "perturbed_starts",
+    "robust_episodes",
+    "robust_success",
+]

@@ -387,11 +387,12 @@ def print_best(result: dict[str, Any]) -> None:
 
 def rerun(run) -> list[dict[str, Any]]:
     """Re-run the evaluation episodes of each seed's saved best actor and of its last-evaluated
-    actor (the last snapshot) from the starts training drew, beside the recorded returns."""
+    actor (the last snapshot) from the starts training drew, beside the recorded returns (with
+    ``--eval-start-noise``: also from the moved starts, beside ``eval_starts_return``)."""
     import jax
 
     from nsjax import config as config_lib
-    from nsjax import ppo, rollout, rundir
+    from nsjax import ppo, rollout, rundir, starts
     from nsjax.analysis import policy
     from nsjax.keys import iteration_key, seed_keys, step_keys
 
@@ -406,6 +407,14 @@ def rerun(run) -> list[dict[str, Any]]:
     evaluate = jax.jit(
         lambda actor, key: rollout.evaluate(env, nets, ppo.Params(actor, None), key, n, length)
     )
+    noise = cfg.eval_start_noise
+
+    @jax.jit
+    def evaluate_moved(actor, key):  # the trainer's moved evaluation starts (nsjax.starts)
+        start = starts.evaluation_starts(env, key, n, noise)
+        tr = rollout.evaluate_transitions(env, nets, ppo.Params(actor, None), key, n, length, start)
+        return rollout.summarize_episodes(tr)
+
     _, run_keys = seed_keys(cfg.seed, cfg.seeds)
     last = cfg.iterations - 1
     ret = run.metric("eval_return")
@@ -420,27 +429,40 @@ def rerun(run) -> list[dict[str, Any]]:
             key = step_keys(iteration_key(run_keys[s], it)).eval
             actor = jax.tree.map(lambda x, s=s: x[s], actors[which])
             ev = evaluate(actor, key)
-            out.append(
-                {
-                    "seed": s,
-                    "which": which,
-                    "iteration": it,
-                    "recorded_return": float(ret[s, it]),
-                    "rerun_return": float(ev.ret.mean()),
-                    "rerun_success": float(ev.success.mean()),
-                }
-            )
+            row = {
+                "seed": s,
+                "which": which,
+                "iteration": it,
+                "recorded_return": float(ret[s, it]),
+                "rerun_return": float(ev.ret.mean()),
+                "rerun_success": float(ev.success.mean()),
+            }
+            if noise > 0:
+                moved = evaluate_moved(actor, key)
+                row.update(
+                    recorded_starts_return=float(run.metric("eval_starts_return")[s, it]),
+                    rerun_starts_return=float(moved.ret.mean()),
+                    rerun_starts_success=float(moved.success.mean()),
+                )
+            out.append(row)
     return out
 
 
 def print_rerun(rows: list[dict[str, Any]]) -> None:
-    print(f"{'seed':>4}  {'policy':>6}  {'iter':>5}  {'recorded':>10}  {'re-run':>10}  {'diff':>9}")
+    moved = bool(rows) and "rerun_starts_return" in rows[0]
+    head = f"{'seed':>4}  {'policy':>6}  {'iter':>5}  {'recorded':>10}  {'re-run':>10}  {'diff':>9}"
+    if moved:  # --eval-start-noise: the moved starts' mean too
+        head += f"  {'moved starts':>12}  {'re-run':>10}"
+    print(head)
     for r in rows:
         d = r["rerun_return"] - r["recorded_return"]
-        print(
+        line = (
             f"{r['seed']:>4}  {r['which']:>6}  {r['iteration']:>5}  {r['recorded_return']:>10.2f}"
             f"  {r['rerun_return']:>10.2f}  {d:>9.2g}"
         )
+        if moved:
+            line += f"  {r['recorded_starts_return']:>12.2f}  {r['rerun_starts_return']:>10.2f}"
+        print(line)
 
 
 def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
@@ -480,12 +502,34 @@ def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
     return out
 
 
+def robust_path(paths: list[str]) -> str:
+    """The path most of a model's goal-reaching episodes from the moved starts took
+    (``paths``: each start's ``metrics.maze_path``; 'left' before 'right' on a tie), 'none'
+    when none reached the goal."""
+    from nsjax.analysis import metrics
+
+    counts = {p: paths.count(p) for p in metrics.PATHS}
+    top = max(counts.values())
+    return next(p for p in metrics.PATHS if counts[p] == top) if top else "none"
+
+
+def counted_path(model: dict[str, Any]) -> str:
+    """The path a robustly successful model counts for: its recorded one (the exact start's
+    episode), or, where that names none (it missed the goal from the exact start), the one
+    most of its episodes from the moved starts took (``robust_path``)."""
+    from nsjax.analysis import metrics
+
+    return model["path"] if model["path"] in metrics.PATHS else model["robust_path"]
+
+
 def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str) -> None:
     """Robust success (``nsjax.analysis.robust``) of every saved model of every policy, added
     to ``result``: per seed ``robust_models`` (per policy: name -> iteration, recorded path,
-    success rate from ``n_starts`` perturbed starts) and the Table 12 counts with robust
-    success, ``distinct_paths_robust`` (final policies) and ``distinct_paths_thesis_robust``
-    (any saved model of a policy), means with bootstrap intervals in the aggregate."""
+    the path most of its goal-reaching episodes from the moved starts took, success rate from
+    ``n_starts`` perturbed starts) and the Table 12 counts with robust success,
+    ``distinct_paths_robust`` (final policies) and ``distinct_paths_thesis_robust`` (any saved
+    model of a policy), a model counting for ``counted_path``; means with bootstrap intervals
+    in the aggregate."""
     import jax
     import numpy as np
 
@@ -518,20 +562,32 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
     @jax.jit
     def run_all(actors):
         starts = robust_lib.perturbed_starts(env, key_starts, n_starts, scale, noise)
-        return robust_lib.robust_success(env, nets, actors, starts, length, key_roll)
+        return robust_lib.robust_episodes(env, nets, actors, starts, length, key_roll)
 
-    rates = np.asarray(run_all(actors)).mean(axis=1)  # [M]
+    episodes = jax.device_get(run_all(actors))
+    rates = np.asarray(episodes.success).mean(axis=1)  # [M]
+    # the path each model takes from the moved starts (--best-by success may keep an actor
+    # whose recorded episode, from the exact start, missed the goal)
+    moved_paths = [
+        robust_path(metrics.maze_paths(np.swapaxes(xy, 0, 1), lens))
+        for xy, lens in zip(episodes.xy, episodes.length, strict=True)
+    ]
     level = robust_lib.ROBUST_LEVEL
     for r in result["per_seed"]:
         s = r["seed"]
         paths = metrics.maze_paths(run.trajectories["eval_xy"][s], run.trajectories["eval_len"][s])
         table: list[dict[str, Any]] = [{} for _ in range(cfg.policies)]
-        for (ps, p, name, it), rate in zip(picks, rates, strict=True):
+        for (ps, p, name, it), rate, moved in zip(picks, rates, moved_paths, strict=True):
             if ps == s:
-                table[p][name] = {"iteration": it, "path": paths[it], "success": float(rate)}
+                table[p][name] = {
+                    "iteration": it,
+                    "path": paths[it],
+                    "robust_path": moved,
+                    "success": float(rate),
+                }
         ok = lambda m: m["success"] >= level
-        finals = [m["final"]["path"] for m in table if ok(m["final"])]
-        anys = [m["path"] for t in table for m in t.values() if ok(m)]
+        finals = [counted_path(m["final"]) for m in table if ok(m["final"])]
+        anys = [counted_path(m) for t in table for m in t.values() if ok(m)]
         r.update(
             robust_models=table,
             distinct_paths_robust=metrics.distinct_successful_paths(finals),

@@ -46,7 +46,7 @@ from nsjax.driver import checkpoint
 from nsjax.driver import devices as devices_lib
 from nsjax.keys import seed_keys
 from nsjax.summary import PolicyInfo, SeedSummary, Summary
-from nsjax.trainer import make_train
+from nsjax.trainer import best_of_policies, make_train
 
 
 class Event(NamedTuple):
@@ -506,7 +506,7 @@ def _write_results(
     final = final_state.params
     rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
     # the best-evaluated actor of the run: of one policy, or the best of all the policies' bests
-    pick = np.argmax(bests.eval_return, axis=0)  # [S]
+    pick = best_of_policies(bests)  # [S]
     seeds_idx = np.arange(cfg.seeds)
     best = jax.tree.map(lambda x: x[pick, seeds_idx], bests)
     rundir.save_params(run_path, "best", best.actor)
