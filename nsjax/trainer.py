@@ -25,7 +25,11 @@ The novelty terms come from ``nsjax.novelty.modes`` (the one place a mode is nam
 module only calls their ``NoveltyTerm`` methods.
 
 The state carries the best-evaluated actor so far (``BestPolicy``, updated inside the step), so
-a run hands back the policy that solved the task even when the last one fell back.
+a run hands back the policy that solved the task even when the last one fell back. Beyond the
+thesis (issue 20; docs/THESIS.md "A robust choice of the kept policy"): ``--eval-start-noise``
+starts the evaluation episodes 1.. from moved starts (``nsjax.starts``), which only the choice
+of that actor sees (``--best-by return|success``); alpha's fitness and the novelty terms see
+episode 0, from the env's own start, as before.
 ``seed_keys(base_seed, seeds)`` gives each seed of a sweep its own keys.
 
 Seeds are a ``vmap`` axis: ``jax.jit(jax.vmap(run_chunk, (0, 0, None)), static_argnums=2)``
@@ -298,17 +302,14 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
             success_rate=jnp.mean(jnp.max(tr.success, axis=0)),
             eval_return=ev.ret.mean(),
             eval_success=ev.success.mean(),
-            **(
-                dict(
-                    eval_starts_return=ev_all.ret.mean(), eval_starts_success=ev_all.success.mean()
-                )
-                if start_noise > 0
-                else {}
-            ),
             reward_mean=reward.mean(),
             task_reward_mean=tr.reward.mean(),
             **info._asdict(),
         )
+        if start_noise > 0:  # every evaluation episode, the moved starts included
+            metrics.update(
+                eval_starts_return=ev_all.ret.mean(), eval_starts_success=ev_all.success.mean()
+            )
         new_state = TrainState(
             params=params,
             opt_state=opt_state,

@@ -118,6 +118,8 @@ def test_moved_starts_change_the_kept_actor_not_training(steps):
     assert np.all(np.asarray(m["eval_starts_return"]) != np.asarray(m["eval_return"]))
     # the kept actor: the better of the two iterations by (success, return) over all episodes
     ret, succ = np.asarray(m["eval_starts_return"]), np.asarray(m["eval_starts_success"])
+    assert np.all(np.asarray(m["eval_success"]) == 0)  # the exact start misses the goal,
+    assert np.any((succ > 0) & (succ < 1))  # some moved starts begin in it
     for s in range(2):
         it = int(np.lexsort((-np.arange(2), ret[s], succ[s]))[-1])
         assert int(on.best.iteration[s]) == it
