@@ -12,6 +12,8 @@ PyTorch linear AE, 460 with five).
 ``--precisions float32 bfloat16`` times the ``ae`` step once per ``--archive-precision`` in the
 same process. Every scoring figure stands beside this core's roofline: the matmul peak of one
 big ``jnp.dot`` in that precision (``matmul_peak``; bfloat16 operands, float32 accumulation).
+The archive term's whole ``score`` is timed alone too (``term_alone``): what it adds to the
+scoring alone is the work outside the matmuls that grows with the count.
 """
 
 from __future__ import annotations
@@ -29,6 +31,7 @@ import jax.numpy as jnp  # noqa: E402
 import envs  # noqa: E402
 from nsjax.config import ArchiveConfig, RunConfig, episode_length  # noqa: E402
 from nsjax.novelty import archive as ar  # noqa: E402
+from nsjax.rollout import Transition  # noqa: E402
 from nsjax.trainer import make_train  # noqa: E402
 
 #: the thesis's stack on this machine (SB3 PPO + PyTorch AEs scoring every step), steps/s
@@ -71,7 +74,7 @@ def main() -> None:
     for prec, rate in peak.items():
         print(f"matmul peak, {prec}: {rate:.0f} GFLOP/s (2048^3 jnp.dot, best of 5)")
     keys = jax.random.split(jax.random.key(0), a.seeds)
-    rows = {}
+    rows, terms = {}, {}
     for mode in ["none"] + [f"ae-{prec}" for prec in a.precisions]:
         cfg = RunConfig.for_env(
             a.env,
@@ -83,6 +86,8 @@ def main() -> None:
         )
         env = envs.make(a.env, episode_length=episode_length(cfg))
         trainer = make_train(cfg, env)
+        if mode != "none":
+            terms[mode[3:]] = trainer.terms[0]
         state = jax.jit(jax.vmap(trainer.init))(keys)
         fn = jax.jit(jax.vmap(trainer.run_chunk, (0, 0, None)), static_argnums=2)
         t = time.perf_counter()
@@ -116,6 +121,7 @@ def main() -> None:
             print(f"{prec}, {big} AEs / 1 AE per iteration: {ratio:.2f}")
     for prec in a.precisions:
         scoring_alone(trainer.terms[0], cfg, state.novelty["ae"], a, prec, peak[prec])
+        term_alone(terms[prec], cfg, state.novelty["ae"], a, prec)
 
 
 def scoring_alone(term, cfg, ae, a, precision="float32", peak=None) -> None:
@@ -141,6 +147,26 @@ def scoring_alone(term, cfg, ae, a, precision="float32", peak=None) -> None:
             roof = flops / peak / 1e9
             line += f"; roofline {roof:.3f} s ({peak:.0f} GFLOP/s), {best / roof:.2f} x it"
         print(line, flush=True)
+
+
+def term_alone(term, cfg, ae, a, precision) -> None:
+    """The archive term's whole scoring of a rollout (``ArchiveNovelty.score``: the sliding
+    windows, the scoring, the statistics and the metrics, ``ae_precision_error_sigma`` with
+    bfloat16), timed alone on random states: what it adds to the scoring alone is the work
+    outside the matmuls."""
+    shape = (a.seeds, cfg.n_steps, cfg.n_envs)
+    states = jax.random.normal(jax.random.key(2), (*shape, term.obs_size))
+    done = jnp.zeros(shape)
+
+    def score(s, x, d):
+        tr = Transition(*[None] * len(Transition._fields))._replace(next_obs=x, done=d)
+        return term.score(s, tr, jnp.int32(0))
+
+    fn = jax.jit(jax.vmap(score))
+    for size in [0, *a.sizes]:
+        s = ae.replace(count=jnp.full((a.seeds,), size, jnp.int32))
+        best = best_of(fn, max(a.repeats, 3), s, states, done)
+        print(f"archive term alone, {precision}, {size} AEs: {best:.3f} s", flush=True)
 
 
 if __name__ == "__main__":

@@ -443,6 +443,29 @@ def test_bfloat16_scoring_error_is_small_in_sigma(maze_archive):
     np.testing.assert_allclose(public, low, rtol=1e-6)
 
 
+def _slot(params, i):
+    return jax.tree.map(lambda p: p[i], params)
+
+
+def test_filled_min_mse_slot_is_the_minimum_and_its_winner(maze_archive):
+    module, _, windows, params = maze_archive
+    for prec in ar.PRECISIONS:
+        x, slot = jax.jit(ar.filled_min_mse_slot, static_argnums=(0, 4))(
+            module, params, jnp.int32(3), windows, prec
+        )
+        ref = jax.jit(ar.filled_min_mse, static_argnums=(0, 4))(
+            module, params, jnp.int32(3), windows, prec
+        )
+        np.testing.assert_array_equal(x, ref)  # the same loop: bit for bit
+        per_ae = np.stack(
+            [ar.window_mse(module, _slot(params, i), windows, prec) for i in range(3)]
+        )
+        np.testing.assert_array_equal(slot, np.argmin(per_ae, axis=0))
+        assert len(np.unique(slot)) > 1  # the AEs share the windows: the slot matters
+    x, slot = ar.filled_min_mse_slot(module, params, jnp.int32(0), windows)
+    assert np.all(np.isinf(x)) and not np.any(slot)
+
+
 def test_bfloat16_term_reports_its_error(maze_archive):
     module, obs, _, params = maze_archive
     cfg = ArchiveConfig(archive_precision="bfloat16")
@@ -465,14 +488,26 @@ def test_bfloat16_term_reports_its_error(maze_archive):
     _, score, _, m = jax.jit(term.score)(state, tr, jnp.int32(0))
     err = float(m["ae_precision_error_sigma"])
     assert 0.0 < err < 0.05
-    # the metric is the sample's error: the same windows scored exactly give it back
+    # the metric is the winning AE's error on a sample of its windows: rebuilt here by hand
     windows, valid, _, _ = ar.sliding_windows(state.buffer, state.filled, states, zeros)
-    flat, valid = windows.reshape(-1, windows.shape[-1]), valid.reshape(-1)
-    sample = np.linspace(0, flat.shape[0] - 1, ar.PRECISION_SAMPLE).astype(np.int32)
-    exact = ar.filled_min_mse(module, params, jnp.int32(3), flat[sample])
-    low = ar.filled_min_mse(module, params, jnp.int32(3), flat[sample], "bfloat16")
-    want = np.max(np.where(valid[sample], np.abs(low - exact), 0.0)) / 0.05
+    flat, valid = windows.reshape(-1, windows.shape[-1]), np.asarray(valid.reshape(-1))
+    per_ae = lambda prec: np.stack(
+        [np.asarray(ar.window_mse(module, _slot(params, i), flat, prec)) for i in range(3)]
+    )
+    low_all = per_ae("bfloat16")  # [3, M]
+    slot = np.argmin(low_all, axis=0)
+    ae = np.bincount(slot[valid], minlength=3).argmax()
+    mine = np.nonzero(valid & (slot == ae))[0]
+    pick = mine[(np.arange(ar.PRECISION_SAMPLE) * len(mine)) // ar.PRECISION_SAMPLE]
+    exact = np.asarray(ar.window_mse(module, _slot(params, ae), flat[pick]))
+    want = np.max(np.abs(low_all[ae, pick] - exact)) / 0.05
     assert err == pytest.approx(float(want), rel=1e-4)
+    # it scores in float32 only with the winner: the same as the archive's float32 minimum on
+    # the windows where that AE also wins in float32
+    exact_all = per_ae("float32")
+    same = np.argmin(exact_all[:, pick], axis=0) == ae
+    assert same.mean() > 0.5
+    np.testing.assert_allclose(exact[same], exact_all.min(0)[pick][same], rtol=1e-6)
     # a float32 term has no such metric
     f32 = ar.ArchiveNovelty(ArchiveConfig(), obs_size=4, n_envs=obs.shape[0], capacity=3)
     assert "ae_precision_error_sigma" not in jax.eval_shape(f32.score, state, tr, 0)[3]

@@ -52,7 +52,8 @@ def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) ->
 
 #: the archive's scoring precisions (``ArchiveConfig.archive_precision``)
 PRECISIONS = ("float32", "bfloat16")
-#: windows of each rollout (evenly spaced) on which a non-float32 precision's error is measured
+#: windows of each rollout (evenly spaced among the winning AE's) on which a non-float32
+#: precision's error is measured
 PRECISION_SAMPLE = 64
 
 
@@ -134,24 +135,61 @@ def filled_min_mse(
     return jax.lax.fori_loop(0, count, body, init)
 
 
-def precision_error(
+def filled_min_mse_slot(
     module: LinearAutoencoder,
     params: Any,
     count: jax.Array,
     windows: jax.Array,
+    precision: str = "float32",
+) -> tuple[jax.Array, jax.Array]:
+    """``filled_min_mse`` and the slot that gives each window's minimum (the winning AE):
+    ``windows [..., F] -> (x [...], slot [...] int32)`` (slot 0 where ``count`` is 0; on a tie
+    the lower slot). The same loop and the same ``x``, bit for bit; the slot rides in the carry."""
+
+    def body(i, carry):
+        best, slot = carry
+        p = jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, i, keepdims=False), params)
+        p, _ = jax.lax.optimization_barrier((p, i))  # as filled_min_mse
+        mse = window_mse(module, p, windows, precision)
+        return jnp.minimum(best, mse), jnp.where(mse < best, i, slot)
+
+    init = jnp.full(windows.shape[:-1], jnp.inf, windows.dtype)
+    zero = jnp.zeros(windows.shape[:-1], jnp.int32)
+    return jax.lax.fori_loop(0, count, body, (init, zero))
+
+
+def precision_error(
+    module: LinearAutoencoder,
+    params: Any,
+    windows: jax.Array,
+    x: jax.Array,
+    slot: jax.Array,
     valid: jax.Array,
     sigma: jax.Array,
-    precision: str,
+    n_sample: int = 64,
 ) -> jax.Array:
-    """What ``precision`` costs the score: the largest ``|x_precision - x_float32| / sigma``
-    over the valid ones of ``windows [S, F]`` (``valid [S]``), x the archive's lowest MSE
-    (``filled_min_mse``) and sigma (``[]`` or ``[S]``) the term's running standard deviation of
-    x; 0 when no
-    window is valid or the archive is empty."""
-    exact = filled_min_mse(module, params, count, windows)
-    low = filled_min_mse(module, params, count, windows, precision)
-    err = jnp.where(valid & (count > 0), jnp.abs(low - exact), 0.0)
-    return jnp.max(err / (sigma + 1e-8))
+    """What a non-float32 precision costs the score, at a cost that does not grow with the
+    archive: the bf16 error of the winning AE in units of sigma, on a sample of the windows.
+
+    ``windows [M, F]`` a rollout's windows, ``x [M]`` their archive MSE in that precision and
+    ``slot [M]`` the AE that gave it (``filled_min_mse_slot``), ``valid [M]``, ``sigma [M]`` the
+    term's running standard deviation of x. The AE that wins most valid windows is read off
+    ``params`` (stacked ``[C, ...]``); ``n_sample`` of the valid windows it wins, evenly
+    spaced, are scored again in float32 with it alone. Returns the largest
+    ``|x - x_float32| / sigma`` over them (``[]``; 0 when no window is valid).
+    """
+    n_slots = jax.tree.leaves(params)[0].shape[0]
+    wins = jnp.zeros((n_slots,), jnp.int32).at[slot].add(valid.astype(jnp.int32))
+    ae = jnp.argmax(wins)
+    mine = valid & (slot == ae)
+    rank = jnp.cumsum(mine.astype(jnp.int32))  # [M]: 1 .. n at the winner's windows
+    n = rank[-1]
+    targets = 1 + (jnp.arange(n_sample) * n) // n_sample  # evenly spaced ranks in 1 .. n
+    pick = jnp.minimum(jnp.searchsorted(rank, targets), windows.shape[0] - 1)  # [n_sample]
+    p = jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, ae, keepdims=False), params)
+    exact = window_mse(module, p, windows[pick])
+    err = jnp.abs(x[pick] - exact) / (sigma[pick] + 1e-8)
+    return jnp.where(n > 0, jnp.max(err), 0.0)
 
 
 def sliding_windows(
@@ -473,7 +511,10 @@ class ArchiveNovelty(NoveltyTerm):
         t_len, n = valid.shape
         flat = windows.reshape(t_len * n, -1)
         precision = self.cfg.archive_precision
-        x = filled_min_mse(self.module, state.params, state.count, flat, precision)
+        if precision == "float32":
+            x = filled_min_mse(self.module, state.params, state.count, flat, precision)
+        else:
+            x, slot = filled_min_mse_slot(self.module, state.params, state.count, flat, precision)
         x = x.reshape(t_len, n)
         has_archive = state.count > 0
         valid = valid & has_archive
@@ -489,17 +530,16 @@ class ArchiveNovelty(NoveltyTerm):
             "ae_sigma": jnp.mean(sigma),
             "ae_archive_size": state.count.astype(jnp.float32),
         }
-        if precision != "float32":  # its error in sigma on a fixed sample of the windows
-            sample = jnp.linspace(0, t_len * n - 1, min(PRECISION_SAMPLE, t_len * n))
-            sample = sample.astype(jnp.int32)
+        if precision != "float32":  # the winning AE's error in sigma on a sample of windows
             metrics["ae_precision_error_sigma"] = precision_error(
                 self.module,
                 state.params,
-                state.count,
-                flat[sample],
-                valid.reshape(-1)[sample],
-                jnp.broadcast_to(sigma, (t_len, n)).reshape(-1)[sample],
-                precision,
+                flat,
+                x.reshape(-1),
+                slot,
+                valid.reshape(-1),
+                jnp.broadcast_to(sigma, (t_len, n)).reshape(-1),
+                PRECISION_SAMPLE,
             )
         fold = running_stats_per_env if self.per_env else running_stats
         new = state.replace(buffer=buffer, filled=filled, stats=fold(state.stats, x, valid))
@@ -715,6 +755,7 @@ __all__ = [
     "channel_errors",
     "collect_windows",
     "filled_min_mse",
+    "filled_min_mse_slot",
     "novelty_fn",
     "precision_error",
     "running_stats_per_env",
