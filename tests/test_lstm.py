@@ -8,13 +8,7 @@ import pytest
 
 from nsjax.config import LSTMConfig
 from nsjax.networks import LSTMAutoencoder, broadcast_segment_last
-from nsjax.novelty.lstm import (
-    LSTMNovelty,
-    epsilon,
-    lstm_novelty_score,
-    normalise_errors,
-    reconstruct,
-)
+from nsjax.novelty.lstm import LSTMNovelty, epsilon, lstm_novelty_score, normalise_errors
 from nsjax.rollout import Transition, episode_starts
 
 
@@ -240,27 +234,3 @@ def test_restructured_lstm_gradient_matches_float64(lstm_case):
         scale = np.abs(e).max()
         np.testing.assert_allclose(a, e, rtol=1e-4, atol=1e-6 * scale)
         assert np.abs(a - e).max() <= 4 * np.abs(np.asarray(r) - e).max() + 1e-7 * scale
-
-
-def test_one_env_loss_skips_the_vmap_to_float32_rounding(lstm_case):
-    """The per-env training's loss of one env ``[T, 1, d]`` runs without the vmap over a batch
-    of one (``LSTMNovelty.sequence_loss``): the loss and gradient of the vmapped form (today's
-    ``reconstruct``) to float32 rounding, in both recurrence kernels where numba is there."""
-    obs, starts, params = lstm_case
-    seq, seq_starts = obs[:, :1], starts[:, :1]  # env 0: three episodes
-    for kernel in ("jax", "auto"):
-        term = LSTMNovelty(LSTMConfig(lstm_kernel=kernel), obs_size=4)
-
-        def vmapped(p, term=term):
-            return jnp.mean((reconstruct(term.module, p, seq, seq_starts) - seq) ** 2)
-
-        loss_v, g_v = jax.jit(jax.value_and_grad(vmapped))(params)
-        loss_1, g_1 = jax.jit(jax.value_and_grad(term.loss))(params, seq, seq_starts)
-        assert float(loss_1) == pytest.approx(float(loss_v), rel=1e-6)
-        for a, b in zip(jax.tree.leaves(g_1), jax.tree.leaves(g_v), strict=True):
-            np.testing.assert_allclose(a, b, rtol=1e-5, atol=1e-7)
-            assert float(jnp.abs(b).max()) > 0.0
-    # more than one env keeps the vmapped mean
-    two = jax.jit(term.loss)(params, obs, starts)
-    ref = jnp.mean((reconstruct(term.module, params, obs, starts) - obs) ** 2)
-    assert float(two) == pytest.approx(float(ref), rel=1e-6)

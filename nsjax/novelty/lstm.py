@@ -139,16 +139,7 @@ class LSTMNovelty(NoveltyTerm):
 
     def loss(self, params: Any, obs: jax.Array, starts: jax.Array) -> jax.Array:
         """Mean-squared reconstruction error over ``obs [T, N, d]``."""
-        if obs.shape[1] == 1:  # one env's sequence (the per-env training): no vmap over it
-            return self.sequence_loss(params, obs[:, 0], starts[:, 0])
         return jnp.mean((reconstruct(self.module, params, obs, starts) - obs) ** 2)
-
-    def sequence_loss(self, params: Any, seq: jax.Array, starts: jax.Array) -> jax.Array:
-        """Mean-squared reconstruction error of one env's sequence ``seq [T, d]`` (``starts
-        [T]``): ``loss`` of ``[T, 1, d]`` without the vmap over a batch of one, whose
-        ``[T, 1, ...]`` layouts cost XLA transposed copies and slower dots in the gradient
-        (the same arithmetic; the gradient equal to float32 rounding)."""
-        return jnp.mean((self.module.apply(params, seq, starts) - seq) ** 2)
 
     def update(
         self, state: LSTMState, tr: Transition, key: jax.Array, fitness: jax.Array | None = None
