@@ -285,7 +285,9 @@ class _Worker:
         code = self.proc.exitcode
         return (
             f"host env worker {self.index} (pid {self.proc.pid}) died: {how}, exit code {code}; "
-            "the run cannot go on (rerun, or use workers=0 to step the envs in this process)"
+            "the run cannot go on (rerun, or use workers=0 to step the envs in this process; "
+            "from a script of your own, put its run under `if __name__ == '__main__':`, since "
+            "multiprocessing's forkserver re-imports the main module in each worker)"
         )
 
     def close(self) -> None:

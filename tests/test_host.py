@@ -319,8 +319,10 @@ def test_a_raising_host_env_is_an_error_not_a_hang(workers):
 
 def test_a_dying_worker_is_an_error_not_a_hang():
     env = _counter_env(workers=1, exit_at=4)
-    with pytest.raises(Exception, match="host env worker 0 .* died"):
+    with pytest.raises(Exception, match="host env worker 0 .* died") as info:
         _within(_run_steps(env, 10))
+    # the mend names the usual cause from a user's script: no main guard under forkserver
+    assert "if __name__ == '__main__':" in str(info.value)
     env.close()
 
 
