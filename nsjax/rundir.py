@@ -35,6 +35,10 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
     checkpoints/train  the training checkpoints a run resumes from (nsjax.driver.checkpoint)
     tb/                TensorBoard scalars, tag seed<s>/<metric> (a --procs run: tb/p<i>/)
     procs/             (--procs P) each process's config p<i>.json, log p<i>.log and run p<i>/
+    phase.json         (P > 1, a term with end-of-policy work, e.g. the archive's AE) the
+                       work between policies: whether it is under way, for which policy, since
+                       when (Unix time), and how long each earlier one took (``write_phase``;
+                       progress lines read it while metrics.jsonl does not move)
     summary.json       written last: per-seed results, steps per second, compile time
 
 ``summary.json`` is written last, so a directory without it is an unfinished run. S = seeds,
@@ -58,6 +62,7 @@ from nsjax import config as config_lib
 
 CONFIG = "config.json"
 METRICS = "metrics.jsonl"
+PHASE = "phase.json"
 TRAJECTORIES = "trajectories.npz"
 SUMMARY = "summary.json"
 CHECKPOINTS = "checkpoints"
@@ -96,6 +101,25 @@ def append_metrics(path: Path, rows: list[dict[str, Any]]) -> None:
     with open(path / METRICS, "a") as fh:
         for row in rows:
             fh.write(json.dumps(row) + "\n")
+
+
+def write_phase(path: Path, phase: dict[str, Any]) -> None:
+    """Write ``phase.json`` (the work between policies; ``read_phase``), through a temporary
+    file and a rename, so a reader never sees half of it."""
+    tmp = path / (PHASE + ".tmp")
+    tmp.write_text(json.dumps(phase) + "\n")
+    os.replace(tmp, path / PHASE)
+
+
+def read_phase(path: Path) -> dict[str, Any] | None:
+    """``phase.json`` of the run directory ``path``: ``{"active": bool, "policy": p (0-based,
+    the policy that ended), "policies": P, "started": Unix time, "ends": [{"policy", "seconds",
+    "finished"}, ...]}``; None when there is none (or it cannot be read: it is only progress)."""
+    try:
+        got = json.loads((Path(path) / PHASE).read_text())
+    except (OSError, ValueError):
+        return None
+    return got if isinstance(got, dict) else None
 
 
 def truncate_metrics(path: Path, iterations: int) -> int:

@@ -243,6 +243,46 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     )
 
 
+def test_between_policies_the_line_says_the_archive_work_and_the_time_left_counts_it(tmp_path):
+    """``Progress.tick`` between two policies (phase.json active): a line on the archive's
+    collection every minute, though metrics.jsonl does not move; after it, the pace leaves the
+    collections out and the time left adds those to come at the mean of those done."""
+    import time
+
+    lines = []
+    prog = reproduce.Progress(total=1, to_train=1, procs=1, say=lines.append, every_s=60)
+    exp = reproduce.EXPERIMENTS[0]
+    job = reproduce.Job(exp, tmp_path, [], {"iterations": 10, "policies": 4})
+
+    def rows(first, n):
+        with open(tmp_path / rundir.METRICS, "a") as f:
+            for i in range(first, first + n):
+                f.write(json.dumps({"iteration": i, "seed": 0, "policy": i // 10}) + "\n")
+
+    prog.started(job, now=0.0)
+    rows(0, 10)
+    ends = []
+    phase = {"active": True, "policy": 0, "policies": 4, "started": time.time() - 120}
+    rundir.write_phase(tmp_path, {**phase, "ends": ends})
+    prog.tick(now=100.0)
+    assert lines == [
+        f"{exp.name}: policy 1/4 done; before policy 2: collecting the archive's data and "
+        "training its AE, 2 min in"
+    ]
+    prog.tick(now=170.0)
+    assert len(lines) == 2  # every minute, though no iteration moved
+    ends.append({"policy": 0, "seconds": 200.0, "finished": time.time()})
+    rundir.write_phase(tmp_path, {**phase, "active": False, "ends": ends})
+    rows(10, 10)
+    prog.tick(now=400.0)
+    # 20 iterations in 400 s, 200 of them the collection: 10 s an iteration, 20 left (200 s),
+    # and 2 collections left at 200 s each
+    assert lines[-1] == (
+        f"{exp.name}: iteration 20/40, policy 2/4, 7 min in; "
+        "about 10 min left for it, 10 min for the suite"
+    )
+
+
 def test_sigterm_in_a_host_callback_stops_the_suite_with_143_in_one_line(capsys):
     """``_term_as_exit``: a SIGTERM whose SystemExit surfaces as another error (JAX raises the
     SystemExit of a handler that ran inside a host env's callback as its runtime error) ends

@@ -142,8 +142,44 @@ def test_two_policies_against_the_archive(tiny_ae_run, tmp_path):
     assert list(t["policy_iterations"]) == [3, 7] and t["policy_xy"].shape == (2, 2, 32, 2)
     assert [e["policy"] for e in run.summary["policy_info"]] == [0, 1]
     assert len(run.summary["seeds"][0]["policy_eval_return"]) == 2
+    # phase.json: the work between the two policies, ended, timed (progress lines read it)
+    phase = rundir.read_phase(tiny_ae_run)
+    assert phase["active"] is False and (phase["policy"], phase["policies"]) == (0, 2)
+    assert [e["policy"] for e in phase["ends"]] == [0] and phase["ends"][0]["seconds"] > 0
     out = tmp_path / "eval"
     assert eval_cli.main([str(tiny_ae_run), "--out", str(out)]) == 0
     res = json.loads((out / "eval.json").read_text())
     assert res["aggregate"]["compared"] == "policies" and res["aggregate"]["snapshots"] == 2
     assert len(res["per_seed"][0]["frechet"]) == 2 and (out / "trajectories.png").exists()
+
+
+def test_the_work_between_policies_says_a_line_when_it_starts_and_while_it_runs():
+    """``PhaseTicker`` (the runner's ``phase`` hook): a line when the archive's collection
+    starts, one every ``every_s`` while it runs, none after it ends; the line says which policy
+    ended, the time in, and how long the last one took."""
+    import threading
+    import time
+
+    from nsjax.cli import train
+
+    now = time.time()
+    info = {"active": True, "policy": 2, "policies": 8, "started": now - 240, "ends": []}
+    first = "policy 3/8 done; before policy 4: collecting the archive's data and training its AE"
+    assert train.phase_line(info, now) == f"{first}, 4 min in"
+    info["ends"] = [{"policy": 1, "seconds": 540.0, "finished": now - 3000}]
+    assert train.phase_line(info, now) == f"{first}, 4 min in (policy 2's took 9 min)"
+    lines, three = [], threading.Event()
+
+    def say(line):
+        lines.append(line)
+        if len(lines) >= 3:
+            three.set()
+
+    ticker = train.PhaseTicker(say, every_s=0.01)
+    ticker(info)
+    assert lines and lines[0].startswith(first)  # at once
+    assert three.wait(5.0)  # and again while it runs
+    ticker(None)
+    n = len(lines)
+    time.sleep(0.05)
+    assert len(lines) == n  # not after it ended

@@ -17,7 +17,9 @@ experiments at a time, each a ``train.py --procs 1`` process pinned to its own c
 persistent XLA compilation cache (``<out>/xla-cache``) serves every run of the suite. Progress
 (``Progress``): a line after each run (the runs done and left, the time left), and every
 minute one on each run in training, read from the metrics.jsonl that train.py appends after
-each chunk (its iteration and policy, the time left for it and for the suite).
+each chunk (its iteration and policy, the time left for it and for the suite), or, between two
+policies, from its phase.json (the archive's collection and AE training, and how long the last
+one took; the time left counts the ones to come at the mean of those done).
 
 Profiles: ``full`` (the thesis's sizes, hours on a 2-core CPU), ``--quick`` (smaller sizes,
 labelled as such in the report: checks that everything runs) and a hidden ``--tiny`` (the
@@ -610,6 +612,13 @@ def iterations_done(path: Path) -> tuple[int, int] | None:
     return None
 
 
+def _phase(path: Path) -> dict:
+    """The run directory's phase.json (``nsjax.rundir.read_phase``), or {} when it has none."""
+    from nsjax import rundir
+
+    return rundir.read_phase(path) or {}
+
+
 def _dur(s: float) -> str:
     if s < 90:
         return f"{s:.0f} s"
@@ -626,6 +635,7 @@ class RunWatch:
     t0: float  # when this invocation started it
     done0: int  # iterations its metrics.jsonl held then (a resumed run's earlier ones)
     said: int  # iterations done at the last line on it
+    ends0: int = 0  # the works between policies its phase.json counted then
 
     @property
     def total(self) -> int:
@@ -661,16 +671,23 @@ class Progress:
         now = time.perf_counter() if now is None else now
         got = iterations_done(job.path) if job.state == "resume" else None
         done0 = got[0] if got else 0
+        ends0 = len(_phase(job.path).get("ends") or []) if job.state == "resume" else 0
         with self.lock:
-            self.watches[job.exp.name] = RunWatch(job, now, done0, done0)
+            self.watches[job.exp.name] = RunWatch(job, now, done0, done0, ends0)
             if self.last_tick is None:
                 self.last_tick = now
 
     def run_line(self, w: RunWatch, now: float) -> str | None:
-        """The line on run ``w`` at time ``now``; None when it trained nothing since the last."""
+        """The line on run ``w`` at time ``now``; None when it trained nothing since the last
+        and is not between two policies (its phase.json: the archive's collection and AE)."""
+        from nsjax.cli import train
+
         got = iterations_done(w.job.path)
         if got is not None and got[0] < w.done0:  # a resume cut metrics.jsonl to its checkpoint
             w.done0 = w.said = got[0]
+        phase = _phase(w.job.path)
+        if phase.get("active"):
+            return f"{w.job.exp.name}: {train.phase_line(phase)}"
         if got is None or got[0] <= w.said:
             return None
         done, policy = got
@@ -681,7 +698,12 @@ class Progress:
         line = f"{w.job.exp.name}: {where}, {_dur(elapsed)} in"
         if done <= w.done0 or done >= total:
             return line
-        run_left = elapsed / (done - w.done0) * (total - done)
+        ends = phase.get("ends") or []  # the works between policies: timed apart
+        between = [float(e["seconds"]) for e in ends]
+        pace = max(elapsed - sum(between[w.ends0 :]), 0.0) / (done - w.done0)
+        run_left = pace * (total - done)
+        if between:  # the works left at the mean of those done (none is known before the first)
+            run_left += sum(between) / len(between) * max(pols - 1 - len(ends), 0)
         waiting = self.left - len(self.watches)  # runs not started yet
         per = sum(self.walls) / len(self.walls) if self.walls else elapsed + run_left
         suite_left = run_left + per * max(waiting, 0) / self.procs

@@ -10,6 +10,8 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import threading
+import time
 from datetime import datetime
 from pathlib import Path
 
@@ -376,6 +378,58 @@ def _log_line(ns, bar, done: int, total: int, status: dict) -> None:
         print(f"iteration {done}/{total} {line}", flush=True)
 
 
+#: seconds between the lines on the work between two policies (``PhaseTicker``)
+PHASE_EVERY_S = 60.0
+
+
+def _minutes(s: float) -> str:
+    return f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min"
+
+
+def phase_line(info: dict, now: float | None = None) -> str:
+    """One line on the work between two policies, from phase.json's ``info``
+    (``nsjax.rundir.read_phase``) at Unix time ``now``: which policy ended, how long the work
+    has run, and how long the last one took (an estimate; the first has none)."""
+    now = time.time() if now is None else now
+    p, n = int(info["policy"]), int(info["policies"])
+    line = (
+        f"policy {p + 1}/{n} done; before policy {p + 2}: collecting the archive's data and "
+        f"training its AE, {_minutes(max(now - float(info['started']), 0.0))} in"
+    )
+    ends = info.get("ends") or []
+    if ends:
+        last = ends[-1]
+        line += f" (policy {int(last['policy']) + 1}'s took {_minutes(float(last['seconds']))})"
+    return line
+
+
+class PhaseTicker:
+    """Says ``phase_line`` when the work between two policies starts and every ``every_s``
+    while it runs (the runner's ``phase`` hook; the compiled work itself reports nothing)."""
+
+    def __init__(self, say, every_s: float = PHASE_EVERY_S):
+        self.say, self.every_s = say, every_s
+        self.stop: threading.Event | None = None
+        self.thread: threading.Thread | None = None
+
+    def __call__(self, info: dict | None) -> None:
+        if self.stop is not None:  # the work ended (or a new one starts)
+            self.stop.set()
+            self.thread.join()
+            self.stop = self.thread = None
+        if info is None:
+            return
+        self.say(phase_line(info))
+        stop = self.stop = threading.Event()
+
+        def loop():
+            while not stop.wait(self.every_s):
+                self.say(phase_line(info))
+
+        self.thread = threading.Thread(target=loop, name="nsjax-phase", daemon=True)
+        self.thread.start()
+
+
 def train(
     cfg,
     env,
@@ -406,6 +460,16 @@ def train(
         bar.refresh()
         _log_line(quiet, bar, p.iteration, p.total, p.status)
 
+    def say(line: str) -> None:
+        if not progress:
+            return
+        if sys.stderr.isatty():
+            bar.write(line)
+        else:
+            print(line, flush=True)
+
+    ticker = PhaseTicker(say)
+
     try:
         with Watchdog(watchdog_s, run_path) as dog:
             kick = _compiled_marker(dog.kick)
@@ -419,8 +483,10 @@ def train(
                 devices=devices,
                 kick=kick,
                 report=report,
+                phase=ticker,
             )
     finally:
+        ticker(None)
         bar.close()
 
 

@@ -284,6 +284,7 @@ def run(
     devices: int = 0,
     kick=lambda: None,
     report=lambda progress: None,
+    phase=lambda info: None,
     warn=lambda line: print(line, file=sys.stderr),
     trainer=None,
 ) -> dict:
@@ -293,8 +294,11 @@ def run(
     ``checkpoint_every``: iterations between checkpoints (0: only at the end of each policy);
     ``keep_checkpoints``: how many are kept; ``devices``: devices the seed axis is sharded over
     (0: all that split the seeds evenly; ``nsjax.driver.devices``); ``kick()`` is called whenever
-    work completes (a watchdog's), ``report(Progress)`` after every chunk, ``warn(line)`` for
-    a damaged checkpoint skipped. ``trainer`` replaces ``make_train(cfg, env)`` (tests).
+    work completes (a watchdog's), ``report(Progress)`` after every chunk, ``phase(info)`` when
+    the work between two policies (an archive's AE collection and training) starts (``info``:
+    what ``rundir.write_phase`` writes to phase.json) and ``phase(None)`` when it ends,
+    ``warn(line)`` for a damaged checkpoint skipped. ``trainer`` replaces
+    ``make_train(cfg, env)`` (tests).
     """
     from tensorboardX import SummaryWriter
 
@@ -452,12 +456,22 @@ def run(
             _assign(rec.bests, p, best_p)
             entry: dict = {"policy": p, "last_iteration": it - 1}
             if p < n_pol - 1 and trainer.ends_policy:
+                ends = meta.setdefault("policy_ends", [])  # earlier ends' times (progress only)
+                info = {"active": True, "policy": p, "policies": n_pol, "started": time.time()}
+                info["ends"] = ends
+                if writer_proc:
+                    rundir.write_phase(run_path, info)
+                phase(info)
                 state, end_m = end_fn(
                     state, place.put(rec.recent), fold(run_keys_h, keys_lib.end_policy_fold(p))
                 )
                 end_m = place.fetch(end_m)
                 kick()
                 end_s = time.perf_counter() - t
+                ends.append({"policy": p, "seconds": end_s, "finished": time.time()})
+                if writer_proc:
+                    rundir.write_phase(run_path, {**info, "active": False, "ends": ends})
+                phase(None)
                 meta["run_seconds"] += end_s
                 for term in trainer.terms:
                     entry.update(term.policy_entries(end_m, end_s))
