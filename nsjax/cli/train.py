@@ -446,6 +446,7 @@ def train(
     with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
     process (``nsjax.driver.watchdog``)."""
     from nsjax import rundir
+    from nsjax.cli import exits
     from nsjax.driver import devices as devices_lib
     from nsjax.driver import runner as loop
     from nsjax.driver.watchdog import Watchdog
@@ -471,7 +472,7 @@ def train(
     ticker = PhaseTicker(say)
 
     try:
-        with Watchdog(watchdog_s, run_path) as dog:
+        with Watchdog(watchdog_s, run_path) as dog, exits.stop_promptly(run_path):
             kick = _compiled_marker(dog.kick)
             return loop.run(
                 cfg,
