@@ -27,6 +27,8 @@ def test_report_prints_one_line_or_raises(capsys):
 
 
 _STUCK = """
+import signal
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as from a shell (xdist ignores it)
 import jax, jax.numpy as jnp
 from nsjax.cli import exits
 spin = jax.jit(lambda v: jax.lax.while_loop(lambda v: v < 1e30, lambda v: v + 1e-30, v))
@@ -66,10 +68,14 @@ def test_ctrl_c_inside_a_compiled_call_ends_the_process_in_one_line():
 def test_stop_promptly_leaves_the_handlers_and_the_wakeup_fd_as_they_were():
     import signal
 
-    before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
-    with exits.stop_promptly("RUN"):
-        fd = signal.set_wakeup_fd(-1)
-        assert fd != -1  # the watcher's fd is installed...
-        signal.set_wakeup_fd(fd)
-    assert signal.set_wakeup_fd(-1) == -1  # ...and removed after
-    assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    outer = signal.signal(signal.SIGINT, signal.default_int_handler)  # (xdist ignores SIGINT)
+    try:
+        before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
+        with exits.stop_promptly("RUN"):
+            fd = signal.set_wakeup_fd(-1)
+            assert fd != -1  # the watcher's fd is installed...
+            signal.set_wakeup_fd(fd)
+        assert signal.set_wakeup_fd(-1) == -1  # ...and removed after
+        assert (signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)) == before
+    finally:
+        signal.signal(signal.SIGINT, outer)
