@@ -113,8 +113,8 @@ def write_phase(path: Path, phase: dict[str, Any]) -> None:
 
 def read_phase(path: Path) -> dict[str, Any] | None:
     """``phase.json`` of the run directory ``path``: ``{"active": bool, "policy": p (0-based,
-    the policy that ended), "policies": P, "started": Unix time, "ends": [{"policy", "seconds",
-    "finished"}, ...]}``; None when there is none (or it cannot be read: it is only progress)."""
+    the policy that ended), "policies": P, "started": Unix time, "ends": [{"policy", "seconds"},
+    ...]}``; None when there is none (or it cannot be read: it is only progress)."""
     try:
         got = json.loads((Path(path) / PHASE).read_text())
     except (OSError, ValueError):

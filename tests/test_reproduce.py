@@ -271,7 +271,7 @@ def test_between_policies_the_line_says_the_archive_work_and_the_time_left_count
     ]
     prog.tick(now=170.0)
     assert len(lines) == 2  # every minute, though no iteration moved
-    ends.append({"policy": 0, "seconds": 200.0, "finished": time.time()})
+    ends.append({"policy": 0, "seconds": 200.0})
     rundir.write_phase(tmp_path, {**phase, "active": False, "ends": ends})
     rows(10, 10)
     prog.tick(now=400.0)

@@ -166,7 +166,7 @@ def test_the_work_between_policies_says_a_line_when_it_starts_and_while_it_runs(
     info = {"active": True, "policy": 2, "policies": 8, "started": now - 240, "ends": []}
     first = "policy 3/8 done; before policy 4: collecting the archive's data and training its AE"
     assert train.phase_line(info, now) == f"{first}, 4 min in"
-    info["ends"] = [{"policy": 1, "seconds": 540.0, "finished": now - 3000}]
+    info["ends"] = [{"policy": 1, "seconds": 540.0}]
     assert train.phase_line(info, now) == f"{first}, 4 min in (policy 2's took 9 min)"
     lines, three = [], threading.Event()
 

@@ -619,14 +619,6 @@ def _phase(path: Path) -> dict:
     return rundir.read_phase(path) or {}
 
 
-def _dur(s: float) -> str:
-    if s < 90:
-        return f"{s:.0f} s"
-    if s < 2 * 3600:
-        return f"{s / 60:.0f} min"
-    return f"{s / 3600:.1f} h"
-
-
 @dataclass
 class RunWatch:
     """A run in training, watched through its metrics.jsonl (``Progress.tick``)."""
@@ -695,7 +687,7 @@ class Progress:
         total, elapsed = w.total, now - w.t0
         pols = int(w.job.config.get("policies", 1))
         where = f"iteration {done}/{total}" + (f", policy {policy + 1}/{pols}" if pols > 1 else "")
-        line = f"{w.job.exp.name}: {where}, {_dur(elapsed)} in"
+        line = f"{w.job.exp.name}: {where}, {train.duration(elapsed)} in"
         if done <= w.done0 or done >= total:
             return line
         ends = phase.get("ends") or []  # the works between policies: timed apart
@@ -707,7 +699,8 @@ class Progress:
         waiting = self.left - len(self.watches)  # runs not started yet
         per = sum(self.walls) / len(self.walls) if self.walls else elapsed + run_left
         suite_left = run_left + per * max(waiting, 0) / self.procs
-        return f"{line}; about {_dur(run_left)} left for it, {_dur(suite_left)} for the suite"
+        dur = train.duration
+        return f"{line}; about {dur(run_left)} left for it, {dur(suite_left)} for the suite"
 
     def tick(self, now: float | None = None) -> None:
         """Say ``run_line`` of every run in training, at most once every ``every_s``."""

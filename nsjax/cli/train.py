@@ -382,8 +382,13 @@ def _log_line(ns, bar, done: int, total: int, status: dict) -> None:
 PHASE_EVERY_S = 60.0
 
 
-def _minutes(s: float) -> str:
-    return f"{s:.0f} s" if s < 90 else f"{s / 60:.0f} min"
+def duration(s: float) -> str:
+    """``s`` seconds for a progress line: "45 s", "12 min", "2.5 h"."""
+    if s < 90:
+        return f"{s:.0f} s"
+    if s < 2 * 3600:
+        return f"{s / 60:.0f} min"
+    return f"{s / 3600:.1f} h"
 
 
 def phase_line(info: dict, now: float | None = None) -> str:
@@ -394,12 +399,12 @@ def phase_line(info: dict, now: float | None = None) -> str:
     p, n = int(info["policy"]), int(info["policies"])
     line = (
         f"policy {p + 1}/{n} done; before policy {p + 2}: collecting the archive's data and "
-        f"training its AE, {_minutes(max(now - float(info['started']), 0.0))} in"
+        f"training its AE, {duration(max(now - float(info['started']), 0.0))} in"
     )
     ends = info.get("ends") or []
     if ends:
         last = ends[-1]
-        line += f" (policy {int(last['policy']) + 1}'s took {_minutes(float(last['seconds']))})"
+        line += f" (policy {int(last['policy']) + 1}'s took {duration(float(last['seconds']))})"
     return line
 
 

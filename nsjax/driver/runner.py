@@ -457,8 +457,8 @@ def run(
             entry: dict = {"policy": p, "last_iteration": it - 1}
             if p < n_pol - 1 and trainer.ends_policy:
                 ends = meta.setdefault("policy_ends", [])  # earlier ends' times (progress only)
-                info = {"active": True, "policy": p, "policies": n_pol, "started": time.time()}
-                info["ends"] = ends
+                info = {"active": True, "policy": p, "policies": n_pol}
+                info.update(started=time.time(), ends=ends)
                 if writer_proc:
                     rundir.write_phase(run_path, info)
                 phase(info)
@@ -468,7 +468,7 @@ def run(
                 end_m = place.fetch(end_m)
                 kick()
                 end_s = time.perf_counter() - t
-                ends.append({"policy": p, "seconds": end_s, "finished": time.time()})
+                ends.append({"policy": p, "seconds": end_s})
                 if writer_proc:
                     rundir.write_phase(run_path, {**info, "active": False, "ends": ends})
                 phase(None)
