@@ -183,3 +183,26 @@ def test_the_work_between_policies_says_a_line_when_it_starts_and_while_it_runs(
     n = len(lines)
     time.sleep(0.05)
     assert len(lines) == n  # not after it ended
+
+
+def test_the_procs_parent_says_its_processes_work_between_policies(tmp_path):
+    """``SweepPhases`` (``--procs`` > 1) reads every process's phase.json: a line when one's
+    work starts, then one per ``every_s`` while any runs, on the process furthest behind;
+    nothing while none runs."""
+    parts = [tmp_path / "p0", tmp_path / "p1"]
+    for p in parts:
+        p.mkdir()
+    lines = []
+    phases = train.SweepPhases(parts, lines.append, every_s=60)
+    assert phases.poll(1000.0) is None  # no phase.json yet
+    rundir.write_phase(parts[1], {"active": True, "policy": 1, "policies": 4, "started": 900.0})
+    line = phases.poll(1000.0)
+    assert line and line.startswith("policy 2/4 done; before policy 3") and "1 of 2" in line
+    assert phases.poll(1030.0) is None  # within the minute, nothing new
+    rundir.write_phase(parts[0], {"active": True, "policy": 0, "policies": 4, "started": 1020.0})
+    line = phases.poll(1040.0)  # a new work started: at once, on the one furthest behind
+    assert line.startswith("policy 1/4 done; before policy 2") and "2 of 2" in line
+    assert phases.poll(1101.0) is not None  # a minute later, again
+    for p in parts:
+        rundir.write_phase(p, {"active": False, "policy": 1, "policies": 4, "started": 1.0})
+    assert phases.poll(1300.0) is None and len(lines) == 3

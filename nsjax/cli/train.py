@@ -293,11 +293,22 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
     bar = _bar(ns, cfg)
     last = [0]
 
+    def say(line: str) -> None:
+        if ns.quiet:
+            return
+        if sys.stderr.isatty():
+            bar.write(line)
+        else:
+            print(line, flush=True)
+
+    phases = SweepPhases([run_path / sweep.PROCS / f"p{i}" for i in range(procs)], say)
+
     def report(done: int, total: int) -> None:
         if done > last[0]:
             bar.update(done - last[0])
             last[0] = done
             _log_line(ns, bar, done, total, {"procs": str(procs)})
+        phases.poll()
 
     if args:
         sweep.launch(run_path, args, pin=ns.pin, report=report)
@@ -433,6 +444,40 @@ class PhaseTicker:
 
         self.thread = threading.Thread(target=loop, name="nsjax-phase", daemon=True)
         self.thread.start()
+
+
+class SweepPhases:
+    """The ``--procs`` parent's lines on its processes' work between policies: each process
+    writes its own phase.json (``procs/p<i>``); ``poll`` says ``phase_line`` of the one furthest
+    behind when a process's work starts and every ``every_s`` while any runs."""
+
+    def __init__(self, parts: list[Path], say, every_s: float = PHASE_EVERY_S):
+        self.parts, self.say, self.every_s = list(parts), say, every_s
+        self.seen: set[tuple[str, float]] = set()
+        self.last = float("-inf")
+
+    def poll(self, now: float | None = None) -> str | None:
+        from nsjax import rundir
+
+        now = time.time() if now is None else now
+        active = {}
+        for part in self.parts:
+            info = rundir.read_phase(part)
+            if info and info.get("active"):
+                active[str(part)] = info
+        if not active:
+            return None
+        new = {(k, float(v["started"])) for k, v in active.items()} - self.seen
+        if not new and now - self.last < self.every_s:
+            return None
+        self.seen |= new
+        self.last = now
+        info = min(active.values(), key=lambda v: (int(v["policy"]), float(v["started"])))
+        line = phase_line(info, now)
+        if len(self.parts) > 1:
+            line += f" ({len(active)} of {len(self.parts)} processes in this work)"
+        self.say(line)
+        return line
 
 
 def train(
