@@ -281,6 +281,14 @@ def test_between_policies_the_line_says_the_archive_work_and_the_time_left_count
         f"{exp.name}: iteration 20/40, policy 2/4, 7 min in; "
         "about 10 min left for it, 10 min for the suite"
     )
+    # the last policy: 15 more in 250 s, 5 left at 450 s / 35; no collection is left, though
+    # phase.json (of a run begun before it existed) names only one of the three done
+    rows(20, 15)
+    prog.tick(now=650.0)
+    assert lines[-1] == (
+        f"{exp.name}: iteration 35/40, policy 4/4, 11 min in; "
+        "about 64 s left for it, 64 s for the suite"
+    )
 
 
 def test_sigterm_in_a_host_callback_stops_the_suite_with_143_in_one_line(capsys):

@@ -695,7 +695,9 @@ class Progress:
         pace = max(elapsed - sum(between[w.ends0 :]), 0.0) / (done - w.done0)
         run_left = pace * (total - done)
         if between:  # the works left at the mean of those done (none is known before the first)
-            run_left += sum(between) / len(between) * max(pols - 1 - len(ends), 0)
+            # one after each policy but the last, counted from the policy in training: a run
+            # begun before phase.json existed has fewer ends than works done
+            run_left += sum(between) / len(between) * max(pols - 1 - policy, 0)
         waiting = self.left - len(self.watches)  # runs not started yet
         per = sum(self.walls) / len(self.walls) if self.walls else elapsed + run_left
         suite_left = run_left + per * max(waiting, 0) / self.procs
