@@ -83,8 +83,24 @@ def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
         assert row["distinct_ik_configurations"] == len({c for c in cfgs if c is not None})
         assert all(0 <= c < 8 for c in row["ik_configurations_sampled"])
     assert "distinct_ik_configurations_mean" in result["aggregate"]
+    # 2 seeds x 4 snapshots x 3 episodes: one pass of 24 PyBullet clients
+    assert result["aggregate"]["ik_host_envs"] == {"created": 24, "live_at_end": 0}
     eval_cli.print_table(result)
     assert "IK configurations" in capsys.readouterr().out
+
+
+def test_ur5_ik_count_in_passes_bounds_the_simulators_and_keeps_the_numbers(ur5_run, monkeypatch):
+    """At most ``IK_LANES`` episodes at once (Table 11's 3,600 at once met the OOM killer): in
+    passes of 2 snapshots x 3 episodes the clients are reused, and every episode is the
+    one-pass run's to the bit."""
+    whole = eval_cli.ur5_ik_episodes(ur5_run, 2)
+    monkeypatch.setattr(eval_cli, "IK_LANES", 6)
+    passes = eval_cli.ur5_ik_episodes(ur5_run, 2)
+    assert whole[0].shape[:3] == (2, 4, 3)
+    for a, b in zip(whole[:3], passes[:3], strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert np.ptp(whole[0][:, :, 0, -1]) > 0  # the snapshots' episodes differ
+    assert whole[3]["created"] == 24 and passes[3] == {"created": 6, "live_at_end": 0}
 
 
 @pytest.mark.slow

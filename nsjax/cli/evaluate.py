@@ -202,7 +202,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     rate = metrics.success_rate(ev_succ)
 
     is_ur5 = cfg.env == "ur5"
-    ik_configs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else None
+    ik_configs, ik_envs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else (None, None)
     seeds = []
     for s in range(s_count):
         cons = metrics.unique_consecutive_mask(dist[s], threshold)
@@ -303,6 +303,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             if all(name in r for r in seeds)
         }
     if is_ur5:
+        agg["ik_host_envs"] = ik_envs  # PyBullet clients the IK count used (at most IK_LANES)
         agg["distinct_ik_configurations_mean"] = float(
             np.mean([r["distinct_ik_configurations"] for r in seeds])
         )
@@ -742,17 +743,24 @@ def print_robust(result: dict[str, Any]) -> None:
     )
 
 
-def ur5_ik_configurations(run, sampled: int = 0) -> Any:
-    """UR5: ``[seeds, snapshots, 1 + sampled]`` IK configurations (0..7; -1 where the episode
-    did not reach the target) of the joint angles on the step each snapshot's episode reached
-    the target: episode 0 with the mean action (the UR5's reset is deterministic, so this is
-    the snapshot's reach), episodes 1.. with sampled actions."""
+#: the most UR5 episodes ``ur5_ik_configurations`` steps at once (one PyBullet client each,
+#: about 27 MB; Table 11's 400 snapshots x 9 episodes at once held 23 GB and met the OOM killer)
+IK_LANES = 64
+
+
+def ur5_ik_episodes(run, sampled: int = 0) -> tuple[Any, Any, Any, dict[str, int]]:
+    """UR5: every snapshot's episodes, ``(next_obs [S, K, E, T, d], success [S, K, E, T],
+    done [S, K, E, T], simulators)``: E = 1 + ``sampled``, episode 0 with the mean action (the
+    UR5's reset is deterministic, so this is the snapshot's reach), episodes 1.. with sampled
+    actions; ``simulators`` the env's ``simulator_counts``. The episodes run in passes of at
+    most ``IK_LANES`` (a ``lax.scan``), each pass's envs released for the next, so the PyBullet
+    clients stay within ``IK_LANES`` whatever the run's size; each episode depends on its
+    snapshot and key alone, so the passes do not change a number."""
     import jax
     import jax.numpy as jnp
     import numpy as np
 
-    from envs.facts import UR5_JOINTS
-    from envs.ur5_kinematics import ik_configuration
+    from envs.hooks import release, simulator_counts
     from nsjax import config as config_lib
     from nsjax import ppo, rundir
     from nsjax.rollout import gaussian_act, unroll
@@ -762,29 +770,59 @@ def ur5_ik_configurations(run, sampled: int = 0) -> Any:
     nets = ppo.make_networks(cfg.ppo, env.action_size)
     actors = rundir.load_params(run.path, "snapshots")  # leaves [seeds, snapshots, ...]
     length = config_lib.episode_length(cfg)
-    scale = jnp.arange(1 + sampled) > 0  # [E]: episode 0 deterministic
+    n_eps = 1 + sampled
+    scale = jnp.arange(n_eps) > 0  # [E]: episode 0 deterministic
+    keys = jax.random.split(jax.random.key(cfg.seed), n_eps)
+    s_count, k = jax.tree.leaves(actors)[0].shape[:2]
+    n = s_count * k
+    per_pass = max(1, min(IK_LANES // n_eps, n))  # snapshots per pass
+    n_passes = -(-n // per_pass)
+    pick = np.arange(n_passes * per_pass) % n  # the last pass padded with the first snapshots
+    flat = jax.tree.map(lambda x: np.asarray(x).reshape((n,) + x.shape[2:]), actors)
+    passes = jax.tree.map(lambda x: x[pick].reshape((n_passes, per_pass) + x.shape[1:]), flat)
 
     def episode(actor, key, noisy):
         key_reset, key_noise = jax.random.split(key)
         first = env.reset(key_reset)
         act = gaussian_act(nets, actor, noisy)
-        _, tr = unroll(env, act, first, key_noise, length, reset_state=first, batched=False)
-        return tr.next_obs, tr.success, tr.done
+        final, tr = unroll(env, act, first, key_noise, length, reset_state=first, batched=False)
+        return final, (tr.next_obs, tr.success, tr.done)
 
-    def episodes(actor):
-        keys = jax.random.split(jax.random.key(cfg.seed), 1 + sampled)
-        return jax.vmap(episode, (None, 0, 0))(actor, keys, scale)
+    def one_pass(carry, chunk):  # chunk: leaves [per_pass, ...]
+        eps = jax.vmap(lambda a: jax.vmap(episode, (None, 0, 0))(a, keys, scale))
+        final, out = eps(chunk)
+        release(env, final)  # episodes that restarted are mid-episode: free them for the next
+        return carry, out
 
     try:
-        obs, success, done = jax.device_get(jax.jit(jax.vmap(jax.vmap(episodes)))(actors))
+        _, got = jax.jit(lambda p: jax.lax.scan(one_pass, None, p))(passes)
+        obs, success, done = jax.device_get(got)  # [P, per_pass, E, T, ...]
+        counts = simulator_counts(env) or {}
     finally:
         env.close()
+    unpad = lambda x: x.reshape((n_passes * per_pass,) + x.shape[2:])[:n]
+    obs, success, done = (
+        unpad(x).reshape((s_count, k) + x.shape[2:]) for x in (obs, success, done)
+    )
+    return obs, success, done, counts
+
+
+def ur5_ik_configurations(run, sampled: int = 0) -> tuple[Any, dict[str, int]]:
+    """UR5: ``[seeds, snapshots, 1 + sampled]`` IK configurations (0..7; -1 where the episode
+    did not reach the target) of the joint angles on the step each snapshot's episode
+    (``ur5_ik_episodes``) reached the target, and the simulators used."""
+    import numpy as np
+
+    from envs.facts import UR5_JOINTS
+    from envs.ur5_kinematics import ik_configuration
+
+    obs, success, done, counts = ur5_ik_episodes(run, sampled)
     out = np.full(obs.shape[:3], -1, np.int32)
     for idx in np.ndindex(*obs.shape[:3]):
         end = int(np.argmax(done[idx] > 0))  # the first episode's last step
         if success[idx][end] > 0:
             out[idx] = ik_configuration(obs[idx][end, UR5_JOINTS])
-    return out
+    return out, counts
 
 
 def _fmt(v: Any, spec: str = ".2f") -> str:
