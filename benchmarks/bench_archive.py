@@ -9,6 +9,9 @@ PyTorch linear AE, 460 with five).
 
     taskset -c 1 python benchmarks/bench_archive.py --env maze --iterations 2 --sizes 1 5 10
 
+``NSJAX_MALLOC=tuned`` tunes glibc's allocator as train.py then does (``nsjax.driver.malloc``),
+to compare the two.
+
 ``--precisions float32 bfloat16`` times the ``ae`` step once per ``--archive-precision`` in the
 same process. Every scoring figure stands beside this core's roofline: the matmul peak of one
 big ``jnp.dot`` in that precision (``matmul_peak``; bfloat16 operands, float32 accumulation).
@@ -30,9 +33,12 @@ import jax.numpy as jnp  # noqa: E402
 
 import envs  # noqa: E402
 from nsjax.config import ArchiveConfig, RunConfig, episode_length  # noqa: E402
+from nsjax.driver import malloc  # noqa: E402
 from nsjax.novelty import archive as ar  # noqa: E402
 from nsjax.rollout import Transition  # noqa: E402
 from nsjax.trainer import make_train  # noqa: E402
+
+malloc.tune()  # as train.py: only with NSJAX_MALLOC=tuned
 
 #: the thesis's stack on this machine (SB3 PPO + PyTorch AEs scoring every step), steps/s
 THESIS = {1: 1355.0, 5: 460.0}

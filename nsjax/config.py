@@ -20,6 +20,9 @@ from typing import Any
 ALPHA_RESETS = ("early", "code")
 ALPHA_FITNESS = ("task", "mixed")
 NOVELTY_STATS = ("pooled", "per-env")
+#: the archive's scoring precisions (``--archive-precision``; nsjax.novelty.archive
+#: ``resolve_precision`` turns auto into one of the other two)
+ARCHIVE_PRECISIONS = ("auto", "float32", "bfloat16")
 #: how each policy's best actor is chosen (``--best-by``; nsjax.trainer.update_best)
 BEST_BY = ("return", "success")
 #: the envs whose evaluation starts ``--eval-start-noise`` can move (nsjax.starts.ENVS) and
@@ -134,10 +137,12 @@ class ArchiveConfig:
         "lead 5: at the dead end the velocity channels carry 95-99 percent of the archive's error)",
     )
     archive_precision: str = _f(
-        "float32",
-        "the archive's scoring matmuls: float32, or bfloat16 (bfloat16 operands, float32 "
-        "accumulation, bias, ReLU and error; several times faster on a CPU with AMX or "
-        "AVX512-BF16; metric ae_precision_error_sigma)",
+        "auto",
+        "the archive's scoring matmuls: float32, bfloat16 (bfloat16 operands, float32 "
+        "accumulation, bias, ReLU and error; 2-4x faster on a CPU with AMX or AVX512-BF16; "
+        "metric ae_precision_error_sigma), or auto: bfloat16 where the hardware multiplies it "
+        "natively (such a CPU, a GPU or a TPU), else float32; a run's config.json holds the one "
+        "chosen. bfloat16 left Tables 12 and 13 unchanged (docs/RESULTS.md)",
     )
     both_lstm_first: float = _f(
         0.5,
@@ -375,8 +380,8 @@ def validate(cfg: RunConfig) -> None:
             f"{' '.join(map(str, cfg.archive.archive_channels))}",
         ),
         (
-            cfg.archive.archive_precision in ("float32", "bfloat16"),
-            "--archive-precision must be float32 or bfloat16, not "
+            cfg.archive.archive_precision in ARCHIVE_PRECISIONS,
+            "--archive-precision must be float32, bfloat16 or auto, not "
             f"{cfg.archive.archive_precision!r}",
         ),
         (

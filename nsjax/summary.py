@@ -87,6 +87,8 @@ class Summary:
     procs: int | None = None  # a merged --procs run: how many processes trained it
     #: host envs (walker, ur5): ``{"created": n, "live_at_end": n}`` simulators of the pool
     host_envs: dict[str, int] | None = None
+    #: archive runs (ae, both): the scoring precision ``--archive-precision`` resolved to
+    archive_precision: str | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -96,7 +98,7 @@ class Summary:
                 v = [dataclasses.asdict(s) for s in v]
             elif f.name == "policy_info":
                 v = [p.to_json() for p in v]
-            elif f.name in ("procs", "host_envs") and v is None:
+            elif f.name in ("procs", "host_envs", "archive_precision") and v is None:
                 continue
             out[f.name] = v
         return out

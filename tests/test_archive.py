@@ -204,7 +204,12 @@ def test_linear_ae_loss_falls_on_its_own_windows():
 # --- the archive inside the training step (probe env, tiny sizes) -----------------------------
 
 TINY_ARCHIVE = ArchiveConfig(
-    window=4, archive_hidden=(16, 8), archive_batches=4, archive_batch_size=16, archive_actors=2
+    window=4,
+    archive_hidden=(16, 8),
+    archive_batches=4,
+    archive_batch_size=16,
+    archive_actors=2,
+    archive_precision="float32",
 )
 
 
@@ -509,12 +514,34 @@ def test_bfloat16_term_reports_its_error(maze_archive):
     assert same.mean() > 0.5
     np.testing.assert_allclose(exact[same], exact_all.min(0)[pick][same], rtol=1e-6)
     # a float32 term has no such metric
-    f32 = ar.ArchiveNovelty(ArchiveConfig(), obs_size=4, n_envs=obs.shape[0], capacity=3)
+    f32 = ar.ArchiveNovelty(
+        ArchiveConfig(archive_precision="float32"), obs_size=4, n_envs=obs.shape[0], capacity=3
+    )
     assert "ae_precision_error_sigma" not in jax.eval_shape(f32.score, state, tr, 0)[3]
 
 
 def test_archive_precision_is_validated():
     from nsjax.config import validate
 
-    with pytest.raises(ValueError, match="--archive-precision must be float32 or bfloat16"):
+    with pytest.raises(ValueError, match="--archive-precision must be float32, bfloat16 or auto"):
         validate(RunConfig(archive=ArchiveConfig(archive_precision="float16")))
+    with pytest.raises(ValueError, match="--archive-precision must be"):
+        ar.resolve_precision("float16")
+
+
+def test_auto_precision_is_bfloat16_where_the_cpu_multiplies_it(tmp_path):
+    """``--archive-precision auto`` (the default): bfloat16 on a CPU whose flags name AVX512-BF16
+    or AMX, float32 on one without them or where the flags cannot be read; the others as given."""
+    assert jax.default_backend() == "cpu"
+    amx = tmp_path / "amx"
+    amx.write_text("processor : 0\nflags : fpu sse avx512f amx_bf16 amx_tile\n")
+    plain = tmp_path / "plain"
+    plain.write_text("processor : 0\nflags : fpu sse avx2 avx512f\n")
+    assert ar.resolve_precision("auto", str(amx)) == "bfloat16"
+    assert ar.resolve_precision("auto", str(plain)) == "float32"
+    assert ar.resolve_precision("auto", str(tmp_path / "none")) == "float32"
+    assert ar.resolve_precision("float32", str(amx)) == "float32"
+    assert ar.resolve_precision("bfloat16", str(plain)) == "bfloat16"
+    assert ArchiveConfig().archive_precision == "auto"
+    term = ar.ArchiveNovelty(ArchiveConfig(), obs_size=2, n_envs=2, capacity=1)
+    assert term.precision == ar.resolve_precision("auto")

@@ -15,8 +15,13 @@ from nsjax.novelty import archive as ar
 from nsjax.rollout import Transition
 from nsjax.trainer import make_train
 
-TINY = ArchiveConfig(
-    window=4, archive_hidden=(16, 8), archive_batches=4, archive_batch_size=16, archive_actors=2
+TINY = ArchiveConfig(  # float32: the references below are float32 NumPy
+    window=4,
+    archive_hidden=(16, 8),
+    archive_batches=4,
+    archive_batch_size=16,
+    archive_actors=2,
+    archive_precision="float32",
 )
 
 

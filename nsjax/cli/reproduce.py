@@ -311,7 +311,9 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "ur5-ae-p8",
         "ur5",
         "UR5 reach, linear-AE archive, 8 policies",
-        ("--env", "ur5", "--novelty", "ae", "--policies", "8"),
+        # float32: the precision Table 11's 5 h run was made in, before bfloat16 became auto's
+        # choice on a CPU with AMX (its config must match for the run to be reused)
+        ("--env", "ur5", "--novelty", "ae", "--policies", "8", "--archive-precision", "float32"),
         (
             Figure(
                 "IK configurations of 8 reached by the snapshots",

@@ -138,6 +138,9 @@ def _config_flags(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ns = parse_args(argv)
+    from nsjax.driver import malloc
+
+    malloc.tune()  # NSJAX_MALLOC=tuned: before XLA's threads and buffers (off by default)
     if ns.pin:
         try:
             os.sched_setaffinity(0, set(ns.pin))

@@ -589,6 +589,16 @@ def _write_results(
         # those still bound once the run released its last training states: 0 unless a state
         # was dropped without its simulator being released
         host_envs=simulator_counts(env),
+        archive_precision=_archive_precision(cfg),
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary
+
+
+def _archive_precision(cfg: config_lib.RunConfig) -> str | None:
+    """The archive's scoring precision this run used (``auto`` resolved), None without one."""
+    from nsjax.novelty import archive
+
+    if cfg.novelty not in ("ae", "both"):
+        return None
+    return archive.resolve_precision(cfg.archive.archive_precision)

@@ -50,8 +50,38 @@ def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) ->
     return 2.0 * jax.nn.sigmoid((x - mu) / (sigma + 1e-8)) - 1.0
 
 
-#: the archive's scoring precisions (``ArchiveConfig.archive_precision``)
+#: the archive's scoring precisions (``ArchiveConfig.archive_precision`` once resolved)
 PRECISIONS = ("float32", "bfloat16")
+#: the CPU flags of a native bfloat16 multiply (/proc/cpuinfo): AVX512-BF16, AMX
+BF16_CPU_FLAGS = ("avx512_bf16", "amx_bf16")
+
+
+def native_bfloat16(cpuinfo: str = "/proc/cpuinfo") -> bool:
+    """Whether this machine multiplies bfloat16 natively: JAX's backend is a GPU or TPU, or a
+    CPU whose flags (``cpuinfo``, Linux) name ``BF16_CPU_FLAGS``; False where they cannot be
+    read."""
+    if jax.default_backend() != "cpu":
+        return True
+    try:
+        with open(cpuinfo) as f:
+            flags = set(f.read().split())
+    except OSError:
+        return False
+    return bool(flags.intersection(BF16_CPU_FLAGS))
+
+
+def resolve_precision(precision: str, cpuinfo: str = "/proc/cpuinfo") -> str:
+    """``auto`` -> bfloat16 where ``native_bfloat16``, else float32 (bfloat16 emulated in
+    float32 would only add conversions); float32 and bfloat16 as given."""
+    if precision == "auto":
+        return "bfloat16" if native_bfloat16(cpuinfo) else "float32"
+    if precision not in PRECISIONS:
+        raise ValueError(
+            f"--archive-precision must be float32, bfloat16 or auto, not {precision!r}"
+        )
+    return precision
+
+
 #: windows of each rollout (evenly spaced among the winning AE's) on which a non-float32
 #: precision's error is measured
 PRECISION_SAMPLE = 64
@@ -459,6 +489,8 @@ class ArchiveNovelty(NoveltyTerm):
         self.capacity = capacity
         self.share = share
         self.module = make_module(cfg.window * self.obs_size, cfg.archive_hidden)
+        #: float32 or bfloat16: ``cfg.archive_precision`` resolved (``resolve_precision``)
+        self.precision = resolve_precision(cfg.archive_precision)
 
     @property
     def per_env(self) -> bool:
@@ -510,7 +542,7 @@ class ArchiveNovelty(NoveltyTerm):
         )
         t_len, n = valid.shape
         flat = windows.reshape(t_len * n, -1)
-        precision = self.cfg.archive_precision
+        precision = self.precision
         if precision == "float32":
             x = filled_min_mse(self.module, state.params, state.count, flat, precision)
         else:
@@ -572,7 +604,7 @@ class ArchiveNovelty(NoveltyTerm):
         )
         alive = first_episode(ev.done)  # [L, E]
         flat = windows.reshape(t_len * e, -1)
-        x = filled_min_mse(self.module, state.params, state.count, flat, self.cfg.archive_precision)
+        x = filled_min_mse(self.module, state.params, state.count, flat, self.precision)
         has_archive = state.count > 0
         valid = valid & (alive > 0) & has_archive
         x = jnp.where(valid, x.reshape(t_len, e), 0.0)
