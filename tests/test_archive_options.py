@@ -8,6 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 from probe_env import Probe
+from test_archive import TINY_ARCHIVE
 
 from envs.base import EpisodeWrapper
 from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig, validate
@@ -15,14 +16,7 @@ from nsjax.novelty import archive as ar
 from nsjax.rollout import Transition
 from nsjax.trainer import make_train
 
-TINY = ArchiveConfig(  # float32: the references below are float32 NumPy
-    window=4,
-    archive_hidden=(16, 8),
-    archive_batches=4,
-    archive_batch_size=16,
-    archive_actors=2,
-    archive_precision="float32",
-)
+TINY = TINY_ARCHIVE  # float32: the references below are float32 NumPy
 
 
 def _alphas(cfg, fitness):
