@@ -141,8 +141,8 @@ class ArchiveConfig:
         "the archive's scoring matmuls: float32, bfloat16 (bfloat16 operands, float32 "
         "accumulation, bias, ReLU and error; 2-4x faster on a CPU with AMX or AVX512-BF16; "
         "metric ae_precision_error_sigma), or auto: bfloat16 where the hardware multiplies it "
-        "natively (such a CPU, a GPU or a TPU), else float32; a run's config.json holds the one "
-        "chosen. bfloat16 left Tables 12 and 13 unchanged (docs/RESULTS.md)",
+        "natively (such a CPU, a GPU or a TPU), else float32; a run's summary.json records the "
+        "one used. bfloat16 left Tables 12 and 13 unchanged (docs/RESULTS.md)",
     )
     both_lstm_first: float = _f(
         0.5,

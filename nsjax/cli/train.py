@@ -296,14 +296,7 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
     bar = _bar(ns, cfg)
     last = [0]
 
-    def say(line: str) -> None:
-        if ns.quiet:
-            return
-        if sys.stderr.isatty():
-            bar.write(line)
-        else:
-            print(line, flush=True)
-
+    say = _sayer(bar, quiet=ns.quiet)
     phases = SweepPhases([run_path / sweep.PROCS / f"p{i}" for i in range(procs)], say)
 
     def report(done: int, total: int) -> None:
@@ -390,6 +383,21 @@ def _log_line(ns, bar, done: int, total: int, status: dict) -> None:
     if not ns.quiet and not sys.stderr.isatty():  # a log file: one plain line per chunk
         line = " ".join(f"{k}={v}" for k, v in status.items())
         print(f"iteration {done}/{total} {line}", flush=True)
+
+
+def _sayer(bar, quiet: bool):
+    """A progress line's printer: above the bar on a terminal, a plain line in a log file,
+    nothing when ``quiet``."""
+
+    def say(line: str) -> None:
+        if quiet:
+            return
+        if sys.stderr.isatty():
+            bar.write(line)
+        else:
+            print(line, flush=True)
+
+    return say
 
 
 #: seconds between the lines on the work between two policies (``PhaseTicker``)
@@ -514,15 +522,7 @@ def train(
         bar.refresh()
         _log_line(quiet, bar, p.iteration, p.total, p.status)
 
-    def say(line: str) -> None:
-        if not progress:
-            return
-        if sys.stderr.isatty():
-            bar.write(line)
-        else:
-            print(line, flush=True)
-
-    ticker = PhaseTicker(say)
+    ticker = PhaseTicker(_sayer(bar, quiet=not progress))
 
     try:
         with Watchdog(watchdog_s, run_path) as dog, exits.stop_promptly(run_path):

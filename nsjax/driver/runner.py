@@ -457,8 +457,13 @@ def run(
             entry: dict = {"policy": p, "last_iteration": it - 1}
             if p < n_pol - 1 and trainer.ends_policy:
                 ends = meta.setdefault("policy_ends", [])  # earlier ends' times (progress only)
-                info = {"active": True, "policy": p, "policies": n_pol}
-                info.update(started=time.time(), ends=ends)
+                info = {
+                    "active": True,
+                    "policy": p,
+                    "policies": n_pol,
+                    "started": time.time(),
+                    "ends": ends,
+                }
                 if writer_proc:
                     rundir.write_phase(run_path, info)
                 phase(info)
@@ -589,16 +594,10 @@ def _write_results(
         # those still bound once the run released its last training states: 0 unless a state
         # was dropped without its simulator being released
         host_envs=simulator_counts(env),
-        archive_precision=_archive_precision(cfg),
+        # the archive's scoring precision (auto resolved), as its term chose it
+        archive_precision=next(
+            (t.precision for t in trainer.terms if hasattr(t, "precision")), None
+        ),
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary
-
-
-def _archive_precision(cfg: config_lib.RunConfig) -> str | None:
-    """The archive's scoring precision this run used (``auto`` resolved), None without one."""
-    from nsjax.novelty import archive
-
-    if cfg.novelty not in ("ae", "both"):
-        return None
-    return archive.resolve_precision(cfg.archive.archive_precision)
