@@ -125,6 +125,13 @@ class ArchiveConfig:
         "collect the AE's windows with sampled actions, as section 6.3 says (--no-archive-sampled: "
         "the mean action, as the thesis's code collects them)",
     )
+    archive_start_noise: float = _f(
+        0.0,
+        "maze, open-maze: the AE's collection episodes start from the start moved uniformly in "
+        "[-S, S]^2 (metres; e.g. 0.25, a quarter cell as Gymnasium's PointMaze resets), so "
+        "mean-action windows (--no-archive-sampled) still spread around each path (issue 20); "
+        "0: every collection episode from the start, as the thesis",
+    )
     archive_shuffle: bool = _f(
         True,
         "train the AE on shuffled windows (--no-archive-shuffle: in collection order, actor "
@@ -342,6 +349,18 @@ def validate(cfg: RunConfig) -> None:
         (
             cfg.eval_start_noise == 0 or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
             "--eval-start-noise moves the maze ball's start: --env "
+            f"{' or '.join(START_NOISE_ENVS)} with --backend mjx only, not --env {cfg.env} "
+            f"--backend {cfg.backend}; drop it",
+        ),
+        (
+            math.isfinite(cfg.archive.archive_start_noise) and cfg.archive.archive_start_noise >= 0,
+            "--archive-start-noise must be 0 (off) or a positive distance in metres, e.g. 0.25, "
+            f"got {cfg.archive.archive_start_noise}",
+        ),
+        (
+            cfg.archive.archive_start_noise == 0
+            or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
+            "--archive-start-noise moves the maze ball's start: --env "
             f"{' or '.join(START_NOISE_ENVS)} with --backend mjx only, not --env {cfg.env} "
             f"--backend {cfg.backend}; drop it",
         ),

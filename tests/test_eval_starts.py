@@ -10,10 +10,11 @@ import numpy as np
 import pytest
 
 import envs
-from nsjax import starts
+from nsjax import ppo, starts
 from nsjax.analysis import robust
 from nsjax.cli import train
 from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig, validate
+from nsjax.novelty import archive as ar
 from nsjax.trainer import best_of_policies, make_train, no_best, update_best
 
 SCALE = 1e-3
@@ -159,6 +160,8 @@ def test_best_by_success_keeps_the_actor_that_reached_the_goal_most_often():
         (["--eval-start-noise", "nan"], "--eval-start-noise must be 0 (off) or a positive"),
         (["--env", "swimmer", "--eval-start-noise", "1e-4"], "--env maze or open-maze"),
         (["--backend", "native", "--eval-start-noise", "1e-4"], "with --backend mjx only"),
+        (["--archive-start-noise", "-1"], "--archive-start-noise must be 0 (off) or a positive"),
+        (["--env", "walker", "--archive-start-noise", "0.25"], "--env maze or open-maze"),
         (
             ["--env", "open-maze", "--best-by", "success"],
             "--best-by success needs an env with a goal",
@@ -181,3 +184,24 @@ def test_an_env_without_a_ball_is_refused():
     assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="--best-by must be one of"):
         validate(dataclasses.replace(RunConfig(), best_by="luck"))
+
+
+def test_archive_start_noise_spreads_the_mean_action_windows(maze):
+    """``--archive-start-noise``: the AE's mean-action collection, one path per actor without
+    it, starts each env from its own moved start, so the windows differ between envs; the
+    first states sit near the unmoved ones (issue 20)."""
+    nets = ppo.make_networks(PPOConfig(), maze.action_size)
+    actor = ppo.init_params(nets, jax.random.key(0), maze.observation_size).actor
+    actors = jax.tree.map(lambda a: a[None], actor)  # one actor
+    scale = SCALE / 10  # the fixture's start is 0.5 mm from the goal: none moves into it
+    collect = jax.jit(
+        lambda k, s: ar.collect_windows(maze, nets, actors, k, 16, 4, LENGTH, False, None, (), s),
+        static_argnums=1,
+    )
+    key = jax.random.key(1)
+    still = np.asarray(collect(key, 0.0)[0]).reshape(4, 4, 4, 4)  # [window, env, step, obs]
+    moved = np.asarray(collect(key, scale)[0]).reshape(4, 4, 4, 4)
+    assert np.array_equal(still, np.broadcast_to(still[:, :1], still.shape))  # one path, 4 times
+    assert len({r.tobytes() for r in moved.reshape(16, -1)}) == 16
+    gap = np.abs(moved[0, :, 0, :2] - still[0, :, 0, :2]).max(axis=1)  # after the first step
+    assert np.all(gap > 0) and gap.max() <= 3 * scale

@@ -40,6 +40,7 @@ from nsjax.networks import LinearAutoencoder
 from nsjax.novelty.base import NoveltyTerm, PolicyEnd
 from nsjax.ppo import Params
 from nsjax.rollout import Transition, first_episode, rollout, rollout_in_passes
+from nsjax.starts import moved_starts, start_deltas
 
 
 def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) -> jax.Array:
@@ -371,6 +372,7 @@ def collect_windows(
     sampled: bool = True,
     lanes: int | None = None,
     channels: tuple[int, ...] = (),
+    start_noise: float = 0.0,
 ) -> tuple[jax.Array, jax.Array]:
     """Non-overlapping state windows of A actors (stacked parameters ``[A, ...]``), actions
     sampled (``sampled=False``: the mean action), for a linear AE's training (thesis section
@@ -386,7 +388,10 @@ def collect_windows(
     (``nsjax.rollout.rollout_in_passes``: the windows do not depend on ``lanes``); None: all of
     an actor's envs at once (``rollout``). Every lane is released at the end (host envs are
     reused by the next pass and actor). ``channels``: the observation channels the windows keep
-    (``select_channels``; empty: all), so ``obs_dim`` above is their number.
+    (``select_channels``; empty: all), so ``obs_dim`` above is their number. ``start_noise``
+    > 0 (maze envs, ``--archive-start-noise``): each env's episodes start from the reset moved
+    uniformly in ``[-start_noise, start_noise]^2`` (``nsjax.starts``; an early end restarts
+    from the same moved start).
     """
     n_actors = jax.tree.leaves(actors)[0].shape[0]
     per_actor = -(-n_windows // n_actors)
@@ -397,7 +402,11 @@ def collect_windows(
     def one(args):
         actor, k = args
         key_reset, key_roll = jax.random.split(k)
+        if start_noise > 0:  # its own key: with no noise the windows are those of before
+            key_reset, key_move = jax.random.split(key_reset)
         start = reset(jax.random.split(key_reset, n_envs))
+        if start_noise > 0:
+            start = moved_starts(start, start_deltas(key_move, n_envs, start_noise))
         params = Params(actor, None)
         if lanes is None:
             final, tr = rollout(env, nets, params, start, start, key_roll, length, not sampled)
@@ -652,6 +661,7 @@ class ArchiveNovelty(NoveltyTerm):
             self.cfg.archive_sampled,
             ctx.lanes,
             self.channels,
+            self.cfg.archive_start_noise,
         )
         state, metrics = self.add(state, windows, key_train)
         metrics["ae_windows_valid"] = n_valid
