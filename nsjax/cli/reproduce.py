@@ -116,6 +116,10 @@ UNIQUE_ALL = "per_seed[].unique_vs_all"
 MAZE_Q = ("--iterations", "12", "--chunk", "4", "--n-snapshots", "4")
 OPEN_Q = ("--iterations", "12", "--chunk", "4", "--n-snapshots", "10")
 ARCHIVE_Q = ("--archive-batches", "15", "--archive-actors", "4")
+#: the thesis's code's alpha fitness, reset rule, eq. 15 statistics and AE data (docs/THESIS.md,
+#: "The thesis's text, its code, and nsjax's options"): Table 12's recipe, not the default
+CODE_ARM = ("--alpha-fitness", "mixed", "--alpha-reset", "code", "--novelty-stats", "per-env")
+CODE_ARM += ("--no-archive-sampled", "--no-archive-shuffle")
 #: the host envs' (ur5, walker) quick profile: 2 policies of 2 short iterations
 HOST_Q = ("--iterations", "2", "--chunk", "2", "--policies", "2", "--n-steps", "128")
 HOST_Q += ("--n-envs", "4", "--n-eval-episodes", "2", "--archive-batches", "4")
@@ -268,6 +272,26 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 "Table 12",
                 "per_seed[].distinct_paths_best",
             ),
+            Figure(
+                "distinct successful paths of 2, the thesis's models (each policy's final, "
+                "best, fastest and last goal-reaching)",
+                _key("distinct_paths_thesis"),
+                1.6,
+                "1.6 of 2",
+                "Table 12, the models the thesis's code saves",
+                "per_seed[].distinct_paths_thesis",
+            ),
+        ),
+        quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
+    ),
+    # -- the same with the thesis's code's alpha, statistics and AE data (issue 20's code arm)
+    Experiment(
+        "maze-ae-p5-code",
+        "maze-ae",
+        "Deceptive Maze, linear-AE archive, 5 policies, the thesis's code's alpha, statistics "
+        "and AE data",
+        ("--env", "maze", "--novelty", "ae", "--policies", "5") + CODE_ARM,
+        (
             Figure(
                 "distinct successful paths of 2, the thesis's models (each policy's final, "
                 "best, fastest and last goal-reaching)",
