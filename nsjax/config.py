@@ -322,6 +322,24 @@ def snapshot_iterations(cfg: RunConfig) -> list[int]:
     return [math.ceil((i + 1) * cfg.iterations / k) - 1 for i in range(k)]
 
 
+def _start_noise_checks(
+    cfg: RunConfig, flag: str, scale: float, example: str
+) -> tuple[tuple[bool, str], ...]:
+    """``validate``'s checks of a start-moving option (``nsjax.starts``): a distance of 0 or
+    more, and an env whose start it can move."""
+    return (
+        (
+            math.isfinite(scale) and scale >= 0,
+            f"{flag} must be 0 (off) or a positive distance in metres, e.g. {example}, got {scale}",
+        ),
+        (
+            scale == 0 or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
+            f"{flag} moves the maze ball's start: --env {' or '.join(START_NOISE_ENVS)} with "
+            f"--backend mjx only, not --env {cfg.env} --backend {cfg.backend}; drop it",
+        ),
+    )
+
+
 def validate(cfg: RunConfig) -> None:
     """Raise ``ValueError`` with a one-line fix for an impossible config (the novelty mode's
     own checks come from ``nsjax.novelty.modes``)."""
@@ -341,29 +359,8 @@ def validate(cfg: RunConfig) -> None:
         ),
         (cfg.backend in ("mjx", "native"), f"--backend must be mjx or native, not {cfg.backend}"),
         (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
-        (
-            math.isfinite(cfg.eval_start_noise) and cfg.eval_start_noise >= 0,
-            "--eval-start-noise must be 0 (off) or a positive distance in metres, e.g. 1e-4, "
-            f"got {cfg.eval_start_noise}",
-        ),
-        (
-            cfg.eval_start_noise == 0 or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
-            "--eval-start-noise moves the maze ball's start: --env "
-            f"{' or '.join(START_NOISE_ENVS)} with --backend mjx only, not --env {cfg.env} "
-            f"--backend {cfg.backend}; drop it",
-        ),
-        (
-            math.isfinite(cfg.archive.archive_start_noise) and cfg.archive.archive_start_noise >= 0,
-            "--archive-start-noise must be 0 (off) or a positive distance in metres, e.g. 0.25, "
-            f"got {cfg.archive.archive_start_noise}",
-        ),
-        (
-            cfg.archive.archive_start_noise == 0
-            or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
-            "--archive-start-noise moves the maze ball's start: --env "
-            f"{' or '.join(START_NOISE_ENVS)} with --backend mjx only, not --env {cfg.env} "
-            f"--backend {cfg.backend}; drop it",
-        ),
+        *_start_noise_checks(cfg, "--eval-start-noise", cfg.eval_start_noise, "1e-4"),
+        *_start_noise_checks(cfg, "--archive-start-noise", cfg.archive.archive_start_noise, "0.25"),
         (
             cfg.best_by in BEST_BY,
             f"--best-by must be one of {', '.join(BEST_BY)}, not {cfg.best_by}",

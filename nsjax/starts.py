@@ -13,6 +13,9 @@ the square ``[-scale, scale]^2`` or Gaussian with standard deviation ``scale`` (
   ``nsjax.trainer``): episode 0 from the env's own start, bit for bit, episodes 1.. moved, so
   the evaluation's 8 episodes cost what they did and test 7 more starts.
 
+The archive's collection (``--archive-start-noise``, ``nsjax.novelty.archive.collect_windows``)
+moves its episodes' starts with ``start_deltas`` and ``moved_starts`` too.
+
 Only the MJX mazes (``maze``, ``open-maze``) have this state; ``require_planar_ball`` refuses
 other envs in one line.
 """
