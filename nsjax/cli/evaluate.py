@@ -934,7 +934,7 @@ def print_thesis_paths(result: dict[str, Any]) -> None:
 
 
 def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
-    """The PNG figures of a run; returns their file names."""
+    """The PNG figures of a run (the walker's gait.png too); returns their file names."""
     import numpy as np
 
     from nsjax import config as config_lib
@@ -1007,6 +1007,8 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
         title=f"seed 0: {prefix} at iteration {snap_iters[0]} vs {snap_iters[last]}",
         labels=(f"iteration {snap_iters[0]}", f"iteration {snap_iters[last]}"),
     )
+    if cfg.env == "walker":  # the final policies' gaits (eval.py and the reproduction suite)
+        written += write_gaits(run, out)
     return written
 
 
@@ -1144,8 +1146,6 @@ def main(argv: list[str] | None = None) -> int:
             dead_end(run, result)
             print_dead_end(result)
         result["figures"] = [] if ns.no_plots else write_figures(run, result, out)
-        if run.config.env == "walker" and not ns.no_plots:
-            result["figures"] += write_gaits(run, out)
         write_json(result, out)
         if ns.gif:
             result["figures"] += write_gifs(run, out)
