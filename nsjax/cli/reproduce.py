@@ -137,6 +137,18 @@ def _unique_row(thesis: float, text: str, source: str, of: str) -> Figure:
     )
 
 
+#: Table 12's count over the models the thesis's code saves (the default's and the code arm's row)
+TABLE12_THESIS_MODELS = Figure(
+    "distinct successful paths of 2, the thesis's models (each policy's final, best, fastest "
+    "and last goal-reaching)",
+    _key("distinct_paths_thesis"),
+    1.6,
+    "1.6 of 2",
+    "Table 12, the models the thesis's code saves",
+    "per_seed[].distinct_paths_thesis",
+)
+
+
 EXPERIMENTS: tuple[Experiment, ...] = (
     # -- Deceptive Maze: fitness only against the LSTM-AE (section 7.2, figures 30-33)
     Experiment(
@@ -272,15 +284,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 "Table 12",
                 "per_seed[].distinct_paths_best",
             ),
-            Figure(
-                "distinct successful paths of 2, the thesis's models (each policy's final, "
-                "best, fastest and last goal-reaching)",
-                _key("distinct_paths_thesis"),
-                1.6,
-                "1.6 of 2",
-                "Table 12, the models the thesis's code saves",
-                "per_seed[].distinct_paths_thesis",
-            ),
+            TABLE12_THESIS_MODELS,
         ),
         quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
     ),
@@ -291,17 +295,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "Deceptive Maze, linear-AE archive, 5 policies, the thesis's code's alpha, statistics "
         "and AE data",
         ("--env", "maze", "--novelty", "ae", "--policies", "5") + CODE_ARM,
-        (
-            Figure(
-                "distinct successful paths of 2, the thesis's models (each policy's final, "
-                "best, fastest and last goal-reaching)",
-                _key("distinct_paths_thesis"),
-                1.6,
-                "1.6 of 2",
-                "Table 12, the models the thesis's code saves",
-                "per_seed[].distinct_paths_thesis",
-            ),
-        ),
+        (TABLE12_THESIS_MODELS,),
         quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
     ),
     # -- Deceptive Maze, archive + LSTM-AE, 2 policies (section 8.2)
