@@ -87,6 +87,10 @@ def test_report_rows_match_the_run_directories(suite):
         and "Tables 13, 15" in md
         and rep["commit"]["commit"][:12] in md
     )
+    # the suite ran one experiment of each table: the report names the others as missing
+    missing = md.split("Experiments of these tables not in this report: ")[1].split("\n")[0]
+    assert "`open-none-fit`" in missing and "`open-both-fit-p10`" in missing
+    assert not any(f"`{name}`" in missing for name in ONLY)
     for row in rep["rows"]:
         assert row["run_dir"] in md and row["command"] in md
 
@@ -167,31 +171,63 @@ def test_a_report_block_is_filled_from_the_reports_json():
         docblocks.fill("<!-- report:table-99 -->\n<!-- /report -->", rep)
 
 
-def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path):
+def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path, monkeypatch):
     """``Progress``: after each run, [done/total] (reused runs count as done), the runs left and
-    the time left from the mean wall of those trained so far over the runs at a time."""
+    the time left: the runs not started at their estimates, the runs in training at theirs less
+    the time they have run, each scaled by the finished runs' walls over their estimates, over
+    the runs at a time."""
+    monkeypatch.setattr(reproduce, "expected_wall", lambda config: config["est"])
     lines = []
-    prog = reproduce.Progress(total=5, to_train=4, procs=2, say=lines.append)
-    exp = reproduce.EXPERIMENTS[0]
-    job = reproduce.Job(exp, tmp_path, [], {}, wall_s=60.0)
-    prog.finished(job, True)
-    assert lines[-1] == f"[2/5] {exp.name}: trained in 60 s; 3 runs left, about 1.5 min left"
-    job.wall_s = 180.0
-    prog.finished(job, False)  # mean 120 s, 2 left, 2 at a time: 2 min
-    assert lines[-1] == f"[2/5] {exp.name}: FAILED in 180 s; 2 runs left, about 2.0 min left"
-    prog.finished(job, True)
-    prog.finished(job, True)
-    assert lines[-1] == f"[4/5] {exp.name}: trained in 180 s; 0 runs left"
+    a, b, c, d = (
+        reproduce.Job(e, tmp_path, [], {"est": est})
+        for e, est in zip(reproduce.EXPERIMENTS, (100.0, 100.0, 40.0, 200.0), strict=False)
+    )
+    prog = reproduce.Progress(total=5, todo=[a, b, c, d], procs=2, say=lines.append)
+    # runs at a time are started the longest first (the equal a and b in their order)
+    assert reproduce.longest_first([c, a, d, b], prog.expected) == [d, a, b, c]
+    prog.started(a, now=0.0)
+    prog.started(b, now=0.0)
+    a.wall_s = 50.0
+    prog.finished(a, True, now=50.0)  # half its estimate: b is due now, c + d in 240 / 2 / 2
+    assert lines[-1] == f"[2/5] {a.exp.name}: trained in 50 s; 3 runs left, about 60 s left"
+    b.wall_s = 150.0
+    prog.finished(b, False, now=150.0)  # 200 s against 200 s: c + d in 240 / 2
+    assert lines[-1] == f"[2/5] {b.exp.name}: FAILED in 150 s; 2 runs left, about 2 min left"
+    prog.started(c, now=150.0)
+    prog.started(d, now=150.0)
+    c.wall_s = 40.0
+    prog.finished(c, True, now=190.0)  # d has run 40 s of its 200
+    assert lines[-1] == f"[3/5] {c.exp.name}: trained in 40 s; 1 runs left, about 80 s left"
+    d.wall_s = 100.0
+    prog.finished(d, True, now=250.0)
+    assert lines[-1] == f"[4/5] {d.exp.name}: trained in 100 s; 0 runs left"
 
 
-def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_path):
+def test_the_time_estimates_are_the_committed_reports_walls():
+    """``expected_wall`` of every experiment of the committed full report lies within a factor
+    1.6 of the run's wall there (the constants came from it; a change to a run's cost shows)."""
+    rep = json.loads(docblocks.REPORT.read_text())
+    if rep["profile"] != "full":
+        pytest.skip(f"the committed report is the {rep['profile']} profile")
+    exps = {e.name: e for e in reproduce.EXPERIMENTS}
+    walls = {r["experiment"]: r["wall_s"] for r in rep["rows"]}
+    assert len(walls) >= 10
+    for name, wall in walls.items():
+        flags = reproduce.train_flags(exps[name], "full", None, 0)
+        est = reproduce.expected_wall(reproduce.expected_config(flags, docblocks.REPORT.parent))
+        assert 1 / 1.6 < wall / est < 1.6, (name, wall, est)
+
+
+def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_path, monkeypatch):
     """``Progress.tick``: every ``every_s`` a line on the run in training, read from the
     metrics.jsonl that train.py appends after each chunk: its iteration and policy and the time
     left for it and for the suite; nothing while it has trained nothing new."""
+    monkeypatch.setattr(reproduce, "expected_wall", lambda config: config["est"])
     lines = []
-    prog = reproduce.Progress(total=3, to_train=2, procs=1, say=lines.append, every_s=60)
     exp = reproduce.EXPERIMENTS[0]
-    job = reproduce.Job(exp, tmp_path, [], {"iterations": 20, "policies": 2})
+    job = reproduce.Job(exp, tmp_path, [], {"iterations": 20, "policies": 2, "est": 400.0})
+    later = reproduce.Job(reproduce.EXPERIMENTS[1], tmp_path, [], {"est": 560.0})
+    prog = reproduce.Progress(total=3, todo=[job, later], procs=1, say=lines.append, every_s=60)
 
     def rows(first, n):  # n iterations of 2 seeds, policy of each
         with open(tmp_path / rundir.METRICS, "a") as f:
@@ -206,8 +242,8 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     prog.tick(now=100.0)
     assert lines == []  # under a minute since the last tick
     prog.tick(now=140.0)
-    # 10 of 40 iterations in 140 s: 420 s left for it; the one run not started at this run's
-    # estimated wall (560 s, no run finished yet)
+    # 10 of 40 iterations in 140 s: 420 s left for it; the one run not started at its
+    # estimate (560 s, no run finished yet to scale it)
     assert lines == [
         f"{exp.name}: iteration 10/40, policy 1/2, 2 min in; "
         "about 7 min left for it, 16 min for the suite"
@@ -220,7 +256,7 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     prog.tick(now=300.0)
     assert lines[-1] == (
         f"{exp.name}: iteration 30/40, policy 2/2, 5 min in; "
-        "about 2 min left for it, 8 min for the suite"
+        "about 2 min left for it, 11 min for the suite"
     )
     job.wall_s = 400.0
     prog.finished(job, True)
@@ -233,13 +269,14 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     prog.started(job, now=1000.0)
     (tmp_path / rundir.METRICS).write_text("")
     rows(0, 20)
+    assert reproduce._left(job) == 0.5  # a run to resume is estimated by its part left
     prog.tick(now=1100.0)
     assert len(lines) == 3
-    rows(20, 10)  # 10 iterations in 200 s: 10 left, 200 s
-    prog.tick(now=1200.0)
+    rows(20, 10)  # 10 iterations in 200 s: 10 left, 200 s; the run not started: 560 s
+    prog.tick(now=1200.0)  # (the finished run took its estimate: the scale is 1)
     assert lines[-1] == (
         f"{exp.name}: iteration 30/40, policy 2/2, 3 min in; "
-        "about 3 min left for it, 3 min for the suite"
+        "about 3 min left for it, 13 min for the suite"
     )
 
 
@@ -250,9 +287,9 @@ def test_between_policies_the_line_says_the_archive_work_and_the_time_left_count
     import time
 
     lines = []
-    prog = reproduce.Progress(total=1, to_train=1, procs=1, say=lines.append, every_s=60)
     exp = reproduce.EXPERIMENTS[0]
     job = reproduce.Job(exp, tmp_path, [], {"iterations": 10, "policies": 4})
+    prog = reproduce.Progress(total=1, todo=[job], procs=1, say=lines.append, every_s=60)
 
     def rows(first, n):
         with open(tmp_path / rundir.METRICS, "a") as f:

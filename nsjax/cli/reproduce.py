@@ -609,6 +609,28 @@ def _child_env(cache: Path) -> dict:
 #: seconds between the lines on a run in training (``Progress.tick``)
 WATCH_S = 60.0
 
+#: the suite's estimate of a run not yet started (``expected_wall``): microseconds per env step
+#: of the env, plus those of the novelty, and seconds of compile (the suite's cache shares most).
+#: From the walls of the full report of 2026-12-15 (docs/REPRODUCTION.json, the 2-core CPU)
+#: over their env steps: the mazes 21-24 us a step with fitness alone, 42-48 with the LSTM-AE,
+#: 44-60 with the archive, 57-64 with both; the swimmer 106; the walker and UR5 396 and 463
+#: with the archive. ``tests/test_reproduce.py`` holds them to that report within 1.6x.
+STEP_US = {"maze": 22.0, "open-maze": 22.0, "swimmer": 100.0, "walker": 370.0, "ur5": 440.0}
+NOVELTY_US = {"none": 0.0, "lstm": 23.0, "ae": 28.0, "both": 40.0}
+COMPILE_S = 10.0
+
+
+def expected_wall(config: dict) -> float:
+    """Seconds a run of ``config`` (a RunConfig dict) should take on the reference machine,
+    before it starts: ``COMPILE_S`` plus its env steps (seeds x iterations x policies x envs x
+    steps) at ``STEP_US[env] + NOVELTY_US[novelty]`` microseconds each. ``Progress`` scales it
+    by how the runs finished in this invocation compare with their estimates."""
+    steps = 1
+    for k in ("seeds", "iterations", "policies", "n_envs", "n_steps"):
+        steps *= int(config.get(k, 1))
+    us = STEP_US.get(config.get("env"), 50.0) + NOVELTY_US.get(config.get("novelty"), 25.0)
+    return COMPILE_S + steps * us * 1e-6
+
 
 def iterations_done(path: Path) -> tuple[int, int] | None:
     """``(iterations done, policy)`` of the run directory ``path`` from the last row of its
@@ -639,6 +661,13 @@ def _phase(path: Path) -> dict:
     return rundir.read_phase(path) or {}
 
 
+def _left(job: Job) -> float:
+    """The part of ``job``'s iterations still to train: 1 unless it resumes a cut run."""
+    total = int(job.config.get("iterations", 0)) * int(job.config.get("policies", 1))
+    got = iterations_done(job.path) if job.state == "resume" and total else None
+    return 1.0 if got is None else max(1.0 - got[0] / total, 0.0)
+
+
 @dataclass
 class RunWatch:
     """A run in training, watched through its metrics.jsonl (``Progress.tick``)."""
@@ -655,28 +684,42 @@ class RunWatch:
 
 
 class Progress:
-    """Runs done and left, and the time left estimated from the runs trained so far; every
-    ``every_s`` seconds a line on each run in training that has trained iterations since its
-    last one (none when nothing moved): its iteration and policy, the time left for it (its
-    pace in this invocation, the compile included) and for the suite (the runs not started at
-    the mean wall of those trained so far, or this run's estimated wall while none has
-    finished, over the runs at a time)."""
+    """Runs done and left, and the time left; every ``every_s`` seconds a line on each run in
+    training that has trained iterations since its last one (none when nothing moved): its
+    iteration and policy, the time left for it (its pace in this invocation, the compile
+    included) and for the suite. A run not started counts its ``expected_wall``, scaled by the
+    walls of the runs finished so far over their estimates (1 before the first), and the runs
+    left share the ``procs`` runs at a time."""
 
     def __init__(
         self,
         total: int,
-        to_train: int,
+        todo: Sequence[Job],
         procs: int,
         say: Callable[[str], None],
         every_s: float = WATCH_S,
     ):
-        self.total, self.left, self.procs, self.say = total, to_train, procs, say
-        self.done = total - to_train
-        self.walls: list[float] = []
+        self.total, self.left, self.procs, self.say = total, len(todo), procs, say
+        self.done = total - len(todo)
+        # a run to resume: the part its checkpoint has not trained
+        self.expected = {j.exp.name: expected_wall(j.config) * _left(j) for j in todo}
+        self.waiting = set(self.expected)  # the runs not started yet
+        self.walls: list[tuple[float, float]] = []  # (wall, its estimate) of the runs finished
         self.t0 = time.perf_counter()
         self.every_s, self.last_tick = every_s, None
         self.watches: dict[str, RunWatch] = {}
         self.lock = threading.Lock()
+
+    @property
+    def scale(self) -> float:
+        """The walls of the runs finished so far over their estimates (1 before the first)."""
+        if not self.walls:
+            return 1.0
+        return sum(w for w, _ in self.walls) / max(sum(e for _, e in self.walls), 1e-9)
+
+    def queue_left(self) -> float:
+        """Seconds of the runs not started yet, over the runs at a time."""
+        return self.scale * sum(self.expected[n] for n in self.waiting) / self.procs
 
     def started(self, job: Job, now: float | None = None) -> None:
         """``job`` starts training (a resumed run: from the iterations its directory holds)."""
@@ -686,6 +729,7 @@ class Progress:
         ends0 = len(_phase(job.path).get("ends") or []) if job.state == "resume" else 0
         with self.lock:
             self.watches[job.exp.name] = RunWatch(job, now, done0, done0, ends0)
+            self.waiting.discard(job.exp.name)
             if self.last_tick is None:
                 self.last_tick = now
 
@@ -718,9 +762,7 @@ class Progress:
             # one after each policy but the last, counted from the policy in training: a run
             # begun before phase.json existed has fewer ends than works done
             run_left += sum(between) / len(between) * max(pols - 1 - policy, 0)
-        waiting = self.left - len(self.watches)  # runs not started yet
-        per = sum(self.walls) / len(self.walls) if self.walls else elapsed + run_left
-        suite_left = run_left + per * max(waiting, 0) / self.procs
+        suite_left = run_left + self.queue_left()
         dur = train.duration
         return f"{line}; about {dur(run_left)} left for it, {dur(suite_left)} for the suite"
 
@@ -753,17 +795,27 @@ class Progress:
             stop.set()
             thread.join()
 
-    def finished(self, job: Job, ok: bool) -> None:
+    def finished(self, job: Job, ok: bool, now: float | None = None) -> None:
+        """``job`` ended: the line [done/total], the runs left and the time left (the runs in
+        training at their scaled estimates less the time they have run)."""
+        from nsjax.cli import train
+
+        now = time.perf_counter() if now is None else now
         with self.lock:
             self.watches.pop(job.exp.name, None)
+            self.waiting.discard(job.exp.name)
         self.done += ok
         self.left -= 1
-        if job.wall_s is not None:
-            self.walls.append(job.wall_s)
+        if job.wall_s is not None and job.exp.name in self.expected:
+            self.walls.append((job.wall_s, self.expected[job.exp.name]))
         eta = ""
-        if self.left and self.walls:
-            per = sum(self.walls) / len(self.walls)
-            eta = f", about {per * self.left / self.procs / 60:.1f} min left"
+        if self.left:
+            running = sum(
+                max(self.scale * self.expected.get(n, 0.0) - (now - w.t0), 0.0)
+                for n, w in self.watches.items()
+            )
+            left_s = running / self.procs + self.queue_left()
+            eta = f", about {train.duration(left_s)} left"
         what = "trained" if ok else "FAILED"
         self.say(
             f"[{self.done}/{self.total}] {job.exp.name}: {what} in {job.wall_s:.0f} s; "
@@ -771,12 +823,18 @@ class Progress:
         )
 
 
+def longest_first(todo: Sequence[Job], expected: dict[str, float]) -> list[Job]:
+    """``todo`` by estimated wall, the longest first (ties in their order): runs at a time
+    then end close together, with no long run started last beside an idle core."""
+    return sorted(todo, key=lambda j: -expected.get(j.exp.name, 0.0))
+
+
 def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list[Job]:
     """Train (or resume) every job that is not done: in this process one after another
-    (``procs`` 1), else ``procs`` pinned ``train.py --procs 1`` processes at a time. Returns
-    the jobs that failed."""
+    (``procs`` 1), else ``procs`` pinned ``train.py --procs 1`` processes at a time, the
+    longest first (``longest_first``). Returns the jobs that failed."""
     todo = [j for j in jobs if j.state != "done"]
-    prog = Progress(len(jobs), len(todo), procs, say)
+    prog = Progress(len(jobs), todo, procs, say)
     failed = []
     if todo:
         say(
@@ -800,7 +858,7 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
     pool = sweep.cores()
     logs.mkdir(parents=True, exist_ok=True)
     running: dict[int, tuple[Job, subprocess.Popen, Any, float]] = {}  # slot -> ...
-    queue = list(todo)
+    queue = longest_first(todo, prog.expected)
     try:
         while queue or running:
             for slot in range(procs):
@@ -976,6 +1034,19 @@ def write_report(report: dict, md_path: Path) -> Path:
         + (", ".join(f"`{t}`" for t in TABLES if t not in report.get("tables", [])) or "none")
         + " (`--only`).",
         "",
+    ]
+    ran = {r["experiment"] for r in report["rows"]}
+    left = [
+        e.name for e in EXPERIMENTS if e.table in report.get("tables", []) and e.name not in ran
+    ]
+    if left:  # an --only of experiments by name: the rest of their tables' rows are missing
+        lines += [
+            "Experiments of these tables not in this report: "
+            + ", ".join(f"`{n}`" for n in left)
+            + " (not run by this command, or they failed: see its output).",
+            "",
+        ]
+    lines += [
         "nsjax: the mean over seeds with a 95% percentile bootstrap interval over the seeds "
         "(10,000 resamples, fixed RNG seed; `nsjax.analysis.stats.bootstrap_mean`). Wall: the "
         "run's compile + training seconds (summary.json).",
