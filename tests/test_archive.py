@@ -38,8 +38,12 @@ def module():
 
 
 def _stack(module, n, seed=0):
+    return _stack_of(module, n, F, seed)
+
+
+def _stack_of(module, n, features, seed=0):
     keys = jax.random.split(jax.random.key(seed), n)
-    return jax.jit(jax.vmap(lambda k: module.init(k, jnp.zeros((1, F)))))(keys)
+    return jax.jit(jax.vmap(lambda k: module.init(k, jnp.zeros((1, features)))))(keys)
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +73,35 @@ def test_archive_minimum_is_a_loop_over_single_aes(scorers):
         params, jnp.array([True, True, False]), windows.reshape(5, 7, 4, 3), hidden=HIDDEN
     )
     np.testing.assert_allclose(public, two, rtol=1e-6)
+
+
+@pytest.mark.parametrize("precision", ["float32", "bfloat16"])
+def test_scoring_in_chunks_gives_the_whole_batchs_numbers(precision):
+    """``chunked_window_mse``: the windows ``SCORE_CHUNK`` at a time (the last chunk padded),
+    under ``vmap`` over seeds, give ``window_mse``'s numbers: bit for bit at the archive's own
+    sizes (128-wide windows, the default hidden layers), within float32 rounding at others."""
+    big = ar.make_module(128, ArchiveConfig().archive_hidden)
+    params = _stack_of(big, 2, 128)
+    windows = jax.random.normal(jax.random.key(3), (2, 1100, 128))  # 2 chunks a seed
+
+    def both(p, w):
+        return ar.window_mse(big, p, w, precision), ar.chunked_window_mse(big, p, w, precision)
+
+    whole, chunked = jax.jit(jax.vmap(both))(params, windows)
+    assert chunked.shape == (2, 1100)
+    np.testing.assert_array_equal(chunked, whole)
+    # small layers, windows in several padded chunks: XLA's kernels may round differently
+    small = ar.make_module(F, HIDDEN)
+    params, windows = _stack(small, 2), jax.random.normal(jax.random.key(4), (2, 5, 41, F))
+    whole, chunked = jax.jit(
+        jax.vmap(
+            lambda p, w: (
+                ar.window_mse(small, p, w, precision),
+                ar.chunked_window_mse(small, p, w, precision, chunk=64),
+            )
+        )
+    )(params, windows)
+    np.testing.assert_allclose(chunked, whole, rtol=1e-6)
 
 
 def test_an_empty_slot_never_wins(scorers):

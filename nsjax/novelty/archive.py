@@ -122,6 +122,38 @@ def window_mse(
     return jnp.mean((ae_apply(module, params, windows, precision) - windows) ** 2, axis=-1)
 
 
+#: windows scored at a time by the archive's scoring loops (``chunked_window_mse``): a chunk's
+#: activations (1,024 x 512 at the widest layer) stay in the core's cache through the AE's
+#: layers, where the whole rollout's (8,192 windows) go out to memory between two layers
+SCORE_CHUNK = 1024
+
+
+def chunked_window_mse(
+    module: LinearAutoencoder,
+    params: Any,
+    windows: jax.Array,
+    precision: str = "float32",
+    chunk: int = SCORE_CHUNK,
+) -> jax.Array:
+    """``window_mse`` ``chunk`` windows at a time: ``windows [..., F] -> [...]`` (each
+    window's error is its own row of every matmul). A ``lax.map`` over the flattened windows,
+    the last chunk padded; at most ``chunk`` windows in one piece. At the archive's sizes the
+    numbers are ``window_mse``'s bit for bit on this CPU, at small ones within float32
+    rounding (XLA picks other kernels; ``tests/test_archive.py``). 1.9x faster than the whole
+    batch at once per AE in bfloat16, 1.2x in float32 (docs/BENCHMARKS.md, "Scoring in
+    chunks")."""
+    lead, f = windows.shape[:-1], windows.shape[-1]
+    flat = windows.reshape(-1, f)
+    n = flat.shape[0]
+    if n <= chunk:
+        return window_mse(module, params, windows, precision)
+    flat = jnp.pad(flat, ((0, -n % chunk), (0, 0)))
+    out = jax.lax.map(
+        lambda c: window_mse(module, params, c, precision), flat.reshape(-1, chunk, f)
+    )
+    return out.reshape(-1)[:n].reshape(lead)
+
+
 def archive_min_mse(
     module: LinearAutoencoder,
     params: Any,
@@ -160,7 +192,7 @@ def filled_min_mse(
         # tie the slot to the loop index: with one slot, XLA would otherwise hoist its (then
         # loop-invariant) forward pass out of the loop and compute it even when count is 0
         slot, _ = jax.lax.optimization_barrier((slot, i))
-        return jnp.minimum(best, window_mse(module, slot, windows, precision))
+        return jnp.minimum(best, chunked_window_mse(module, slot, windows, precision))
 
     init = jnp.full(windows.shape[:-1], jnp.inf, windows.dtype)
     return jax.lax.fori_loop(0, count, body, init)
@@ -181,7 +213,7 @@ def filled_min_mse_slot(
         best, slot = carry
         p = jax.tree.map(lambda a: jax.lax.dynamic_index_in_dim(a, i, keepdims=False), params)
         p, _ = jax.lax.optimization_barrier((p, i))  # as filled_min_mse
-        mse = window_mse(module, p, windows, precision)
+        mse = chunked_window_mse(module, p, windows, precision)
         return jnp.minimum(best, mse), jnp.where(mse < best, i, slot)
 
     init = jnp.full(windows.shape[:-1], jnp.inf, windows.dtype)
@@ -796,6 +828,7 @@ __all__ = [
     "archive_window_mse",
     "channel_errors",
     "collect_windows",
+    "chunked_window_mse",
     "filled_min_mse",
     "filled_min_mse_slot",
     "novelty_fn",
