@@ -661,9 +661,14 @@ def _phase(path: Path) -> dict:
     return rundir.read_phase(path) or {}
 
 
+def _iterations(job: Job) -> int:
+    """``job``'s iterations over all its policies (as metrics.jsonl counts them)."""
+    return int(job.config.get("iterations", 0)) * int(job.config.get("policies", 1))
+
+
 def _left(job: Job) -> float:
     """The part of ``job``'s iterations still to train: 1 unless it resumes a cut run."""
-    total = int(job.config.get("iterations", 0)) * int(job.config.get("policies", 1))
+    total = _iterations(job)
     got = iterations_done(job.path) if job.state == "resume" and total else None
     return 1.0 if got is None else max(1.0 - got[0] / total, 0.0)
 
@@ -680,7 +685,7 @@ class RunWatch:
 
     @property
     def total(self) -> int:
-        return int(self.job.config.get("iterations", 0)) * int(self.job.config.get("policies", 1))
+        return _iterations(self.job)
 
 
 class Progress:
