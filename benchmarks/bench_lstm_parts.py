@@ -11,24 +11,18 @@ backward of the pure-JAX and the numba recurrence, for the encoder (h = 8) and d
 from __future__ import annotations
 
 import argparse
-import time
 
 import jax
 import jax.numpy as jnp
+from bench_lstm_update import best_of  # this folder: the script's own directory is on sys.path
 
 from nsjax import lstm_numba
 from nsjax import networks as nw
 
 
 def best_ms(fn, repeats: int, *args) -> float:
-    """The fastest of ``repeats`` timed calls after one warm-up call, in ms."""
-    jax.block_until_ready(fn(*args))
-    best = float("inf")
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn(*args))
-        best = min(best, time.perf_counter() - t)
-    return best * 1e3
+    """The fastest of ``repeats`` timed calls after one warm-up call, in ms of wall clock."""
+    return best_of(fn, repeats, *args)[0] * 1e3
 
 
 def vjp_of(recurrence):
