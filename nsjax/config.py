@@ -156,6 +156,12 @@ class ArchiveConfig:
         "--novelty both: the LSTM-AE's weight while the archive is empty (policy 0); 0.5 is the "
         "thesis's code (r/2 + r_lstm/2, section 7's mix), 1/3 section 8.1's text read literally",
     )
+    both_lstm_weight: float = _f(
+        1.0 / 3.0,
+        "--novelty both: the LSTM-AE's weight from policy 1 on; the archive's is (1 - this) "
+        "alpha, so the reward is (1 - w) [(1 - alpha) r + alpha r_ae] + w r_lstm (section "
+        "8.1: w = 1/3)",
+    )
 
 
 @dataclass(frozen=True)
@@ -416,6 +422,7 @@ def validate(cfg: RunConfig) -> None:
             f"not {cfg.archive.novelty_stats}",
         ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
+        (0 <= cfg.archive.both_lstm_weight <= 1, "--both-lstm-weight must be in [0, 1]"),
         (
             cfg.lstm.lstm_kernel in LSTM_KERNELS,
             f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",

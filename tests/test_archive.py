@@ -351,6 +351,17 @@ def test_both_policy0_lstm_weight():
     for count, want in ((0, 0.0), (1, 2 / 3 * 0.5)):
         st = ae.init(jax.random.key(0)).replace(count=jnp.int32(count))
         assert float(ae.score(st, tr, jnp.int32(0))[2]) == pytest.approx(want)
+    # --both-lstm-weight w: the LSTM-AE w from policy 1 on, the archive (1 - w) alpha
+    tenth = dataclasses.replace(
+        cfg, archive=dataclasses.replace(TINY_ARCHIVE, both_lstm_weight=0.1)
+    )
+    ae_w, lstm_w = novelty_terms(tenth, obs_size=2)
+    later_w = lstm_w.start_policy(lstm_w.init(jax.random.key(0)), lstm_w.init(jax.random.key(1)))
+    assert float(lstm_w.weight(later_w)) == pytest.approx(0.1)
+    st = ae_w.init(jax.random.key(0)).replace(count=jnp.int32(1))
+    assert float(ae_w.score(st, tr, jnp.int32(0))[2]) == pytest.approx(0.9 * 0.5)
+    # the default is section 8.1's exactly: the same float32 weight as 2/3 of alpha
+    assert np.float32(ae.share) == np.float32(2.0 / 3.0)
 
 
 def _probe_transition(t=16, n=4, d=2):

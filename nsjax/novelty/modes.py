@@ -8,9 +8,10 @@ call the terms' methods.
 * ``none``: PPO on the task reward;
 * ``lstm``: the on-policy LSTM-AE, weight ``LSTMConfig.novelty_weight`` (1/2);
 * ``ae``: the between-policy archive of linear AEs, weight alpha (several policies);
-* ``both``: the archive with weight 2 alpha / 3 and the LSTM-AE with 1/3 (section 8.1); while
-  the archive is empty (policy 0) the LSTM-AE's weight is ``ArchiveConfig.both_lstm_first``
-  (the thesis's code: ``r/2 + r_lstm/2``), carried in the LSTM term's state;
+* ``both``: the archive with weight 2 alpha / 3 and the LSTM-AE with 1/3 (section 8.1; in
+  general ``(1 - w) alpha`` and ``w``, ``w = ArchiveConfig.both_lstm_weight``); while the
+  archive is empty (policy 0) the LSTM-AE's weight is ``ArchiveConfig.both_lstm_first`` (the
+  thesis's code: ``r/2 + r_lstm/2``), carried in the LSTM term's state;
 * ``knn``: Lehman and Stanley's kNN novelty of a hand-designed behaviour (the final (x, y),
   or a sampled trajectory), weight ``KNNConfig.knn_weight``.
 """
@@ -47,9 +48,10 @@ def _archive(cfg: RunConfig, obs_size: int, share: float) -> ArchiveNovelty:
 
 
 def _both(cfg: RunConfig, obs_size: int) -> tuple[NoveltyTerm, ...]:
-    lstm = dataclasses.replace(cfg.lstm, novelty_weight=1.0 / 3.0)
+    w = cfg.archive.both_lstm_weight  # section 8.1: 1/3, the archive 2/3 of alpha
+    lstm = dataclasses.replace(cfg.lstm, novelty_weight=w)
     first = cfg.archive.both_lstm_first
-    return (_archive(cfg, obs_size, 2.0 / 3.0), LSTMNovelty(lstm, obs_size, first_weight=first))
+    return (_archive(cfg, obs_size, 1.0 - w), LSTMNovelty(lstm, obs_size, first_weight=first))
 
 
 def _window_fits(cfg: RunConfig) -> list[tuple[bool, str]]:
