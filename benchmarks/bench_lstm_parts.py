@@ -46,7 +46,11 @@ def main() -> None:
         kernels["numba"] = vjp_of(lstm_numba.lstm_recurrence_numba)
     forward = jax.jit(nw._lstm_forward)
     coefficients = jax.jit(nw.lstm_backward_coefficients)
-    backward = jax.jit(lambda *res_and_dys: nw._lstm_bwd(res_and_dys[:5], res_and_dys[5]))
+
+    @jax.jit
+    def backward(x_proj, ys, cs, w_h, keep, dys):
+        return nw._lstm_bwd((x_proj, ys, cs, w_h, keep), dys)
+
     for h in (8, 16):
         key_x, key_w, key_dy = jax.random.split(jax.random.key(h), 3)
         x_proj = 0.5 * jax.random.normal(key_x, (t_len, 4 * h))
