@@ -47,6 +47,34 @@ def _import_mjx_quietly() -> None:
 _REGISTRY: dict[str, Callable[..., Any]] = {}
 _HOST: set[str] = set()
 _NATIVE: dict[str, Callable[..., Any]] = {}
+#: env name -> (the extra of nsjax that installs its simulator, the distributions it brings)
+_EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {}
+
+
+class MissingExtra(ValueError):
+    """An env whose simulator is not installed: the line names the extra that installs it."""
+
+
+def require(name: str) -> None:
+    """Raise ``MissingExtra`` (one line: the extra and its pip command) when env ``name``'s
+    simulator is not installed; nothing for an env of the base install or an unknown name."""
+    if name not in _EXTRAS:
+        return
+    import importlib.metadata
+
+    extra, packages = _EXTRAS[name]
+    missing = []
+    for package in packages:
+        try:
+            importlib.metadata.distribution(package)
+        except importlib.metadata.PackageNotFoundError:
+            missing.append(package)
+    if missing:
+        raise MissingExtra(
+            f"env {name!r} needs {', '.join(missing)}, which nsjax's [{extra}] extra installs: "
+            f"pip install -e '.[{extra}]' from the repository root (or pip install "
+            f"'nsjax[{extra}]')"
+        )
 
 
 def _lazy(module: str, cls: str, mjx: bool = False) -> Callable[..., Any]:
@@ -62,9 +90,18 @@ def _lazy(module: str, cls: str, mjx: bool = False) -> Callable[..., Any]:
     return construct
 
 
-def register(name: str, constructor: Callable[..., NSEnv]) -> None:
-    """Add ``name`` to the registry; ``constructor(**overrides)`` builds the unwrapped env."""
+def register(
+    name: str,
+    constructor: Callable[..., NSEnv],
+    extra: str | None = None,
+    packages: tuple[str, ...] = (),
+) -> None:
+    """Add ``name`` to the registry; ``constructor(**overrides)`` builds the unwrapped env.
+    ``extra``: the extra of nsjax that installs the ``packages`` (distributions) it needs
+    (``require``)."""
     _REGISTRY[name] = constructor
+    if extra is not None:
+        _EXTRAS[name] = (extra, tuple(packages))
 
 
 def is_host(name: str, backend: str = "mjx") -> bool:
@@ -86,7 +123,8 @@ def make(
     ``backend="native"`` builds the Gymnasium reference of an MJX env on the host adapter
     (``envs.native``: ``maze``, ``swimmer``); host-only envs (``walker``, ``ur5``) take the
     default. Raises ``ValueError`` with the known names for an unknown ``name`` or backend, and
-    for an ``episode_length`` below 1.
+    for an ``episode_length`` below 1; ``MissingExtra`` when the env's simulator (an extra) is
+    not installed.
     """
     if name not in _REGISTRY:
         close = difflib.get_close_matches(name, _REGISTRY, n=1)
@@ -101,6 +139,8 @@ def make(
                 f"--backend native exists for {', '.join(sorted(_NATIVE))}, not {name!r}"
             )
         constructor = _NATIVE[name]
+    else:
+        require(name)
     from envs.base import EpisodeWrapper
 
     env = constructor(**overrides)
@@ -120,8 +160,8 @@ def _register_builtin() -> None:
 
 
 def _register_host() -> None:
-    register("walker", _lazy("walker", "Walker"))
-    register("ur5", _lazy("ur5", "UR5"))
+    register("walker", _lazy("walker", "Walker"), extra="walker", packages=("box2d",))
+    register("ur5", _lazy("ur5", "UR5"), extra="ur5", packages=("pybullet", "example-robot-data"))
     _HOST.update({"walker", "ur5"})
     _NATIVE.update(
         maze=_lazy("native", "NativeMaze", mjx=True),

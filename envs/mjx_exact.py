@@ -21,10 +21,14 @@ than the few flops of a 5 x 5 matrix; the factor is stored where and how MJX kee
 upper triangle), so MJX code that reads it still works.
 
 Everything else (kinematics, inertia, passive and fluid forces, actuation, the integrators) is
-MJX's own code, called in the order of MJX's ``forward``/``step``, so the result matches native
-MuJoCo as closely as ``mjx.step`` does (``tests/test_envs.py`` checks both envs against their
-native references). This relies on MJX internals (``mujoco.mjx._src``) of mujoco-mjx 3.17;
-``check_model`` says whether a model qualifies.
+MJX's own public code (``mujoco.mjx``), called in the order of MJX's ``forward``/``step`` in
+mujoco-mjx 4.1 and 4.2, so the result matches native MuJoCo as closely as ``mjx.step`` does
+(``tests/test_envs.py`` checks both envs against their native references). The integrators'
+last step (MJX's private ``_advance``) is written out here for the joints it allows (hinge and
+slide: ``qpos += dt * qvel``). What stays private is the data MJX's JAX backend keeps in
+``Data._impl`` (the inertia matrix and its factor, the constraint rows): there is no public
+accessor, so ``mujoco-mjx`` is bounded above in ``pyproject.toml``. ``check_model`` says whether
+a model qualifies.
 """
 
 from __future__ import annotations
@@ -41,9 +45,6 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from mujoco import mjx
-from mujoco.mjx._src import collision_driver, constraint, scan, sensor, smooth, support
-from mujoco.mjx._src import forward as mjx_forward
-from mujoco.mjx._src.types import DisableBit, IntegratorType
 
 __all__ = ["MAX_ROWS", "check_model", "forward", "step"]
 
@@ -56,8 +57,9 @@ MAX_UNROLLED_NV = 12
 def check_model(m: mujoco.MjModel, d: mjx.Data) -> None:
     """Raise ``ValueError`` unless the exact solve applies to model ``m`` with MJX data ``d``:
     at most ``MAX_ROWS`` rows, no equality or friction-loss rows, frictionless (or disabled)
-    contacts, pyramidal cone, Euler or RK4."""
-    nefc = int(d._impl.efc_J.shape[0])
+    contacts, pyramidal cone, Euler or RK4, hinge and slide joints only, no actuator
+    activations, and a dense inertia matrix of at most ``MAX_UNROLLED_NV`` dofs."""
+    nefc = int(d._impl.efc_J.shape[0])  # private: MJX's JAX data has no public efc_J
     if nefc > MAX_ROWS:
         raise ValueError(f"exact solve enumerates at most {MAX_ROWS} constraint rows, got {nefc}")
     if m.neq or m.ntendon:
@@ -71,6 +73,18 @@ def check_model(m: mujoco.MjModel, d: mjx.Data) -> None:
         raise ValueError("exact solve needs the pyramidal cone")
     if m.opt.integrator not in (mujoco.mjtIntegrator.mjINT_EULER, mujoco.mjtIntegrator.mjINT_RK4):
         raise ValueError("exact step supports the Euler and RK4 integrators only")
+    planar = (int(mujoco.mjtJoint.mjJNT_HINGE), int(mujoco.mjtJoint.mjJNT_SLIDE))
+    if any(int(t) not in planar for t in m.jnt_type):
+        raise ValueError("exact step integrates hinge and slide joints only")
+    if m.na:
+        raise ValueError("exact step does not handle actuator activations")
+    sparse = m.opt.jacobian == mujoco.mjtJacobian.mjJAC_SPARSE or (
+        m.opt.jacobian == mujoco.mjtJacobian.mjJAC_AUTO and m.nv >= 60  # MJX's is_sparse
+    )
+    if sparse or not 0 < m.nv <= MAX_UNROLLED_NV:
+        raise ValueError(
+            f"exact solve factorises a dense inertia matrix of 1..{MAX_UNROLLED_NV} dofs only"
+        )
 
 
 def _spd_solve(k: jax.Array, b: jax.Array) -> jax.Array:
@@ -116,22 +130,15 @@ def _cho_solve_upper(u: jax.Array, b: jax.Array) -> jax.Array:
     return jnp.stack(x)
 
 
-def _unrolled(m: mjx.Model) -> bool:
-    return not support.is_sparse(m) and 0 < m.nv <= MAX_UNROLLED_NV
-
-
-def _factor_m(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    if not _unrolled(m):
-        return smooth.factor_m(m, d)
-    return d.tree_replace({"_impl.qLD": _chol_upper(d._impl.M)})
-
-
-def _solve_m(m: mjx.Model, d: mjx.Data, x: jax.Array) -> jax.Array:
-    if not _unrolled(m):
-        if x.ndim == 2:
-            return jax.vmap(lambda col: smooth.solve_m(m, d, col), in_axes=1, out_axes=1)(x)
-        return smooth.solve_m(m, d, x)
+def _solve_m(d: mjx.Data, x: jax.Array) -> jax.Array:
+    """``M^-1 x`` for ``x [nv]`` or ``[nv, k]`` from the factor ``_factor_m`` stored."""
     return _cho_solve_upper(d._impl.qLD, x)
+
+
+def _factor_m(d: mjx.Data) -> mjx.Data:
+    """MJX's ``factor_m`` for a small dense ``M``: the upper factor in ``qLD``, where MJX keeps
+    it (private: MJX's JAX data has no public ``M`` or ``qLD``)."""
+    return d.tree_replace({"_impl.qLD": _chol_upper(d._impl.M)})
 
 
 def _solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
@@ -140,7 +147,7 @@ def _solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     jac, efc_d, aref = d._impl.efc_J, d._impl.efc_D, d._impl.efc_aref
     n = jac.shape[0]
     a0 = d.qacc_smooth
-    w = _solve_m(m, d, jac.T)  # M^-1 J': [nv, n]
+    w = _solve_m(d, jac.T)  # M^-1 J': [nv, n]
     a = jac @ w  # J M^-1 J'
     b = aref - jac @ a0
     masks = jnp.asarray(list(itertools.product([0.0, 1.0], repeat=n)), dtype=a.dtype)
@@ -163,83 +170,103 @@ def _solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
 
 def _fwd_position(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """MJX's ``fwd_position`` with ``_factor_m``."""
-    d = smooth.kinematics(m, d)
-    d = smooth.com_pos(m, d)
-    d = smooth.camlight(m, d)
-    d = smooth.tendon(m, d)
-    d = smooth.crb(m, d)
-    d = smooth.tendon_armature(m, d)
-    d = _factor_m(m, d)
-    d = collision_driver.collision(m, d)
-    d = constraint.make_constraint(m, d)
-    return smooth.transmission(m, d)
+    d = mjx.kinematics(m, d)
+    d = mjx.com_pos(m, d)
+    d = mjx.camlight(m, d)
+    d = mjx.tendon(m, d)
+    d = mjx.crb(m, d)
+    d = mjx.tendon_armature(m, d)
+    d = _factor_m(d)
+    d = mjx.collision(m, d)
+    d = mjx.make_constraint(m, d)
+    return mjx.transmission(m, d)
 
 
 def _fwd_acceleration(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """MJX's ``fwd_acceleration`` with ``_solve_m``."""
-    qfrc_applied = d.qfrc_applied + support.xfrc_accumulate(m, d)
+    qfrc_applied = d.qfrc_applied + mjx.xfrc_accumulate(m, d)
     qfrc_smooth = d.qfrc_passive - d.qfrc_bias + d.qfrc_actuator + qfrc_applied
-    return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_solve_m(m, d, qfrc_smooth))
+    return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_solve_m(d, qfrc_smooth))
 
 
-def forward(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """``mjx.forward`` with the exact constraint solve."""
+def forward(m: mjx.Model, d: mjx.Data, sensors: bool = True) -> mjx.Data:
+    """``mjx.forward`` with the exact constraint solve (``sensors=False``: without the sensor
+    stages, as MJX's RK4 stages run it)."""
     d = _fwd_position(m, d)
-    d = sensor.sensor_pos(m, d)
-    d = mjx_forward.fwd_velocity(m, d)
-    d = sensor.sensor_vel(m, d)
-    d = mjx_forward.fwd_actuation(m, d)
+    if sensors:
+        d = mjx.sensor_pos(m, d)
+    d = mjx.fwd_velocity(m, d)
+    if sensors:
+        d = mjx.sensor_vel(m, d)
+    d = mjx.fwd_actuation(m, d)
     d = _fwd_acceleration(m, d)
-    if d._impl.efc_J.size == 0:
-        return d.replace(qacc=d.qacc_smooth)
-    d = _solve(m, d)
-    return sensor.sensor_acc(m, d)
+    if d._impl.efc_J.size == 0:  # no tendons (check_model), so nothing else to refresh
+        d = d.replace(qacc=d.qacc_smooth)
+    else:
+        d = _solve(m, d)
+    return mjx.sensor_acc(m, d) if sensors else d
+
+
+def _advance(m: mjx.Model, d: mjx.Data, qacc: jax.Array, qvel: jax.Array | None = None) -> mjx.Data:
+    """MJX's ``_advance`` for hinge and slide joints and no activations (``check_model``):
+    velocities by ``qacc``, then positions by ``qvel`` (the new velocities if None), and time."""
+    dt = m.opt.timestep
+    d = d.replace(qvel=d.qvel + qacc * dt)
+    qvel = d.qvel if qvel is None else qvel
+    return d.replace(qpos=d.qpos + dt * qvel, time=d.time + dt, qacc_warmstart=d.qacc)
 
 
 def _euler(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """MJX's ``euler`` (damping integrated implicitly) with the unrolled factorisation."""
-    if not _unrolled(m) or m.opt.disableflags & DisableBit.EULERDAMP:
-        return mjx_forward.euler(m, d)
+    """MJX's ``euler``: damping integrated implicitly, with the unrolled factorisation."""
+    if m.opt.disableflags & mjx.DisableBit.EULERDAMP:
+        return _advance(m, d, d.qacc)
     u = _chol_upper(d._impl.M + jnp.diag(m.opt.timestep * m.dof_damping))
     qacc = _cho_solve_upper(u, d.qfrc_smooth + d.qfrc_constraint)
-    return mjx_forward._advance(m, d, d.act_dot, qacc)
+    return _advance(m, d, qacc)
+
+
+#: MJX's (and MuJoCo's) RK4 tableau
+_RK4_A = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]])
+_RK4_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
 
 
 def _rungekutta4(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """MJX's ``rungekutta4`` (same tableau and order of operations) calling ``forward``; its
-    three stages run in a ``lax.scan`` without unrolling, which halves the compile time."""
-    rk_a, rk_b = mjx_forward._RK4_A, mjx_forward._RK4_B
+    """MJX's ``rungekutta4`` (same tableau and order of operations; its stages skip the
+    sensors) calling ``forward``; without ball or free joints its RKMK correction is the
+    identity. The three stages run in a ``lax.scan`` without unrolling, which halves the
+    compile time."""
     dt = m.opt.timestep
     d0 = d
 
-    def integrate(*args):
-        return mjx_forward._integrate_pos(*args, dt=dt)
-
     def stage(carry, x):
-        qvel, qacc, act_dot, kqvel, d = carry
+        qvel, qacc, kqvel, d = carry
         a, b, t = x
-        kqpos = scan.flat(m, integrate, "jqv", "q", m.jnt_type, d0.qpos, a * kqvel)
-        kact = d0.act + a * d.act_dot * dt
+        kqpos = d0.qpos + dt * (a * kqvel)
         kqvel = d0.qvel + a * d.qacc * dt
-        d = forward(m, d.replace(qpos=kqpos, qvel=kqvel, act=kact, time=t))
-        return (qvel + b * kqvel, qacc + b * d.qacc, act_dot + b * d.act_dot, kqvel, d), None
+        d = forward(m, d.replace(qpos=kqpos, qvel=kqvel, time=t), sensors=False)
+        return (qvel + b * kqvel, qacc + b * d.qacc, kqvel, d), None
 
-    times = d.time + jnp.asarray(np.tril(rk_a).sum(axis=0), d.qpos.dtype) * dt
+    times = d.time + jnp.asarray(np.tril(_RK4_A).sum(axis=0), d.qpos.dtype) * dt
     abt = jnp.stack(
-        [jnp.asarray(np.diag(rk_a), d.qpos.dtype), jnp.asarray(rk_b[1:], d.qpos.dtype), times],
+        [jnp.asarray(np.diag(_RK4_A), d.qpos.dtype), jnp.asarray(_RK4_B[1:], d.qpos.dtype), times],
         axis=1,
     )
-    init = (rk_b[0] * d.qvel, rk_b[0] * d.qacc, rk_b[0] * d.act_dot, d.qvel, d)
-    (qvel, qacc, act_dot, _, d), _ = jax.lax.scan(stage, init, abt)
-    d = d.replace(qpos=d0.qpos, qvel=d0.qvel, act=d0.act, time=d0.time)
-    return mjx_forward._advance(m, d, act_dot, qacc, qvel)
+    init = (_RK4_B[0] * d.qvel, _RK4_B[0] * d.qacc, d.qvel, d)
+    (qvel, qacc, _, d1), _ = jax.lax.scan(stage, init, abt)
+    d = d1.replace(
+        qpos=d0.qpos,
+        qvel=d0.qvel,
+        time=d0.time,
+        actuator_length=d0.actuator_length,
+    )
+    return _advance(m, d, qacc, qvel).replace(qacc=qacc, qacc_warmstart=d1.qacc)
 
 
 def step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     """``mjx.step`` (Euler or RK4) with the exact constraint solve; one physics step."""
     d = forward(m, d)
-    if m.opt.integrator == IntegratorType.EULER:
+    if m.opt.integrator == mjx.IntegratorType.EULER:
         return _euler(m, d)
-    if m.opt.integrator == IntegratorType.RK4:
+    if m.opt.integrator == mjx.IntegratorType.RK4:
         return _rungekutta4(m, d)
     raise NotImplementedError(f"integrator {m.opt.integrator} not supported")

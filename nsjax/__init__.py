@@ -20,35 +20,50 @@ policy: ``load_policy(run_dir, seed=0, which="best")`` (``nsjax.analysis.policy`
 and a jitted deterministic ``act(obs) -> action``.
 """
 
-import jax
+from __future__ import annotations
 
-from nsjax.analysis import frechet as _frechet
-from nsjax.analysis.policy import Policy, load_policy
-from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
-from nsjax.novelty import archive as _archive
-from nsjax.novelty.lstm import lstm_novelty_score as _lstm_novelty_score
-from nsjax.trainer import TrainState, make_train
+import importlib
+from typing import Any
 
-lstm_novelty_score = jax.jit(_lstm_novelty_score, static_argnames=("enc_hidden", "dec_hidden"))
-novelty_fn = jax.jit(_archive.novelty_fn)
-archive_window_mse = jax.jit(_archive.archive_window_mse, static_argnames=("hidden", "precision"))
-frechet_distance = jax.jit(_frechet.frechet)
-frechet_matrix = jax.jit(_frechet.pairwise, static_argnames=("batch_size",))
-frechet_coupling = jax.jit(_frechet.coupling_matrix)
+#: public name -> (module, attribute, static argument names to jit with, or None: not jitted)
+_PUBLIC: dict[str, tuple[str, str, tuple[str, ...] | None]] = {
+    "ArchiveConfig": ("nsjax.config", "ArchiveConfig", None),
+    "LSTMConfig": ("nsjax.config", "LSTMConfig", None),
+    "PPOConfig": ("nsjax.config", "PPOConfig", None),
+    "RunConfig": ("nsjax.config", "RunConfig", None),
+    "Policy": ("nsjax.analysis.policy", "Policy", None),
+    "TrainState": ("nsjax.trainer", "TrainState", None),
+    "load_policy": ("nsjax.analysis.policy", "load_policy", None),
+    "make_train": ("nsjax.trainer", "make_train", None),
+    "lstm_novelty_score": (
+        "nsjax.novelty.lstm",
+        "lstm_novelty_score",
+        ("enc_hidden", "dec_hidden"),
+    ),
+    "novelty_fn": ("nsjax.novelty.archive", "novelty_fn", ()),
+    "archive_window_mse": ("nsjax.novelty.archive", "archive_window_mse", ("hidden", "precision")),
+    "frechet_distance": ("nsjax.analysis.frechet", "frechet", ()),
+    "frechet_matrix": ("nsjax.analysis.frechet", "pairwise", ("batch_size",)),
+    "frechet_coupling": ("nsjax.analysis.frechet", "coupling_matrix", ()),
+}
 
-__all__ = [
-    "ArchiveConfig",
-    "LSTMConfig",
-    "PPOConfig",
-    "RunConfig",
-    "Policy",
-    "TrainState",
-    "load_policy",
-    "make_train",
-    "lstm_novelty_score",
-    "novelty_fn",
-    "archive_window_mse",
-    "frechet_distance",
-    "frechet_matrix",
-    "frechet_coupling",
-]
+__all__ = list(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    """The public names, imported on first use: ``import nsjax.cli.train`` (and so
+    ``train.py --help`` and the version check, ``nsjax.versions``) loads neither JAX nor MuJoCo."""
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'nsjax' has no attribute {name!r}")
+    module, attr, static = _PUBLIC[name]
+    value = getattr(importlib.import_module(module), attr)
+    if static is not None:
+        import jax
+
+        value = jax.jit(value, static_argnames=static)
+    globals()[name] = value  # once: the same jitted function on every use
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

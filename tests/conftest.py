@@ -24,12 +24,14 @@ def _cache_dir() -> str:
     return path
 
 
-#: XLA's CPU backend without LLVM's optimisation passes (-O0): the tests' seconds are compile
-#: seconds (a tiny run's init + chunk: 43 s of CPU against 58 s), their runs milliseconds. The
-#: same XLA programs, compiled without LLVM's optimisations; the whole session and the train.py
-#: processes it starts use it, so runs compared bit for bit are compiled alike. An XLA_FLAGS
-#: that sets the level itself is kept.
-TEST_XLA_FLAGS = "--xla_backend_optimization_level=0"
+#: XLA's CPU backend without LLVM's optimisation passes (-O0) and without its fusion emitters
+#: (the older loop emitters): the tests' seconds are compile seconds, their runs milliseconds.
+#: -O0 took a tiny run's init + chunk from 58 s of CPU to 43 s; the emitters, on one core, from
+#: 32-36 s to 20-22 s of compile and its peak RSS from 1.5 GB to 0.72 GB (jax 0.10.2). The same
+#: XLA programs, compiled another way (results differ from the default's in the last bits); the
+#: whole session and the train.py processes it starts use it, so runs compared bit for bit are
+#: compiled alike. An XLA_FLAGS that sets the level itself is kept.
+TEST_XLA_FLAGS = "--xla_backend_optimization_level=0 --xla_cpu_use_fusion_emitters=false"
 if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = f"{os.environ.get('XLA_FLAGS', '')} {TEST_XLA_FLAGS}".strip()
 

@@ -1124,6 +1124,10 @@ def _checkpoints_read(path: Path, ns: argparse.Namespace) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ns = parse_args(argv)
+    from nsjax import versions
+
+    if versions.check():  # a release outside the tested range: one line, exit 2
+        return 2
     from nsjax import rundir
     from nsjax.cli import exits
 

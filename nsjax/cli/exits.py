@@ -5,7 +5,8 @@
 * 2: bad input: a flag, a config, a run directory or a checkpoint to mend (the message says
   how), nothing overwritten (any ``ValueError`` while the input is read;
   ``nsjax.rundir.RunDirError`` and its ``nsjax.driver.checkpoint.CheckpointError`` at any
-  time);
+  time; ``envs.MissingExtra``, an env whose extra is not installed, at any time); a release
+  outside the tested ranges (``nsjax.versions``), before anything else;
 * 3: a picture could not be rendered (``nsjax.analysis.plots.RenderError``);
 * 4: training diverged, a loss is not finite; the last good checkpoint is kept
   (``nsjax.driver.runner.Diverged``);
@@ -43,6 +44,7 @@ TABLE: tuple[tuple[str, str, int], ...] = (
     ("nsjax.analysis.plots", "RenderError", 3),
     ("nsjax.driver.sweep", "SweepError", 1),
     ("nsjax.rundir", "RunDirError", BAD_INPUT),  # CheckpointError is a RunDirError
+    ("envs", "MissingExtra", BAD_INPUT),  # an env whose extra is not installed
 )
 
 

@@ -1157,6 +1157,10 @@ def _bad(msg: str) -> int:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ns = parse_args(argv)
+    from nsjax import versions
+
+    if versions.check():  # a release outside the tested range: one line, exit 2
+        return 2
     names = {e.name for e in EXPERIMENTS}
     unknown = [t for t in ns.only or [] if t not in TABLES and t not in names]
     if unknown:

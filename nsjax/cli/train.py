@@ -138,6 +138,10 @@ def _config_flags(argv: list[str]) -> list[str]:
 def main(argv: list[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     ns = parse_args(argv)
+    from nsjax import versions
+
+    if versions.check():  # a release outside the tested range: one line, exit 2
+        return 2
     from nsjax.driver import malloc
 
     malloc.tune()  # NSJAX_MALLOC=tuned: before XLA's threads and buffers (off by default)
@@ -212,6 +216,8 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
         )
         cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
     config_lib.validate(cfg)
+    if cfg.backend != "native":
+        envs.require(cfg.env)  # before a --procs parent writes anything
     if ns.checkpoint_every < 0 or ns.keep_checkpoints < 1:
         raise ValueError("--checkpoint-every must be >= 0 and --keep-checkpoints >= 1")
     return cfg
