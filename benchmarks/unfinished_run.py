@@ -28,10 +28,17 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from nsjax import rundir  # noqa: E402
-from nsjax.analysis import metrics, stats  # noqa: E402
+from nsjax.analysis import (  # noqa: E402
+    diagnostics,  # noqa: E402
+    metrics,
+    stats,
+)
+from nsjax.analysis import policy as policy_lib  # noqa: E402
 from nsjax.cli import evaluate as eval_cli  # noqa: E402
-from nsjax.driver import checkpoint  # noqa: E402
+from nsjax.driver import (
+    checkpoint,  # noqa: E402
+    rundir,
+)
 from nsjax.driver.runner import _unflat  # noqa: E402
 from nsjax.trainer import make_train  # noqa: E402
 
@@ -78,7 +85,7 @@ def main(path: Path, n_robust: int = 0) -> None:
     if done < 2:
         return
     # the dead-end diagnostic of eval.py on the finished policies
-    env = eval_cli._make_env(cfg)
+    env = policy_lib.run_env(cfg)
     like = jax.eval_shape(
         jax.vmap(make_train(cfg, env).init), jax.random.split(jax.random.key(0), cfg.seeds)
     )
@@ -96,7 +103,7 @@ def main(path: Path, n_robust: int = 0) -> None:
         config=dataclasses.replace(cfg, policies=done), path=tmp, metric=lambda k: m[k]
     )
     result: dict = {}
-    eval_cli.dead_end(run, result)
+    diagnostics.dead_end(run, result)
     eval_cli.print_dead_end(result)
     if n_robust:
         robust_bests(cfg, env, got, like, done, succ, n_robust)

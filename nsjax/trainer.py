@@ -145,7 +145,7 @@ class TrainState:
 class StepInfo(NamedTuple):
     """What one iteration reports: scalar metrics and the arrays the run directory keeps."""
 
-    metrics: dict[str, jax.Array]  # scalars (see nsjax.rundir)
+    metrics: dict[str, jax.Array]  # scalars (see nsjax.driver.rundir)
     eval_xy: jax.Array  # [T_ep, 2] evaluation episode 0's behaviour trajectory
     eval_len: jax.Array  # [] its length
     rollout_final_xy: jax.Array  # [n_envs, 2] where each env's first episode of the rollout ended

@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from test_eval import S, write_run
 
-from nsjax import rundir
 from nsjax.cli import evaluate as eval_cli
+from nsjax.driver import rundir
 
 
 def files(run: Path) -> dict[str, bytes]:

@@ -1,4 +1,4 @@
-"""eval.py on a small fake run directory written with nsjax.rundir's writers."""
+"""eval.py on a small fake run directory written with nsjax.driver.rundir's writers."""
 
 from __future__ import annotations
 
@@ -10,8 +10,9 @@ import pytest
 from test_metrics import through
 
 from nsjax import config as config_lib
-from nsjax import rundir
+from nsjax.analysis import policy as policy_lib
 from nsjax.cli import evaluate as eval_cli
+from nsjax.driver import rundir
 
 S, ITERS, N, T = 2, 6, 4, 600
 
@@ -32,10 +33,10 @@ def padded(name):
 
 
 def summary_json(best: list[list[int]], ret, has_success=True, **times) -> dict:
-    """A summary.json of ``nsjax.summary.Summary``'s schema: seed s's policies' best
+    """A summary.json of ``nsjax.driver.summary.Summary``'s schema: seed s's policies' best
     iterations ``best[s]`` (its run's best: the first), returns from ``ret [S, iterations]``,
     the rest zeros."""
-    from nsjax.summary import SeedSummary, Summary
+    from nsjax.driver.summary import SeedSummary, Summary
 
     seeds = [
         SeedSummary(
@@ -294,7 +295,7 @@ def test_gif_flag_wiring(tmp_path, monkeypatch, capsys):
     actor = {"params": {"w": np.arange(S * 3, dtype=np.float32).reshape(S, 3)}}
     rundir.save_params(run, "final", {"actor": actor, "critic": actor})
     fake_env = types.SimpleNamespace(mj_model=types.SimpleNamespace(nq=2), action_size=2)
-    monkeypatch.setattr(eval_cli, "_make_env", lambda cfg: fake_env)
+    monkeypatch.setattr(policy_lib, "run_env", lambda cfg: fake_env)
     seen = []
 
     def fake_qpos(env, nets, params, key):

@@ -2,9 +2,8 @@
 
 import pytest
 
-from nsjax import rundir
 from nsjax.cli import exits
-from nsjax.driver import checkpoint, runner, sweep
+from nsjax.driver import checkpoint, rundir, runner, sweep
 
 
 def test_the_table():

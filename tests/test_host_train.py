@@ -12,9 +12,10 @@ import sys
 import numpy as np
 import pytest
 
-from nsjax import rundir
+from nsjax.analysis import evaluation, ur5_ik
 from nsjax.cli import evaluate as eval_cli
 from nsjax.cli import train
+from nsjax.driver import rundir
 
 TINY = ["--iterations", "2", "--chunk", "1", "--n-envs", "2", "--n-steps", "32", "--quiet"]
 TINY += ["--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2"]
@@ -75,7 +76,7 @@ def test_train_walker_lstm_and_its_gait_figure(tmp_path):
 
 
 def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
-    result = eval_cli.evaluate(ur5_run, ik_sampled=2)
+    result = evaluation.evaluate(ur5_run, ik_sampled=2)
     for row in result["per_seed"]:
         cfgs = row["ik_configurations"]
         # the snapshots of both policies (2 each)
@@ -93,9 +94,9 @@ def test_ur5_ik_count_in_passes_bounds_the_simulators_and_keeps_the_numbers(ur5_
     """At most ``IK_LANES`` episodes at once (Table 11's 3,600 at once met the OOM killer): in
     passes of 2 snapshots x 3 episodes the clients are reused, and every episode is the
     one-pass run's to the bit."""
-    whole = eval_cli.ur5_ik_episodes(ur5_run, 2)
-    monkeypatch.setattr(eval_cli, "IK_LANES", 6)
-    passes = eval_cli.ur5_ik_episodes(ur5_run, 2)
+    whole = ur5_ik.ur5_ik_episodes(ur5_run, 2)
+    monkeypatch.setattr(ur5_ik, "IK_LANES", 6)
+    passes = ur5_ik.ur5_ik_episodes(ur5_run, 2)
     assert whole[0].shape[:3] == (2, 4, 3)
     for a, b in zip(whole[:3], passes[:3], strict=True):
         np.testing.assert_array_equal(a, b)

@@ -121,11 +121,11 @@ def test_maze_gif_draws_ball_trail_and_goal(tmp_path):
         import numpy as np, imageio.v2 as imageio
         import envs
         from nsjax.analysis import plots
-        from nsjax.cli import evaluate
+        from nsjax.analysis import figures
         env = envs.make("maze")
         t = np.linspace(0, 1, 60)[:, None]
         qpos = np.concatenate([2 * t, 2 - 3 * t], axis=1)  # inside the start corridor
-        opts = evaluate._gif_options(env, qpos)
+        opts = figures._gif_options(env, qpos)
         assert opts["goal"] == (0.0, -4.0) and opts["trail"].shape == (60, 2)
         try:
             plots.render_gif(env.mj_model, qpos, {str(tmp_path / "m.gif")!r}, **opts)

@@ -13,10 +13,11 @@ import shutil
 import numpy as np
 import pytest
 
-from nsjax import rundir
-from nsjax.analysis import stats
-from nsjax.cli import docblocks, reproduce
-from nsjax.cli import evaluate as eval_cli
+from nsjax.analysis import evaluation, stats
+from nsjax.cli import docblocks as docblocks_cli
+from nsjax.cli import reproduce
+from nsjax.driver import rundir
+from nsjax.reproduction import docblocks, experiments, jobs, report, schedule
 
 ONLY = ["open-lstm-fit", "open-ae-fit-p10"]
 KEY = {"open-lstm-fit": "unique_consecutive", "open-ae-fit-p10": "unique_vs_all"}
@@ -51,7 +52,7 @@ def test_report_rows_match_the_run_directories(suite):
     out, report, rep = suite
     assert rep["profile"] == "tiny" and rep["runs_trained"] == 2 and rep["runs_failed"] == []
     assert len(rep["commit"]["commit"]) == 40 and rep["machine"]["cores_available"] >= 1
-    exps = {e.name: e for e in reproduce.EXPERIMENTS}
+    exps = {e.name: e for e in experiments.EXPERIMENTS}
     assert [r["experiment"] for r in rep["rows"]] == ONLY  # one figure each
     for row in rep["rows"]:
         run = rundir.load(row["run_dir"])
@@ -61,7 +62,7 @@ def test_report_rows_match_the_run_directories(suite):
         assert cfg.policies == (2 if row["experiment"] == "open-ae-fit-p10" else 1)
         assert row["wall_s"] == pytest.approx(summary["compile_seconds"] + summary["run_seconds"])
         # the figure recomputed from eval.py's own evaluation of the run directory
-        result = eval_cli.evaluate(run, exps[row["experiment"]].threshold)
+        result = evaluation.evaluate(run, exps[row["experiment"]].threshold)
         key = KEY[row["experiment"]]
         values = [float(r[key]) for r in result["per_seed"]]
         assert row["per_seed"] == values
@@ -101,7 +102,7 @@ def test_a_second_invocation_trains_nothing(suite, tmp_path, monkeypatch):
     def no_training(job):
         raise AssertionError(f"{job.exp.name} was trained again")
 
-    monkeypatch.setattr(reproduce, "_train_here", no_training)
+    monkeypatch.setattr(schedule, "train_here", no_training)
     assert _suite(out, report, "--no-plots") == 0
     rep = _read(report)
     assert rep["runs_trained"] == 0 and rep["runs_reused"] == 2
@@ -131,14 +132,12 @@ def test_another_config_in_the_directory_is_moved_aside(suite, tmp_path):
     cfg = json.loads(cfg_file.read_text())
     cfg["iterations"] = 3
     cfg_file.write_text(json.dumps(cfg))
-    exp = next(e for e in reproduce.EXPERIMENTS if e.name == "open-lstm-fit")
-    flags = reproduce.train_flags(exp, "tiny", None, 0)
-    job = reproduce.Job(
-        exp, out / exp.name, flags, reproduce.expected_config(flags, out / exp.name)
-    )
-    assert reproduce.inspect(job)[0] == "stale"
-    assert "iterations 3 (expected 4)" in reproduce.inspect(job)[1]
-    reproduce.settle(job, lambda line: None)  # moved aside (kept), to be trained again
+    exp = next(e for e in experiments.EXPERIMENTS if e.name == "open-lstm-fit")
+    flags = experiments.train_flags(exp, "tiny", None, 0)
+    job = jobs.Job(exp, out / exp.name, flags, jobs.expected_config(flags, out / exp.name))
+    assert jobs.inspect(job)[0] == "stale"
+    assert "iterations 3 (expected 4)" in jobs.inspect(job)[1]
+    jobs.settle(job, lambda line: None)  # moved aside (kept), to be trained again
     assert job.state == "new" and not job.path.exists()
     assert json.loads((out / "open-lstm-fit.old0" / "config.json").read_text())["iterations"] == 3
 
@@ -159,7 +158,7 @@ def test_a_report_block_is_filled_from_the_reports_json():
     assert "old 9.9" not in got and f"profile **{rep['profile']}**" in got
     for row in rows:
         assert row["figure"] in got and row["title"] in got
-        assert f"**{reproduce._fmt(row['mean'])}** [{reproduce._fmt(row['ci_low'])}," in got
+        assert f"**{report._fmt(row['mean'])}** [{report._fmt(row['ci_low'])}," in got
     others = {r["title"] for r in rep["rows"]} - {r["title"] for r in rows}
     assert rep["commit"]["commit"][:12] in got and not any(f"| {t} |" in got for t in others)
     assert "Not in the report yet" in body(new, "ur5")
@@ -176,15 +175,15 @@ def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path, monkey
     the time left: the runs not started at their estimates, the runs in training at theirs less
     the time they have run, each scaled by the finished runs' walls over their estimates, over
     the runs at a time."""
-    monkeypatch.setattr(reproduce, "expected_wall", lambda config: config["est"])
+    monkeypatch.setattr(schedule, "expected_wall", lambda config: config["est"])
     lines = []
     a, b, c, d = (
-        reproduce.Job(e, tmp_path, [], {"est": est})
-        for e, est in zip(reproduce.EXPERIMENTS, (100.0, 100.0, 40.0, 200.0), strict=False)
+        jobs.Job(e, tmp_path, [], {"est": est})
+        for e, est in zip(experiments.EXPERIMENTS, (100.0, 100.0, 40.0, 200.0), strict=False)
     )
-    prog = reproduce.Progress(total=5, todo=[a, b, c, d], procs=2, say=lines.append)
+    prog = schedule.Progress(total=5, todo=[a, b, c, d], procs=2, say=lines.append)
     # runs at a time are started the longest first (the equal a and b in their order)
-    assert reproduce.longest_first([c, a, d, b], prog.expected) == [d, a, b, c]
+    assert schedule.longest_first([c, a, d, b], prog.expected) == [d, a, b, c]
     prog.started(a, now=0.0)
     prog.started(b, now=0.0)
     a.wall_s = 50.0
@@ -209,12 +208,12 @@ def test_the_time_estimates_are_the_committed_reports_walls():
     rep = json.loads(docblocks.REPORT.read_text())
     if rep["profile"] != "full":
         pytest.skip(f"the committed report is the {rep['profile']} profile")
-    exps = {e.name: e for e in reproduce.EXPERIMENTS}
+    exps = {e.name: e for e in experiments.EXPERIMENTS}
     walls = {r["experiment"]: r["wall_s"] for r in rep["rows"]}
     assert len(walls) >= 10
     for name, wall in walls.items():
-        flags = reproduce.train_flags(exps[name], "full", None, 0)
-        est = reproduce.expected_wall(reproduce.expected_config(flags, docblocks.REPORT.parent))
+        flags = experiments.train_flags(exps[name], "full", None, 0)
+        est = schedule.expected_wall(jobs.expected_config(flags, docblocks.REPORT.parent))
         assert 1 / 1.6 < wall / est < 1.6, (name, wall, est)
 
 
@@ -222,12 +221,12 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     """``Progress.tick``: every ``every_s`` a line on the run in training, read from the
     metrics.jsonl that train.py appends after each chunk: its iteration and policy and the time
     left for it and for the suite; nothing while it has trained nothing new."""
-    monkeypatch.setattr(reproduce, "expected_wall", lambda config: config["est"])
+    monkeypatch.setattr(schedule, "expected_wall", lambda config: config["est"])
     lines = []
-    exp = reproduce.EXPERIMENTS[0]
-    job = reproduce.Job(exp, tmp_path, [], {"iterations": 20, "policies": 2, "est": 400.0})
-    later = reproduce.Job(reproduce.EXPERIMENTS[1], tmp_path, [], {"est": 560.0})
-    prog = reproduce.Progress(total=3, todo=[job, later], procs=1, say=lines.append, every_s=60)
+    exp = experiments.EXPERIMENTS[0]
+    job = jobs.Job(exp, tmp_path, [], {"iterations": 20, "policies": 2, "est": 400.0})
+    later = jobs.Job(experiments.EXPERIMENTS[1], tmp_path, [], {"est": 560.0})
+    prog = schedule.Progress(total=3, todo=[job, later], procs=1, say=lines.append, every_s=60)
 
     def rows(first, n):  # n iterations of 2 seeds, policy of each
         with open(tmp_path / rundir.METRICS, "a") as f:
@@ -269,7 +268,7 @@ def test_a_line_on_the_run_in_training_every_minute_from_its_progress_file(tmp_p
     prog.started(job, now=1000.0)
     (tmp_path / rundir.METRICS).write_text("")
     rows(0, 20)
-    assert reproduce._left(job) == 0.5  # a run to resume is estimated by its part left
+    assert schedule._left(job) == 0.5  # a run to resume is estimated by its part left
     prog.tick(now=1100.0)
     assert len(lines) == 3
     rows(20, 10)  # 10 iterations in 200 s: 10 left, 200 s; the run not started: 560 s
@@ -287,9 +286,9 @@ def test_between_policies_the_line_says_the_archive_work_and_the_time_left_count
     import time
 
     lines = []
-    exp = reproduce.EXPERIMENTS[0]
-    job = reproduce.Job(exp, tmp_path, [], {"iterations": 10, "policies": 4})
-    prog = reproduce.Progress(total=1, todo=[job], procs=1, say=lines.append, every_s=60)
+    exp = experiments.EXPERIMENTS[0]
+    job = jobs.Job(exp, tmp_path, [], {"iterations": 10, "policies": 4})
+    prog = schedule.Progress(total=1, todo=[job], procs=1, say=lines.append, every_s=60)
 
     def rows(first, n):
         with open(tmp_path / rundir.METRICS, "a") as f:
@@ -356,7 +355,7 @@ def test_sigterm_in_a_host_callback_stops_the_suite_with_143_in_one_line(capsys)
 def test_the_docs_quote_the_committed_report():
     """README.md's and docs/RESULTS.md's report blocks hold the committed
     docs/REPRODUCTION.json's rows (``python -m nsjax.cli.docblocks`` refreshes them)."""
-    assert docblocks.main(["--check"]) == 0
+    assert docblocks_cli.main(["--check"]) == 0
     texts = [d.read_text() for d in docblocks.DOCS]
     assert all(docblocks.BLOCK.search(t) for t in texts)
 
@@ -380,11 +379,11 @@ def test_bad_input_is_one_line_and_exit_2(argv, what, tmp_path, capsys):
 def test_every_table_and_profile_makes_valid_configs(tmp_path):
     """Each experiment's flags, in each profile, make a config train.py accepts; --only and
     the tables cover the thesis's list."""
-    assert set(reproduce.TABLES) == {e.table for e in reproduce.EXPERIMENTS}
-    for exp in reproduce.EXPERIMENTS:
+    assert set(experiments.TABLES) == {e.table for e in experiments.EXPERIMENTS}
+    for exp in experiments.EXPERIMENTS:
         for profile in ("full", "quick", "tiny"):
-            cfg = reproduce.expected_config(
-                reproduce.train_flags(exp, profile, None, 0), tmp_path / exp.name
+            cfg = jobs.expected_config(
+                experiments.train_flags(exp, profile, None, 0), tmp_path / exp.name
             )
             assert cfg["seeds"] == (exp.seeds if profile == "full" else exp.quick_seeds)
             if profile == "full":  # the thesis's sizes (Table 10)
@@ -414,13 +413,13 @@ def test_bootstrap_mean():
 
 
 def test_a_profile_overrides_a_flag_in_place_never_names_it_twice():
-    assert reproduce.override(["--env", "maze", "--policies", "5"], ["--policies", "3"]) == [
+    assert experiments.override(["--env", "maze", "--policies", "5"], ["--policies", "3"]) == [
         "--env",
         "maze",
         "--policies",
         "3",
     ]
-    assert reproduce.override(["--a", "1"], ["--hidden", "16", "8", "--b", "-1"]) == [
+    assert experiments.override(["--a", "1"], ["--hidden", "16", "8", "--b", "-1"]) == [
         "--a",
         "1",
         "--hidden",
@@ -429,7 +428,7 @@ def test_a_profile_overrides_a_flag_in_place_never_names_it_twice():
         "--b",
         "-1",
     ]
-    for exp in reproduce.EXPERIMENTS:
+    for exp in experiments.EXPERIMENTS:
         for profile in ("full", "quick", "tiny"):
-            named = [f for f in reproduce.train_flags(exp, profile, None, 0) if f[:2] == "--"]
+            named = [f for f in experiments.train_flags(exp, profile, None, 0) if f[:2] == "--"]
             assert len(named) == len(set(named)), (exp.name, profile, named)

@@ -12,10 +12,9 @@ import numpy as np
 import pytest
 from conftest import TINY_AE_ARGS as ARGS  # the session's tiny_ae_run
 
-from nsjax import rundir
 from nsjax.cli import train
 from nsjax.config import RunConfig
-from nsjax.driver import checkpoint
+from nsjax.driver import checkpoint, rundir
 from nsjax.driver import runner as loop
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))

@@ -11,10 +11,13 @@ from test_eval import write_policies_run
 
 import envs
 from nsjax import config as config_lib
-from nsjax import ppo, rundir
+from nsjax import ppo
+from nsjax.analysis import policy as policy_lib
 from nsjax.analysis import robust
+from nsjax.analysis import robust as robust_lib
 from nsjax.cli import evaluate as eval_cli
 from nsjax.config import PPOConfig
+from nsjax.driver import rundir
 
 GOAL = np.array([0.0, -4.0])
 # 2e-5 m outside the goal's 0.45 m: a uniform move of up to 1e-4 m puts about 40% inside
@@ -93,7 +96,7 @@ def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
         policy_fastest_goal_iteration=[0, -1], policy_last_goal_iteration=[2, -1]
     )
     rundir.write_summary(run, summary)
-    monkeypatch.setattr(eval_cli, "_make_env", lambda cfg: _env())
+    monkeypatch.setattr(policy_lib, "run_env", lambda cfg: _env())
     monkeypatch.setattr(config_lib, "episode_length", lambda cfg: 3)
     assert eval_cli.main([str(run), "--no-plots", "--robust", "16"]) == 0
     text = capsys.readouterr().out
@@ -138,7 +141,7 @@ def test_eval_dead_end_split(tmp_path, monkeypatch, capsys):
     params = jax.tree.map(lambda x: x[None], term.init(jax.random.key(3)).params)  # [1, 1, ...]
     rundir.save_params(run, "archive", {"params": params, "count": np.ones((1,), np.int32)})
     monkeypatch.setattr(
-        eval_cli, "_make_env", lambda c: envs.make("maze", episode_length=40, start=(0.0, -1.0))
+        policy_lib, "run_env", lambda c: envs.make("maze", episode_length=40, start=(0.0, -1.0))
     )
     monkeypatch.setattr(config_lib, "episode_length", lambda c: 40)
     assert eval_cli.main([str(run), "--no-plots", "--dead-end"]) == 0
@@ -157,8 +160,8 @@ def test_eval_dead_end_split(tmp_path, monkeypatch, capsys):
 def test_a_model_that_missed_the_exact_start_counts_by_its_moved_starts():
     """``--best-by success`` may keep an actor whose recorded episode (the exact start) missed
     the goal: robust, it counts for the path most of its moved episodes took."""
-    assert eval_cli.robust_path(["none", "right", "left", "right"]) == "right"
-    assert eval_cli.robust_path(["left", "right"]) == "left"  # a tie: left first
-    assert eval_cli.robust_path(["none", "none"]) == "none"
-    assert eval_cli.counted_path({"path": "left", "robust_path": "right"}) == "left"
-    assert eval_cli.counted_path({"path": "none", "robust_path": "right"}) == "right"
+    assert robust_lib.robust_path(["none", "right", "left", "right"]) == "right"
+    assert robust_lib.robust_path(["left", "right"]) == "left"  # a tie: left first
+    assert robust_lib.robust_path(["none", "none"]) == "none"
+    assert robust_lib.counted_path({"path": "left", "robust_path": "right"}) == "left"
+    assert robust_lib.counted_path({"path": "none", "robust_path": "right"}) == "right"

@@ -7,8 +7,8 @@ LSTM-AE novelty escapes it (thesis section 7.2; docs/RESULTS.md has the full 5-s
 import numpy as np
 import pytest
 
-from nsjax import rundir
 from nsjax.cli import train
+from nsjax.driver import rundir
 
 pytestmark = pytest.mark.slow
 

@@ -1,9 +1,9 @@
-"""summary.json's typed schema (nsjax.summary): JSON round trip key for key, and the merge of
+"""summary.json's typed schema (nsjax.driver.summary): JSON round trip key for key, and the merge of
 a --procs sweep."""
 
 import json
 
-from nsjax.summary import PolicyInfo, Summary
+from nsjax.driver.summary import PolicyInfo, Summary
 
 
 def _part(first_seed_value, run_s, n_seeds=2):

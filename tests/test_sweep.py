@@ -11,9 +11,8 @@ import numpy as np
 import pytest
 from conftest import TINY_LSTM_ARGS as ARGS  # the session's tiny_run, 1 process
 
-from nsjax import rundir
 from nsjax.cli import train
-from nsjax.driver import sweep
+from nsjax.driver import rundir, sweep
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 

@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from conftest import TINY  # the tiny_run and tiny_ae_run fixtures' flags
 
-from nsjax import rundir
 from nsjax.cli import train
 from nsjax.config import RunConfig, snapshot_iterations, validate
+from nsjax.driver import progress, rundir
 
 
 def test_run_directory_is_complete(tiny_run, capsys):
@@ -87,6 +87,7 @@ def test_best_policy_is_kept_saved_and_reproduces_its_return(tiny_run, capsys):
     import shutil
 
     from nsjax import load_policy
+    from nsjax.analysis import evaluation
     from nsjax.cli import evaluate as eval_cli
 
     run = rundir.load(tiny_run)
@@ -99,7 +100,7 @@ def test_best_policy_is_kept_saved_and_reproduces_its_return(tiny_run, capsys):
     action = np.asarray(pol.act(np.zeros(4, np.float32)))
     assert action.shape == (2,) and np.all(np.abs(action) <= 1.0)
     # the saved actors, re-run from the starts training drew, give the recorded returns
-    rows = eval_cli.rerun(run)
+    rows = evaluation.rerun(run)
     assert {(r["seed"], r["which"]) for r in rows} == {(0, "best"), (0, "last"), (1, "best"),
                                                         (1, "last")}  # fmt: skip
     for r in rows:
@@ -160,14 +161,12 @@ def test_the_work_between_policies_says_a_line_when_it_starts_and_while_it_runs(
     import threading
     import time
 
-    from nsjax.cli import train
-
     now = time.time()
     info = {"active": True, "policy": 2, "policies": 8, "started": now - 240, "ends": []}
     first = "policy 3/8 done; before policy 4: collecting the archive's data and training its AE"
-    assert train.phase_line(info, now) == f"{first}, 4 min in"
+    assert progress.phase_line(info, now) == f"{first}, 4 min in"
     info["ends"] = [{"policy": 1, "seconds": 540.0}]
-    assert train.phase_line(info, now) == f"{first}, 4 min in (policy 2's took 9 min)"
+    assert progress.phase_line(info, now) == f"{first}, 4 min in (policy 2's took 9 min)"
     lines, three = [], threading.Event()
 
     def say(line):
@@ -175,7 +174,7 @@ def test_the_work_between_policies_says_a_line_when_it_starts_and_while_it_runs(
         if len(lines) >= 3:
             three.set()
 
-    ticker = train.PhaseTicker(say, every_s=0.01)
+    ticker = progress.PhaseTicker(say, every_s=0.01)
     ticker(info)
     assert lines and lines[0].startswith(first)  # at once
     assert three.wait(5.0)  # and again while it runs
@@ -193,7 +192,7 @@ def test_the_procs_parent_says_its_processes_work_between_policies(tmp_path):
     for p in parts:
         p.mkdir()
     lines = []
-    phases = train.SweepPhases(parts, lines.append, every_s=60)
+    phases = progress.SweepPhases(parts, lines.append, every_s=60)
     assert phases.poll(1000.0) is None  # no phase.json yet
     rundir.write_phase(parts[1], {"active": True, "policy": 1, "policies": 4, "started": 900.0})
     line = phases.poll(1000.0)

@@ -1,11 +1,11 @@
 """A trained policy as a library object: ``load_policy(run_dir, seed, which)``.
 
 The actor of thesis section 3.2 (``nsjax.networks.Actor``) read back from a run directory's orbax
-checkpoints (``nsjax.rundir``): the best-evaluated one (``which="best"``), the one training ended
-with (``"final"``), or the intermediate policy saved after a given iteration (an ``int``, one of
-``snapshot_iterations``). ``Policy.act(obs [..., obs_dim]) -> action [..., act_dim]`` is the
-deterministic action the evaluation episodes take: the Gaussian mean, clipped to the action
-bounds.
+checkpoints (``nsjax.driver.rundir``): the best-evaluated one (``which="best"``), the one
+training ended with (``"final"``), or the intermediate policy saved after a given iteration (an
+``int``, one of ``snapshot_iterations``). ``Policy.act(obs [..., obs_dim]) -> action [...,
+act_dim]`` is the deterministic action the evaluation episodes take: the Gaussian mean, clipped
+to the action bounds.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.facts import ACTION_HIGH, ACTION_LOW
-from nsjax import rundir
+from nsjax.driver import rundir
 from nsjax.networks import Actor
 
 
@@ -75,7 +75,7 @@ def load_actors(run_dir: str | Path, which: str | int = "best") -> Any:
 
 def load_policy(run_dir: str | Path, seed: int = 0, which: str | int = "best") -> Policy:
     """Seed ``seed``'s actor of ``which`` from a finished run directory, with a jitted
-    deterministic ``act``. Raises ``nsjax.rundir.RunDirError`` with a fix for a missing or
+    deterministic ``act``. Raises ``nsjax.driver.rundir.RunDirError`` with a fix for a missing or
     broken run and ``ValueError`` for a bad ``seed`` or ``which``."""
     run = rundir.load(run_dir)
     if not 0 <= seed < run.config.seeds:
@@ -84,3 +84,10 @@ def load_policy(run_dir: str | Path, seed: int = 0, which: str | int = "best") -
     params = jax.tree.map(lambda x: jnp.asarray(x[seed]), actors)
     act = jax.jit(deterministic_act(actor_module(run.config, params), params))
     return Policy(params=params, act=act, seed=seed, which=which)
+
+
+def run_env(cfg):
+    """The env of run config ``cfg`` (``nsjax.config.make_env``), host envs in this process."""
+    from nsjax import config as config_lib
+
+    return config_lib.make_env(cfg, workers=0)

@@ -74,3 +74,148 @@ __all__ = [
     "robust_episodes",
     "robust_success",
 ]
+
+
+def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
+    """The saved actors ``robust`` re-runs: name -> (actors ``[S, P, ...]``, their iterations
+    ``[S][P]``, -1 where there is none). ``final``: each policy's last evaluated actor; with
+    ``checkpoints/models`` each policy's ``best``, ``fastest`` and ``last`` goal-reaching one;
+    without it (older runs) the run's best actor as its policy's ``best``."""
+    import jax
+    import numpy as np
+
+    from nsjax.analysis.evaluation import read_summary
+    from nsjax.driver import rundir
+
+    cfg, path = run.config, run.path
+    n_s, n_p, n_it = cfg.seeds, cfg.policies, cfg.iterations
+    summ = read_summary(run).seeds
+    pol_its = [int(i) for i in run.trajectories.get("policy_iterations", [n_it - 1])]
+    if n_p > 1:
+        final = rundir.load_params(path, "policies")
+    else:  # the last snapshot is the last evaluated actor (checkpoints/final is after its update)
+        final = jax.tree.map(lambda x: x[:, -1:], rundir.load_params(path, "snapshots"))
+    out = {"final": (final, [pol_its for _ in range(n_s)])}
+    if (path / rundir.CHECKPOINTS / "models").exists():
+        m = rundir.load_params(path, "models")
+        for name, key in (
+            ("best", "policy_best_iteration"),
+            ("fastest", "policy_fastest_goal_iteration"),
+            ("last", "policy_last_goal_iteration"),
+        ):
+            out[name] = (m[name], [[int(i) for i in getattr(summ[s], key)] for s in range(n_s)])
+    elif (path / rundir.CHECKPOINTS / "best").exists():
+        best = rundir.load_params(path, "best")  # [S, ...]
+        its = [[-1] * n_p for _ in range(n_s)]
+        for s in range(n_s):
+            it = int(summ[s].best_iteration)
+            its[s][it // n_it] = it
+        out["best"] = (jax.tree.map(lambda x: np.repeat(x[:, None], n_p, axis=1), best), its)
+    return out
+
+
+def robust_path(paths: list[str]) -> str:
+    """The path most of a model's goal-reaching episodes from the moved starts took
+    (``paths``: each start's ``metrics.maze_path``; 'left' before 'right' on a tie), 'none'
+    when none reached the goal."""
+    from nsjax.analysis import metrics
+
+    counts = {p: paths.count(p) for p in metrics.PATHS}
+    top = max(counts.values())
+    return next(p for p in metrics.PATHS if counts[p] == top) if top else "none"
+
+
+def counted_path(model: dict[str, Any]) -> str:
+    """The path a robustly successful model counts for: its recorded one (the exact start's
+    episode), or, where that names none (it missed the goal from the exact start), the one
+    most of its episodes from the moved starts took (``robust_path``)."""
+    from nsjax.analysis import metrics
+
+    return model["path"] if model["path"] in metrics.PATHS else model["robust_path"]
+
+
+def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str) -> None:
+    """Robust success (``nsjax.analysis.robust``) of every saved model of every policy, added
+    to ``result``: per seed ``robust_models`` (per policy: name -> iteration, recorded path,
+    the path most of its goal-reaching episodes from the moved starts took, success rate from
+    ``n_starts`` perturbed starts) and the Table 12 counts with robust success,
+    ``distinct_paths_robust`` (final policies) and ``distinct_paths_thesis_robust`` (any saved
+    model of a policy), a model counting for ``counted_path``; means with bootstrap intervals
+    in the aggregate."""
+    import jax
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax import ppo
+    from nsjax.analysis import metrics, stats
+    from nsjax.analysis import policy as policy_lib
+    from nsjax.analysis import robust as robust_lib
+    from nsjax.driver import rundir
+
+    cfg = run.config
+    if cfg.env != "maze":
+        raise rundir.RunDirError(f"--robust takes a Deceptive Maze run; {run.path} is {cfg.env}")
+    models = _robust_models(run)
+    # every (seed, policy, model) with an actor, in one stacked batch
+    picks = [
+        (s, p, name, its[s][p])
+        for name, (_, its) in models.items()
+        for s in range(cfg.seeds)
+        for p in range(cfg.policies)
+        if its[s][p] >= 0
+    ]
+    actors = jax.tree.map(
+        lambda *xs: np.stack(xs),
+        *[jax.tree.map(lambda x, s=s, p=p: x[s, p], models[n][0]) for s, p, n, _ in picks],
+    )
+    env = policy_lib.run_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    length = config_lib.episode_length(cfg)
+    key_starts, key_roll = jax.random.split(jax.random.key(0))
+
+    @jax.jit
+    def run_all(actors):
+        starts = robust_lib.perturbed_starts(env, key_starts, n_starts, scale, noise)
+        return robust_lib.robust_episodes(env, nets, actors, starts, length, key_roll)
+
+    episodes = jax.device_get(run_all(actors))
+    rates = np.asarray(episodes.success).mean(axis=1)  # [M]
+    # the path each model takes from the moved starts (--best-by success may keep an actor
+    # whose recorded episode, from the exact start, missed the goal)
+    moved_paths = [
+        robust_path(metrics.maze_paths(np.swapaxes(xy, 0, 1), lens))
+        for xy, lens in zip(episodes.xy, episodes.length, strict=True)
+    ]
+    level = robust_lib.ROBUST_LEVEL
+    for r in result["per_seed"]:
+        s = r["seed"]
+        paths = metrics.maze_paths(run.trajectories["eval_xy"][s], run.trajectories["eval_len"][s])
+        table: list[dict[str, Any]] = [{} for _ in range(cfg.policies)]
+        for (ps, p, name, it), rate, moved in zip(picks, rates, moved_paths, strict=True):
+            if ps == s:
+                table[p][name] = {
+                    "iteration": it,
+                    "path": paths[it],
+                    "robust_path": moved,
+                    "success": float(rate),
+                }
+        ok = lambda m: m["success"] >= level
+        finals = [counted_path(m["final"]) for m in table if ok(m["final"])]
+        anys = [counted_path(m) for t in table for m in t.values() if ok(m)]
+        r.update(
+            robust_models=table,
+            distinct_paths_robust=metrics.distinct_successful_paths(finals),
+            distinct_paths_thesis_robust=metrics.distinct_successful_paths(anys),
+        )
+    agg = result["aggregate"]
+    agg["robust"] = {
+        "starts": n_starts,
+        "scale": scale,
+        "noise": noise,
+        "level": level,
+        "models": sorted(models),
+    }
+    for name in ("distinct_paths_robust", "distinct_paths_thesis_robust"):
+        agg["intervals"][name] = stats.as_dict(
+            stats.bootstrap_mean([r[name] for r in result["per_seed"]])
+        )

@@ -4,7 +4,7 @@
 * 1: a ``--procs`` child process failed (``nsjax.driver.sweep.SweepError``);
 * 2: bad input: a flag, a config, a run directory or a checkpoint to mend (the message says
   how), nothing overwritten (any ``ValueError`` while the input is read;
-  ``nsjax.rundir.RunDirError`` and its ``nsjax.driver.checkpoint.CheckpointError`` at any
+  ``nsjax.driver.rundir.RunDirError`` and its ``nsjax.driver.checkpoint.CheckpointError`` at any
   time; ``envs.MissingExtra``, an env whose extra is not installed, at any time); a release
   outside the tested ranges (``nsjax.versions``), before anything else;
 * 3: a picture could not be rendered (``nsjax.analysis.plots.RenderError``);
@@ -43,7 +43,7 @@ TABLE: tuple[tuple[str, str, int], ...] = (
     ("nsjax.driver.runner", "Diverged", 4),
     ("nsjax.analysis.plots", "RenderError", 3),
     ("nsjax.driver.sweep", "SweepError", 1),
-    ("nsjax.rundir", "RunDirError", BAD_INPUT),  # CheckpointError is a RunDirError
+    ("nsjax.driver.rundir", "RunDirError", BAD_INPUT),  # CheckpointError is a RunDirError
     ("envs", "MissingExtra", BAD_INPUT),  # an env whose extra is not installed
 )
 

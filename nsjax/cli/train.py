@@ -2,7 +2,7 @@
 
 A thin CLI over ``nsjax.trainer.make_train``: parse the typed config, build the env and the
 trainer, compile one vmapped chunk of iterations, run the chunks with a progress bar, and
-write the run directory (``nsjax.rundir``). All seeds train side by side in one program.
+write the run directory (``nsjax.driver.rundir``). All seeds train side by side in one program.
 """
 
 from __future__ import annotations
@@ -10,10 +10,10 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-import threading
-import time
 from datetime import datetime
 from pathlib import Path
+
+from nsjax.driver.progress import PhaseTicker, SweepPhases
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -155,8 +155,8 @@ def main(argv: list[str] | None = None) -> int:
         from nsjax.driver import devices
 
         devices.initialize_distributed()
-    from nsjax import rundir
     from nsjax.cli import exits
+    from nsjax.driver import rundir
 
     if ns.resume:
         return _resume(ns, argv)
@@ -193,7 +193,7 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
     """The run's config: from ``--config FILE`` (a run's config.json), else from the flags."""
     import envs
     from nsjax import config as config_lib
-    from nsjax import rundir
+    from nsjax.driver import rundir
 
     if ns.config:
         extra = _config_flags(argv)
@@ -281,8 +281,7 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
     """Train ``cfg`` in ``procs`` pinned processes (``nsjax.driver.sweep``) and merge their runs."""
     import shutil
 
-    from nsjax import rundir
-    from nsjax.driver import checkpoint, sweep
+    from nsjax.driver import checkpoint, rundir, sweep
 
     if not resume:
         rundir.write_config(run_path, cfg)
@@ -319,9 +318,8 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
 
 
 def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
-    from nsjax import rundir
     from nsjax.cli import exits
-    from nsjax.driver import checkpoint, sweep
+    from nsjax.driver import checkpoint, rundir, sweep
 
     extra = [a for a in _config_flags(argv) if a != "--out"]
     if extra or "--out" in [a.split("=")[0] for a in argv]:
@@ -406,97 +404,6 @@ def _sayer(bar, quiet: bool):
     return say
 
 
-#: seconds between the lines on the work between two policies (``PhaseTicker``)
-PHASE_EVERY_S = 60.0
-
-
-def duration(s: float) -> str:
-    """``s`` seconds for a progress line: "45 s", "12 min", "2.5 h"."""
-    if s < 90:
-        return f"{s:.0f} s"
-    if s < 2 * 3600:
-        return f"{s / 60:.0f} min"
-    return f"{s / 3600:.1f} h"
-
-
-def phase_line(info: dict, now: float | None = None) -> str:
-    """One line on the work between two policies, from phase.json's ``info``
-    (``nsjax.rundir.read_phase``) at Unix time ``now``: which policy ended, how long the work
-    has run, and how long the last one took (an estimate; the first has none)."""
-    now = time.time() if now is None else now
-    p, n = int(info["policy"]), int(info["policies"])
-    line = (
-        f"policy {p + 1}/{n} done; before policy {p + 2}: collecting the archive's data and "
-        f"training its AE, {duration(max(now - float(info['started']), 0.0))} in"
-    )
-    ends = info.get("ends") or []
-    if ends:
-        last = ends[-1]
-        line += f" (policy {int(last['policy']) + 1}'s took {duration(float(last['seconds']))})"
-    return line
-
-
-class PhaseTicker:
-    """Says ``phase_line`` when the work between two policies starts and every ``every_s``
-    while it runs (the runner's ``phase`` hook; the compiled work itself reports nothing)."""
-
-    def __init__(self, say, every_s: float = PHASE_EVERY_S):
-        self.say, self.every_s = say, every_s
-        self.stop: threading.Event | None = None
-        self.thread: threading.Thread | None = None
-
-    def __call__(self, info: dict | None) -> None:
-        if self.stop is not None:  # the work ended (or a new one starts)
-            self.stop.set()
-            self.thread.join()
-            self.stop = self.thread = None
-        if info is None:
-            return
-        self.say(phase_line(info))
-        stop = self.stop = threading.Event()
-
-        def loop():
-            while not stop.wait(self.every_s):
-                self.say(phase_line(info))
-
-        self.thread = threading.Thread(target=loop, name="nsjax-phase", daemon=True)
-        self.thread.start()
-
-
-class SweepPhases:
-    """The ``--procs`` parent's lines on its processes' work between policies: each process
-    writes its own phase.json (``procs/p<i>``); ``poll`` says ``phase_line`` of the one furthest
-    behind when a process's work starts and every ``every_s`` while any runs."""
-
-    def __init__(self, parts: list[Path], say, every_s: float = PHASE_EVERY_S):
-        self.parts, self.say, self.every_s = list(parts), say, every_s
-        self.seen: set[tuple[str, float]] = set()
-        self.last = float("-inf")
-
-    def poll(self, now: float | None = None) -> str | None:
-        from nsjax import rundir
-
-        now = time.time() if now is None else now
-        active = {}
-        for part in self.parts:
-            info = rundir.read_phase(part)
-            if info and info.get("active"):
-                active[str(part)] = info
-        if not active:
-            return None
-        new = {(k, float(v["started"])) for k, v in active.items()} - self.seen
-        if not new and now - self.last < self.every_s:
-            return None
-        self.seen |= new
-        self.last = now
-        info = min(active.values(), key=lambda v: (int(v["policy"]), float(v["started"])))
-        line = phase_line(info, now)
-        if len(self.parts) > 1:
-            line += f" ({len(active)} of {len(self.parts)} processes in this work)"
-        self.say(line)
-        return line
-
-
 def train(
     cfg,
     env,
@@ -512,9 +419,9 @@ def train(
     (``nsjax.driver.runner.run``,
     with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
     process (``nsjax.driver.watchdog``)."""
-    from nsjax import rundir
     from nsjax.cli import exits
     from nsjax.driver import devices as devices_lib
+    from nsjax.driver import rundir
     from nsjax.driver import runner as loop
     from nsjax.driver.watchdog import Watchdog
 
@@ -571,7 +478,7 @@ def _compiled_marker(kick):
 def print_summary(summary_json: dict, run_path: Path) -> None:
     """The end of a run: its steps per second and each seed's returns (``summary_json``:
     summary.json's content, which ``runner.run`` and ``sweep.merge`` return)."""
-    from nsjax.summary import Summary
+    from nsjax.driver.summary import Summary
 
     summary = Summary.from_json(summary_json)
     print(f"\nrun directory: {run_path}")

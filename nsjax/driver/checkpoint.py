@@ -35,8 +35,8 @@ from typing import Any
 
 import numpy as np
 
-from nsjax import rundir
-from nsjax.rundir import CHECKPOINTS, RunDirError
+from nsjax.driver import rundir
+from nsjax.driver.rundir import CHECKPOINTS, RunDirError
 
 TRAIN = "train"
 PREFIX = "step_"

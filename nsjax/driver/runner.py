@@ -42,12 +42,11 @@ import numpy as np
 from envs.hooks import binds_simulators, release, simulator_counts
 from nsjax import config as config_lib
 from nsjax import keys as keys_lib
-from nsjax import rundir
 from nsjax.config import RunConfig
-from nsjax.driver import checkpoint
+from nsjax.driver import checkpoint, rundir
 from nsjax.driver import devices as devices_lib
+from nsjax.driver.summary import PolicyInfo, SeedSummary, Summary
 from nsjax.keys import seed_keys
-from nsjax.summary import PolicyInfo, SeedSummary, Summary
 from nsjax.trainer import best_of_policies, make_train
 
 

@@ -34,8 +34,8 @@ from pathlib import Path
 import numpy as np
 
 from nsjax import config as config_lib
-from nsjax import rundir
-from nsjax.summary import Summary
+from nsjax.driver import rundir
+from nsjax.driver.summary import Summary
 
 PROCS = "procs"
 

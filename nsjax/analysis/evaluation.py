@@ -1,0 +1,335 @@
+"""The evaluation of one finished run: the rows ``eval.py`` prints and writes to ``eval.json``.
+
+Thesis sections 5, 6.4 and 7.2, read off a run directory (``nsjax.driver.rundir.load``):
+
+* evaluation return, final and best; for an env with a goal the evaluation success (final, mean
+  over iterations) and the first iteration with a success (training envs / evaluation episodes);
+* the intermediate policies' (snapshots') trajectories: Frechet distance matrix, unique ones by
+  the consecutive rule (thesis Table 14; policy 1 counts by convention) and against all (Table
+  13), threshold 2.5 by default; for a run of several policies (``--policies N``, thesis
+  section 6) the same for the final trajectory of each policy instead (``compared:
+  policies``; Tables 13 and 15 count ``unique_vs_all`` of N);
+* Deceptive Maze: which corridor (left / right) each successful snapshot (or policy) took, and
+  how many of the two paths the run found (Table 12: distinct successful paths among a run's
+  policies: their final actors, and each policy's best-evaluated iteration);
+* UR5: the IK configuration (one of 8, ``nsjax.analysis.ur5_ik``) of each snapshot whose
+  deterministic episode reached the target, and how many distinct ones each run found (Table 11).
+
+The best policy of each seed (the actor with the best deterministic evaluation return, kept by
+the training step) is reported beside the final one. ``rerun`` loads the saved best and
+last-evaluated actors from the checkpoints, re-runs their evaluation episodes from the same
+starts, and returns the returns next to the recorded ones.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+EVAL_JSON = "eval.json"
+
+
+def _clean(x: Any) -> Any:
+    """JSON-safe: numpy to Python, NaN/inf to None."""
+    import numpy as np
+
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, np.generic):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return None
+    return x
+
+
+def _has(a) -> bool:
+    import numpy as np
+
+    return bool(np.size(a)) and not bool(np.all(np.isnan(a)))
+
+
+def read_summary(run) -> Any:
+    """``run``'s summary.json as the typed ``nsjax.driver.summary.Summary``; ``RunDirError``
+    with one line for a summary that does not fit the schema."""
+    from nsjax.driver import rundir
+    from nsjax.driver.summary import Summary
+
+    try:
+        return Summary.from_json(run.summary)
+    except (KeyError, TypeError, ValueError) as e:
+        raise rundir.RunDirError(
+            f"{run.path / rundir.SUMMARY} does not fit summary.json's schema "
+            f"({type(e).__name__}: {e}); train the run again"
+        ) from None
+
+
+def snapshot_distances(xy, lengths):
+    """``[S, K, K]`` Frechet matrices of the ``[S, K, T, 2]`` snapshot trajectories."""
+    import jax
+    import numpy as np
+
+    from nsjax.analysis import frechet
+
+    return np.asarray(jax.jit(jax.vmap(frechet.pairwise))(xy, lengths), dtype=np.float64)
+
+
+def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]:
+    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
+    ``ik_sampled``: UR5 only, sampled-action episodes per snapshot besides the deterministic
+    one whose IK configurations are counted too."""
+    import numpy as np
+
+    from nsjax.analysis import metrics, stats
+    from nsjax.analysis.ur5_ik import ur5_ik_configurations
+    from nsjax.driver import rundir
+
+    cfg, tr, summary = run.config, run.trajectories, read_summary(run)
+    s_count = cfg.seeds
+    is_maze = cfg.env == "maze"
+    ret = run.metric("eval_return")
+    ev_succ = run.metric("eval_success")
+    tr_succ = run.metric("success_rate")
+    has_success = summary.has_success  # train.py records whether the env has a goal
+    compared = "policies" if cfg.policies > 1 else "snapshots"
+    prefix = "policy" if cfg.policies > 1 else "snapshot"
+    if f"{prefix}_xy" not in tr:
+        raise rundir.RunDirError(f"{run.path} has no {prefix}_xy: train it again")
+    snap_iters = np.asarray(tr[f"{prefix}_iterations"], dtype=int)
+    snap_xy = np.asarray(tr[f"{prefix}_xy"], dtype=np.float32)
+    snap_len = np.asarray(tr[f"{prefix}_len"], dtype=np.int32)
+    k = snap_xy.shape[1]
+    dist = snapshot_distances(snap_xy, snap_len)
+    snap_ret = metrics.at_iterations(ret, snap_iters)
+    first_ev = metrics.first_success(ev_succ)
+    first_tr = metrics.first_success(tr_succ)
+    rate = metrics.success_rate(ev_succ)
+
+    is_ur5 = cfg.env == "ur5"
+    ik_configs, ik_envs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else (None, None)
+    seeds = []
+    for s in range(s_count):
+        cons = metrics.unique_consecutive_mask(dist[s], threshold)
+        alls = metrics.unique_vs_all_mask(dist[s], threshold)
+        row = {
+            "seed": s,
+            "eval_return_final": float(ret[s, -1]),
+            "eval_return_best": float(np.nanmax(ret[s])) if _has(ret[s]) else math.nan,
+            "snapshot_iterations": snap_iters,
+            "snapshot_eval_return": snap_ret[s],
+            "frechet": dist[s],
+            "consecutive_distances": dist[s][np.arange(1, k), np.arange(k - 1)],
+            "unique_consecutive": int(cons.sum()),
+            "unique_consecutive_mask": cons,
+            "unique_vs_all": int(alls.sum()),
+            "unique_vs_all_mask": alls,
+        }
+        if has_success:
+            row.update(
+                eval_success_final=float(ev_succ[s, -1]),
+                success_rate=float(rate[s]),
+                first_success_eval=int(first_ev[s]) if first_ev[s] >= 0 else None,
+                first_success_train=int(first_tr[s]) if first_tr[s] >= 0 else None,
+            )
+        row["best"] = _best_row(run, s, ret, ev_succ if has_success else None, is_maze)
+        if is_maze:
+            paths = metrics.maze_paths(snap_xy[s], snap_len[s])
+            eval_paths = metrics.maze_paths(tr["eval_xy"][s], tr["eval_len"][s])
+            row.update(
+                snapshot_paths=paths,
+                snapshot_success=[p != "none" for p in paths],
+                distinct_paths=metrics.distinct_successful_paths(paths),
+                eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
+                distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
+            )
+            # each policy's best-evaluated iteration (train.py's; older runs: none)
+            best_its = summary.seeds[s].policy_best_iteration if s < len(summary.seeds) else []
+            if best_its:
+                best_paths = [eval_paths[i] for i in best_its]
+                # the thesis's way: final, best, fastest and last goal-reaching model of each
+                models = metrics.thesis_models(
+                    eval_paths, tr["eval_len"][s], ev_succ[s], best_its, cfg.iterations
+                )
+                model_paths = metrics.thesis_model_paths(eval_paths, models)
+                row.update(
+                    policy_best_iterations=best_its,
+                    policy_best_paths=best_paths,
+                    distinct_paths_best=metrics.distinct_successful_paths(best_paths),
+                    thesis_models=models,
+                    thesis_model_paths=model_paths,
+                    distinct_paths_thesis=metrics.distinct_successful_paths(model_paths),
+                )
+        if is_ur5:
+            det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
+            row.update(
+                ik_configurations=det,
+                distinct_ik_configurations=len({c for c in det if c is not None}),
+            )
+            if ik_sampled:
+                found = sorted({int(c) for c in ik_configs[s, :, 1:].ravel() if c >= 0})
+                row.update(
+                    ik_configurations_sampled=found,
+                    distinct_ik_configurations_sampled=len(found),
+                )
+        seeds.append(row)
+
+    agg: dict[str, Any] = {
+        "snapshots": k,
+        "compared": compared,
+        "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
+        "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
+        "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
+    }
+    if has_success:
+        agg["runs_solved_train"] = metrics.runs_solved(tr_succ)
+        agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
+    if is_maze:
+        agg["distinct_paths_mean"] = float(np.mean([r["distinct_paths"] for r in seeds]))
+        agg["distinct_paths_over_training_mean"] = float(
+            np.mean([r["distinct_paths_over_training"] for r in seeds])
+        )
+        if all("distinct_paths_best" in r for r in seeds):
+            agg["distinct_paths_best_mean"] = float(
+                np.mean([r["distinct_paths_best"] for r in seeds])
+            )
+            agg["distinct_paths_thesis_mean"] = float(
+                np.mean([r["distinct_paths_thesis"] for r in seeds])
+            )
+        # each count's mean over seeds with its 95% bootstrap interval (docs/RESULTS.md)
+        agg["intervals"] = {
+            name: stats.as_dict(stats.bootstrap_mean([r[name] for r in seeds]))
+            for name in (
+                "distinct_paths",
+                "distinct_paths_best",
+                "distinct_paths_thesis",
+                "distinct_paths_over_training",
+            )
+            if all(name in r for r in seeds)
+        }
+    if is_ur5:
+        agg["ik_host_envs"] = ik_envs  # PyBullet clients the IK count used (at most IK_LANES)
+        agg["distinct_ik_configurations_mean"] = float(
+            np.mean([r["distinct_ik_configurations"] for r in seeds])
+        )
+        if ik_sampled:
+            agg["distinct_ik_configurations_sampled_mean"] = float(
+                np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
+            )
+    return {
+        "run_dir": str(run.path),
+        "env": cfg.env,
+        "novelty": cfg.novelty,
+        "seeds": s_count,
+        "iterations": cfg.iterations,
+        "policies": cfg.policies,
+        "threshold": threshold,
+        "per_seed": seeds,
+        "aggregate": agg,
+        "summary": {
+            "steps_per_second": summary.steps_per_second,
+            "compile_seconds": summary.compile_seconds,
+        },
+    }
+
+
+def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None:
+    """Seed ``s``'s best policy beside its final one (None for runs without a best policy)."""
+    from nsjax import config as config_lib
+    from nsjax.analysis import metrics
+
+    seeds = read_summary(run).seeds
+    if s >= len(seeds):
+        return None
+    # the run's last iteration (of its last policy), as the best one counts over the whole run
+    it, last = int(seeds[s].best_iteration), config_lib.total_iterations(run.config) - 1
+    tr = run.trajectories
+    row: dict[str, Any] = {
+        "iteration": it,
+        "eval_return": float(seeds[s].best_eval_return),
+        "final_eval_return": float(ret[s, last]),
+    }
+    if ev_succ is not None:
+        row.update(eval_success=float(ev_succ[s, it]), final_eval_success=float(ev_succ[s, last]))
+    if is_maze:
+        row.update(
+            path=metrics.maze_path(tr["eval_xy"][s, it], int(tr["eval_len"][s, it])),
+            final_path=metrics.maze_path(tr["eval_xy"][s, last], int(tr["eval_len"][s, last])),
+        )
+    return row
+
+
+def rerun(run) -> list[dict[str, Any]]:
+    """Re-run the evaluation episodes of each seed's saved best actor and of its last-evaluated
+    actor (the last snapshot) from the starts training drew, beside the recorded returns (with
+    ``--eval-start-noise``: also from the moved starts, beside ``eval_starts_return``)."""
+    import jax
+
+    from nsjax import config as config_lib
+    from nsjax import ppo, rollout, starts
+    from nsjax.analysis import policy
+    from nsjax.analysis import policy as policy_lib
+    from nsjax.driver import rundir
+    from nsjax.keys import iteration_key, seed_keys, step_keys
+
+    cfg = run.config
+    if cfg.policies > 1:
+        raise rundir.RunDirError(
+            f"--rerun takes a single-policy run; {run.path} trained {cfg.policies} policies"
+        )
+    env = policy_lib.run_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    n, length = cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
+    evaluate = jax.jit(
+        lambda actor, key: rollout.evaluate(env, nets, ppo.Params(actor, None), key, n, length)
+    )
+    noise = cfg.eval_start_noise
+
+    @jax.jit
+    def evaluate_moved(actor, key):  # the trainer's moved evaluation starts (nsjax.starts)
+        start = starts.evaluation_starts(env, key, n, noise)
+        tr = rollout.evaluate_transitions(env, nets, ppo.Params(actor, None), key, n, length, start)
+        return rollout.summarize_episodes(tr)
+
+    _, run_keys = seed_keys(cfg.seed, cfg.seeds)
+    last = cfg.iterations - 1
+    ret = run.metric("eval_return")
+    actors = {
+        "best": policy.load_actors(run.path, "best"),
+        "last": policy.load_actors(run.path, last),
+    }
+    out, summary = [], read_summary(run)
+    for s in range(cfg.seeds):
+        best_it = int(summary.seeds[s].best_iteration)
+        for which, it in (("best", best_it), ("last", last)):
+            key = step_keys(iteration_key(run_keys[s], it)).eval
+            actor = jax.tree.map(lambda x, s=s: x[s], actors[which])
+            ev = evaluate(actor, key)
+            row = {
+                "seed": s,
+                "which": which,
+                "iteration": it,
+                "recorded_return": float(ret[s, it]),
+                "rerun_return": float(ev.ret.mean()),
+                "rerun_success": float(ev.success.mean()),
+            }
+            if noise > 0:
+                moved = evaluate_moved(actor, key)
+                row.update(
+                    recorded_starts_return=float(run.metric("eval_starts_return")[s, it]),
+                    rerun_starts_return=float(moved.ret.mean()),
+                    rerun_starts_success=float(moved.success.mean()),
+                )
+            out.append(row)
+    return out
+
+
+def write_json(result: dict[str, Any], out: Path) -> Path:
+    """Write ``eval.json`` (NaN as null) into ``out``."""
+    path = out / EVAL_JSON
+    path.write_text(json.dumps(_clean(result), indent=1) + "\n")
+    return path

@@ -1,0 +1,117 @@
+"""The report's figures in README.md and docs/RESULTS.md (``python -m nsjax.cli.docblocks``).
+
+``python -m nsjax.reproduce`` (issue 22) writes the figures of the thesis's tables into
+``docs/REPRODUCTION.md`` and ``docs/REPRODUCTION.json``. The other documents quote them, not by
+hand: each marked block
+
+    <!-- report:TABLE -->
+    ...
+    <!-- /report -->
+
+(``TABLE`` one of ``nsjax.reproduction.experiments.TABLES``, or ``all``) is filled from the
+JSON's rows of that table: the figure, the thesis's value, nsjax's mean with its 95% interval,
+the seeds and runs, under a line naming the report's profile, command, date and commit. A table
+the report does not hold says so, and how to add it; the hand-measured figures beside the block
+stay as they are, with their commands. The suite refreshes the blocks whenever it writes the
+default report; this command refreshes them from the committed JSON, ``--check`` only says
+whether they match it (exit 1 when not: ``tests/test_reproduce.py`` runs it).
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+REPORT = ROOT / "docs" / "REPRODUCTION.json"
+#: the documents that quote the report
+DOCS = (ROOT / "README.md", ROOT / "docs" / "RESULTS.md")
+BLOCK = re.compile(r"(<!-- report:(?P<table>[\w-]+) -->\n)(?P<body>.*?)(<!-- /report -->)", re.S)
+
+
+def _ci(r: dict) -> str:
+    from nsjax.reproduction.report import _fmt
+
+    if r["mean"] is None:
+        return "-"
+    out = f"**{_fmt(r['mean'])}** [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]"
+    if r["values"] != r["runs"]:
+        out += f" ({r['values']} of {r['runs']} runs)"
+    return out
+
+
+def block(report: dict, table: str) -> str:
+    """The markdown of one block: ``table``'s rows of ``report`` (every row for ``all``)."""
+    from nsjax.reproduction.experiments import TABLES
+
+    if table != "all" and table not in TABLES:
+        raise ValueError(f"<!-- report:{table} -->: no such table; choose from all, {list(TABLES)}")
+    held = report.get("tables", [])
+    rows = [r for r in report["rows"] if table in ("all", r["table"])]
+    prof = report["profile"]
+    size = (
+        "the thesis's sizes"
+        if prof == "full"
+        else "smaller than the thesis's experiments; it checks that everything runs"
+    )
+    c = report["commit"]
+    source = (
+        f"From the report (`docs/REPRODUCTION.md`; profile **{prof}**: {size}), written by "
+        f"`{report['command']}` on {report['date']}, commit `{c['commit'][:12]}`"
+        + (" with uncommitted changes" if c["dirty"] else "")
+        + "."
+    )
+    if not rows:
+        return (
+            "Not in the report yet (`docs/REPRODUCTION.md` holds "
+            + (", ".join(f"`{t}`" for t in held) or "no table")
+            + f"; a `python -m nsjax.reproduce` run of this table, `--only {table}` among its "
+            "tables or no `--only`, adds it). The figures below were measured by hand, with "
+            "the commands shown.\n"
+        )
+    lines = [source, ""]
+    lines += [
+        "| experiment | figure | thesis (source) | nsjax mean [95% interval] | seeds | runs |",
+        "|---|---|---|---|---|---:|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {r['title']} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {_ci(r)} "
+            f"| {r['seeds'][0]}-{r['seeds'][-1]} | {r['runs']} |"
+        )
+    if table != "all":
+        lines += [
+            "",
+            "The figures below this block were measured by hand, with the commands shown.",
+        ]
+    if table == "all":
+        missing = [t for t in TABLES if t not in held]
+        if missing:
+            lines += [
+                "",
+                "Not in the report yet: " + ", ".join(f"`{t}`" for t in missing) + ".",
+            ]
+    return "\n".join(lines) + "\n"
+
+
+def fill(text: str, report: dict) -> str:
+    """``text`` with every marked block filled from ``report``."""
+    return BLOCK.sub(
+        lambda m: m.group(1) + "\n" + block(report, m.group("table")) + "\n" + m.group(4), text
+    )
+
+
+def sync(report_path: Path = REPORT, docs=DOCS, check: bool = False) -> list[Path]:
+    """Fill the blocks of ``docs`` from the JSON at ``report_path``; returns the documents that
+    changed (``check``: that would change, nothing written)."""
+    report = json.loads(Path(report_path).read_text())
+    changed = []
+    for doc in map(Path, docs):
+        text = doc.read_text()
+        new = fill(text, report)
+        if new != text:
+            changed.append(doc)
+            if not check:
+                doc.write_text(new)
+    return changed

@@ -1,0 +1,459 @@
+"""The thesis's experiments (sections 4.3-4.5, 6.4, 7.2 and 8.2, Tables 11-15): one row each.
+
+``EXPERIMENTS``: the train.py flags of each, the eval.py figure that gives nsjax's number
+(``Figure``), the thesis's number and where it comes from. ``TABLES`` names the groups that
+``--only`` picks; ``train_flags`` gives an experiment's train.py flags for a profile (``full``:
+the thesis's sizes, ``quick``: smaller, ``tiny``: the tests').
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+
+def _solved(row: dict) -> float:
+    return float(row.get("first_success_train") is not None)
+
+
+def _solved_eval(row: dict) -> float:
+    return float(row.get("first_success_eval") is not None)
+
+
+def _key(name: str) -> Callable[[dict], float | None]:
+    def get(row: dict) -> float | None:
+        v = row.get(name)
+        return None if v is None else float(v)
+
+    get.__name__ = name
+    return get
+
+
+def _both_paths(row: dict) -> float:
+    return float(row.get("distinct_paths_over_training") == 2)
+
+
+def _above(name: str, level: float) -> Callable[[dict], float | None]:
+    def get(row: dict) -> float | None:
+        v = row.get(name)
+        return None if v is None else float(v >= level)
+
+    return get
+
+
+@dataclass(frozen=True)
+class Figure:
+    """One row of the report: what eval.py's per-seed row gives, and the thesis's number."""
+
+    label: str  # "unique trajectories of {k} snapshots": k, eval.json's aggregate.snapshots
+    value: Callable[[dict], float | None]  # eval.json's per-seed row -> the seed's value
+    thesis: float | None  # the thesis's number (None: the thesis gives none, see thesis_text)
+    thesis_text: str  # "8.6 of 10"
+    source: str  # "Table 14"
+    metric: str  # the eval.json keys it reads, for the reader
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One train.py run of the suite (all its seeds in one run directory)."""
+
+    name: str  # the run directory's name under --out
+    table: str  # what --only picks
+    title: str
+    flags: tuple[str, ...]  # train.py flags of the full profile
+    figures: tuple[Figure, ...]
+    quick: tuple[str, ...] = ()  # appended for --quick (argparse: the last flag wins)
+    seeds: int = 5
+    quick_seeds: int = 2
+    ik_sampled: int = 0  # eval.py --ik-sampled (UR5)
+    threshold: float = 2.5  # eval.py --threshold
+
+    def is_archive(self) -> bool:
+        return any(m in self.flags for m in ("ae", "both"))
+
+
+UNIQUE_CONSEC = "per_seed[].unique_consecutive"
+
+
+UNIQUE_ALL = "per_seed[].unique_vs_all"
+
+
+MAZE_Q = ("--iterations", "12", "--chunk", "4", "--n-snapshots", "4")
+
+
+OPEN_Q = ("--iterations", "12", "--chunk", "4", "--n-snapshots", "10")
+
+
+ARCHIVE_Q = ("--archive-batches", "15", "--archive-actors", "4")
+
+
+#: the thesis's code's alpha fitness, reset rule, eq. 15 statistics and AE data (docs/THESIS.md,
+#: "The thesis's text, its code, and nsjax's options"): Table 12's recipe, not the default
+CODE_ARM = ("--alpha-fitness", "mixed", "--alpha-reset", "code", "--novelty-stats", "per-env")
+CODE_ARM += ("--no-archive-sampled", "--no-archive-shuffle")
+
+
+#: the host envs' (ur5, walker) quick profile: 2 policies of 2 short iterations
+HOST_Q = ("--iterations", "2", "--chunk", "2", "--policies", "2", "--n-steps", "128")
+HOST_Q += ("--n-envs", "4", "--n-eval-episodes", "2", "--archive-batches", "4")
+HOST_Q += ("--archive-actors", "2", "--n-snapshots", "2")
+
+
+def _unique_row(thesis: float, text: str, source: str, of: str) -> Figure:
+    return Figure(
+        f"unique trajectories of {of}",
+        _key("unique_consecutive"),
+        thesis,
+        text,
+        source,
+        UNIQUE_CONSEC,
+    )
+
+
+#: Table 12's count over the models the thesis's code saves (the default's and the code arm's row)
+TABLE12_THESIS_MODELS = Figure(
+    "distinct successful paths of 2, the thesis's models (each policy's final, best, fastest "
+    "and last goal-reaching)",
+    _key("distinct_paths_thesis"),
+    1.6,
+    "1.6 of 2",
+    "Table 12, the models the thesis's code saves",
+    "per_seed[].distinct_paths_thesis",
+)
+
+
+EXPERIMENTS: tuple[Experiment, ...] = (
+    # -- Deceptive Maze: fitness only against the LSTM-AE (section 7.2, figures 30-33)
+    Experiment(
+        "maze-none",
+        "maze-lstm",
+        "Deceptive Maze, fitness only",
+        ("--env", "maze", "--novelty", "none"),
+        (
+            Figure(
+                "runs solved (a training env reached the goal)",
+                _solved,
+                0.0,
+                "0 of 5",
+                "section 7.2, fig. 30",
+                "per_seed[].first_success_train",
+            ),
+            Figure(
+                "runs solved by the deterministic policy",
+                _solved_eval,
+                0.0,
+                "0 of 5",
+                "section 7.2",
+                "per_seed[].first_success_eval",
+            ),
+        ),
+        quick=MAZE_Q,
+    ),
+    Experiment(
+        "maze-lstm",
+        "maze-lstm",
+        "Deceptive Maze, LSTM-AE",
+        ("--env", "maze", "--novelty", "lstm"),
+        (
+            Figure(
+                "runs solved (a training env reached the goal)",
+                _solved,
+                1.0,
+                "every run",
+                "section 7.2, fig. 31",
+                "per_seed[].first_success_train",
+            ),
+            Figure(
+                "runs solved by the deterministic policy",
+                _solved_eval,
+                None,
+                "(not counted)",
+                "section 7.2",
+                "per_seed[].first_success_eval",
+            ),
+            Figure(
+                "first success (iteration, solved runs)",
+                _key("first_success_train"),
+                None,
+                "often within 20",
+                "section 7.2, fig. 33",
+                "per_seed[].first_success_train",
+            ),
+        ),
+        quick=MAZE_Q,
+    ),
+    # -- Open Maze, unique intermediate trajectories (Table 14, Table 15's on-policy rows)
+    Experiment(
+        "open-none-fit",
+        "open-unique",
+        "Open Maze, fitness only",
+        ("--env", "open-maze", "--novelty", "none"),
+        (_unique_row(3.0, "3.0 of 10", "Tables 14, 15", "{k} snapshots"),),
+        quick=OPEN_Q,
+    ),
+    Experiment(
+        "open-lstm-nofit",
+        "open-unique",
+        "Open Maze, LSTM-AE",
+        ("--env", "open-maze", "--novelty", "lstm", "--no-fitness"),
+        (_unique_row(8.6, "8.6 of 10", "Tables 14, 15", "{k} snapshots"),),
+        quick=OPEN_Q,
+    ),
+    Experiment(
+        "open-lstm-fit",
+        "open-unique",
+        "Open Maze, LSTM-AE + fitness",
+        ("--env", "open-maze", "--novelty", "lstm"),
+        (_unique_row(5.4, "5.4 of 10", "Tables 14, 15", "{k} snapshots"),),
+        quick=OPEN_Q,
+    ),
+    # -- Open Maze with the archive, 10 policies (Tables 13, 15)
+    *(
+        Experiment(
+            f"open-{mode}-{'fit' if fit else 'nofit'}-p10",
+            "open-archive",
+            title,
+            ("--env", "open-maze", "--novelty", mode, "--policies", "10")
+            + (() if fit else ("--no-fitness",)),
+            (
+                Figure(
+                    "unique final trajectories of {k} policies (vs all)",
+                    _key("unique_vs_all"),
+                    thesis,
+                    f"{thesis} of 10",
+                    source,
+                    UNIQUE_ALL,
+                ),
+            ),
+            quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
+        )
+        for mode, fit, title, thesis, source in (
+            ("ae", False, "Open Maze, linear-AE archive", 9.6, "Tables 13, 15"),
+            ("ae", True, "Open Maze, linear-AE archive + fitness", 9.6, "Tables 13, 15"),
+            ("both", False, "Open Maze, archive + LSTM-AE", 9.8, "Table 15"),
+            ("both", True, "Open Maze, archive + LSTM-AE + fitness", 8.8, "Table 15"),
+        )
+    ),
+    # -- Deceptive Maze, archive, 5 policies (Table 12)
+    Experiment(
+        "maze-ae-p5",
+        "maze-ae",
+        "Deceptive Maze, linear-AE archive, 5 policies",
+        ("--env", "maze", "--novelty", "ae", "--policies", "5"),
+        (
+            Figure(
+                "distinct successful paths of 2, the final policies",
+                _key("distinct_paths"),
+                1.6,
+                "1.6 of 2",
+                "Table 12",
+                "per_seed[].distinct_paths",
+            ),
+            Figure(
+                "distinct successful paths of 2, each policy's best iteration",
+                _key("distinct_paths_best"),
+                1.6,
+                "1.6 of 2",
+                "Table 12",
+                "per_seed[].distinct_paths_best",
+            ),
+            TABLE12_THESIS_MODELS,
+        ),
+        quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
+    ),
+    # -- the same with the thesis's code's alpha, statistics and AE data (issue 20's code arm)
+    Experiment(
+        "maze-ae-p5-code",
+        "maze-ae",
+        "Deceptive Maze, linear-AE archive, 5 policies, the thesis's code's alpha, statistics "
+        "and AE data",
+        ("--env", "maze", "--novelty", "ae", "--policies", "5") + CODE_ARM,
+        (TABLE12_THESIS_MODELS,),
+        quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
+    ),
+    # -- Deceptive Maze, archive + LSTM-AE, 2 policies (section 8.2)
+    Experiment(
+        "maze-both-p2",
+        "maze-both",
+        "Deceptive Maze, archive + LSTM-AE, 2 policies",
+        ("--env", "maze", "--novelty", "both", "--policies", "2"),
+        (
+            Figure(
+                "runs whose evaluation episodes found both paths",
+                _both_paths,
+                1.0,
+                "all runs",
+                "section 8.2, fig. 36",
+                "per_seed[].distinct_paths_over_training",
+            ),
+            Figure(
+                "distinct successful paths of 2, the final policies",
+                _key("distinct_paths"),
+                2.0,
+                "both paths in all runs",
+                "section 8.2",
+                "per_seed[].distinct_paths",
+            ),
+        ),
+        quick=("--iterations", "10", "--chunk", "5") + ARCHIVE_Q,
+    ),
+    # -- UR5, archive, 8 policies (Table 11)
+    Experiment(
+        "ur5-ae-p8",
+        "ur5",
+        "UR5 reach, linear-AE archive, 8 policies",
+        # float32: the precision Table 11's 5 h run was made in, before bfloat16 became auto's
+        # choice on a CPU with AMX (its config must match for the run to be reused)
+        ("--env", "ur5", "--novelty", "ae", "--policies", "8", "--archive-precision", "float32"),
+        (
+            Figure(
+                "IK configurations of 8 reached by the snapshots",
+                _key("distinct_ik_configurations"),
+                3.8,
+                "3.8 of 8",
+                "Table 11",
+                "per_seed[].distinct_ik_configurations",
+            ),
+            Figure(
+                "IK configurations of 8, with 8 sampled episodes per snapshot",
+                _key("distinct_ik_configurations_sampled"),
+                None,
+                "(not counted)",
+                "Table 11",
+                "per_seed[].distinct_ik_configurations_sampled",
+            ),
+        ),
+        quick=HOST_Q,
+        quick_seeds=1,
+        ik_sampled=8,
+        threshold=0.25,
+    ),
+    # -- BipedalWalker, archive, 4 policies (sections 4.1, 6.4 "Bipedal Walker")
+    Experiment(
+        "walker-ae-p4",
+        "walker",
+        "BipedalWalker, linear-AE archive, 4 policies",
+        ("--env", "walker", "--novelty", "ae", "--policies", "4"),
+        (
+            Figure(
+                "best evaluation return",
+                _key("eval_return_best"),
+                None,
+                "some policies complete the 300 challenge",
+                "section 6.4",
+                "per_seed[].eval_return_best",
+            ),
+            Figure(
+                "distinct final hull paths of {k} policies (vs all)",
+                _key("unique_vs_all"),
+                None,
+                "a run finds at least 2 novel, up to 9 distinct behaviours",
+                "section 6.4",
+                UNIQUE_ALL,
+            ),
+        ),
+        seeds=2,
+        quick=HOST_Q,
+        quick_seeds=1,
+    ),
+    # -- Swimmer: fitness only, and 4 novel policies after it (section 6.4, fig. 16)
+    Experiment(
+        "swimmer-none",
+        "swimmer",
+        "Swimmer, fitness only",
+        ("--env", "swimmer", "--novelty", "none"),
+        (
+            Figure(
+                "best evaluation return",
+                _key("eval_return_best"),
+                100.0,
+                "just above 100",
+                "section 6.4, fig. 16",
+                "per_seed[].eval_return_best",
+            ),
+        ),
+        quick=("--iterations", "10", "--chunk", "5", "--n-snapshots", "2"),
+    ),
+    Experiment(
+        "swimmer-ae-p5",
+        "swimmer",
+        "Swimmer, linear-AE archive, 5 policies",
+        ("--env", "swimmer", "--novelty", "ae", "--policies", "5"),
+        (
+            Figure(
+                "best evaluation return",
+                _key("eval_return_best"),
+                220.0,
+                "about 220 (a novel policy, about 1 run in 4)",
+                "section 6.4, fig. 16",
+                "per_seed[].eval_return_best",
+            ),
+            Figure(
+                "runs whose best return is 200 or more",
+                _above("eval_return_best", 200.0),
+                0.25,
+                "about 1 in 4",
+                "section 6.4",
+                "per_seed[].eval_return_best",
+            ),
+        ),
+        quick=("--iterations", "4", "--chunk", "4", "--policies", "2", "--n-snapshots", "2")
+        + ARCHIVE_Q,
+    ),
+)
+
+
+TABLES: dict[str, str] = {
+    "maze-lstm": "Deceptive Maze: fitness only against the LSTM-AE (section 7.2, figures 30-33)",
+    "open-unique": "Open Maze: unique intermediate trajectories (Table 14; Table 15's rows)",
+    "open-archive": "Open Maze with the between-policy archive, 10 policies (Tables 13, 15)",
+    "maze-ae": "Deceptive Maze, archive, 5 policies: distinct successful paths (Table 12)",
+    "maze-both": "Deceptive Maze, archive + LSTM-AE, 2 policies: both paths (section 8.2)",
+    "ur5": "UR5 reach: inverse-kinematics configurations (Table 11)",
+    "walker": "BipedalWalker (sections 4.1, 6.4)",
+    "swimmer": "Swimmer (section 6.4, figure 16)",
+}
+
+
+#: the tests' sizes (tests/conftest.py TINY, AE_TINY): seconds of compute per run
+TINY = ("--iterations", "4", "--chunk", "2", "--n-envs", "2", "--n-steps", "32")
+TINY += ("--n-eval-episodes", "2", "--n-snapshots", "2", "--ae-train-steps", "2")
+
+
+AE_TINY = ("--policies", "2", "--window", "8", "--archive-hidden", "16", "8")
+AE_TINY += ("--archive-batches", "4", "--archive-batch-size", "16", "--archive-actors", "2")
+
+
+def _groups(flags: Sequence[str]) -> list[list[str]]:
+    """``["--a", "1", "--b", "2", "3"]`` -> ``[["--a", "1"], ["--b", "2", "3"]]``."""
+    out: list[list[str]] = []
+    for f in flags:
+        if f.startswith("--") or not out:
+            out.append([f])
+        else:
+            out[-1].append(f)
+    return out
+
+
+def override(flags: Sequence[str], extra: Sequence[str]) -> list[str]:
+    """``flags`` with ``extra``'s flags put in: a flag already there takes ``extra``'s values in
+    its place (so a command never names a flag twice), a new one is appended."""
+    groups = _groups(flags)
+    for g in _groups(extra):
+        at = [i for i, h in enumerate(groups) if h[0] == g[0]]
+        if at:
+            groups[at[0]] = g
+        else:
+            groups.append(g)
+    return [f for g in groups for f in g]
+
+
+def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> list[str]:
+    """The train.py flags of ``exp`` in ``profile`` (without --out)."""
+    n = seeds or (exp.quick_seeds if profile in ("quick", "tiny") else exp.seeds)
+    flags = list(exp.flags)
+    if profile == "quick":
+        flags = override(flags, exp.quick)
+    elif profile == "tiny":
+        flags = override(flags, TINY + (AE_TINY if exp.is_archive() else ()))
+    return flags + ["--seeds", str(n), "--seed", str(seed)]

@@ -1,0 +1,209 @@
+"""The reproduction report: each experiment's figures beside the thesis's, in
+``docs/REPRODUCTION.md`` and ``docs/REPRODUCTION.json``.
+
+Each row of the report is one figure: the thesis's value, nsjax's mean over seeds with a 95%
+percentile bootstrap interval (``nsjax.analysis.stats``), the seeds, the number of runs, the
+run's wall time, the commit and machine, the run directory and its figures.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import subprocess
+from pathlib import Path
+from typing import Any
+
+from nsjax.reproduction.experiments import EXPERIMENTS, TABLES
+from nsjax.reproduction.jobs import Job
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+def evaluate_job(job: Job, plots: bool = True) -> dict:
+    """eval.py on the job's run directory: eval.json and the figures written into it; returns
+    the result (``RunDirError`` when the directory is damaged)."""
+    from nsjax.analysis import evaluation, figures
+    from nsjax.driver import rundir
+
+    run = rundir.load(job.path)
+    result = evaluation.evaluate(run, job.exp.threshold, job.exp.ik_sampled)
+    result["figures"] = figures.write_figures(run, result, job.path) if plots else []
+    evaluation.write_json(result, job.path)
+    return result
+
+
+def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
+    """The report's rows of ``job``: one per figure of its experiment."""
+    from nsjax.analysis import stats
+    from nsjax.driver.summary import Summary
+
+    summary = Summary.from_json(json.loads((job.path / "summary.json").read_text()))
+    cfg = json.loads((job.path / "config.json").read_text())
+    rows = []
+    for fig in job.exp.figures:
+        per_seed = [fig.value(r) for r in result["per_seed"]]
+        ci = stats.bootstrap_mean(per_seed)
+        rows.append(
+            {
+                "table": job.exp.table,
+                "experiment": job.exp.name,
+                "title": job.exp.title,
+                "figure": fig.label.format(k=result["aggregate"]["snapshots"]),
+                "metric": fig.metric,
+                "thesis": fig.thesis,
+                "thesis_text": fig.thesis_text,
+                "source": fig.source,
+                "mean": _num(ci.mean),
+                "ci_low": _num(ci.low),
+                "ci_high": _num(ci.high),
+                "values": ci.n,
+                "per_seed": per_seed,
+                "base_seed": cfg["seed"],
+                "seeds": [r["seed"] for r in result["per_seed"]],
+                "runs": len(result["per_seed"]),
+                "policies": cfg["policies"],
+                "iterations": cfg["iterations"],
+                "profile": profile,
+                "wall_s": summary.compile_seconds + summary.run_seconds,
+                "trained_now": job.trained,
+                "run_dir": str(job.path),
+                "figures": [str(job.path / f) for f in result.get("figures", [])],
+                "command": "python train.py " + " ".join(job.flags + ["--out", str(job.path)]),
+            }
+        )
+    return rows
+
+
+def _num(x: float) -> float | None:
+    return None if x != x else round(float(x), 6)
+
+
+def commit() -> dict:
+    def git(*a):
+        try:
+            return subprocess.run(
+                ["git", *a], cwd=ROOT, capture_output=True, text=True, timeout=20
+            ).stdout.strip()
+        except (OSError, subprocess.TimeoutExpired):
+            return ""
+
+    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain"))}
+
+
+def machine() -> dict:
+    import jax
+
+    cpu = platform.processor()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return {
+        "host": platform.node(),
+        "cpu": cpu,
+        "cores_available": len(os.sched_getaffinity(0)),
+        "load_average": [round(x, 2) for x in os.getloadavg()],
+        "jax": jax.__version__,
+        "backend": jax.default_backend(),
+        "devices": [str(d) for d in jax.devices()],
+        "python": platform.python_version(),
+    }
+
+
+def _fmt(x: Any) -> str:
+    if x is None:
+        return "-"
+    if isinstance(x, float):
+        return f"{x:.2f}" if abs(x) < 1000 else f"{x:,.0f}"
+    return str(x)
+
+
+def write_report(report: dict, md_path: Path) -> Path:
+    """``REPRODUCTION.md`` and the JSON beside it (same name, ``.json``); returns the JSON."""
+    md_path.parent.mkdir(parents=True, exist_ok=True)
+    js = md_path.with_suffix(".json")
+    js.write_text(json.dumps(report, indent=1) + "\n")
+    prof = report["profile"]
+    lines = ["# Reproduction of the thesis's tables", ""]
+    if prof != "full":
+        lines += [
+            f"**Profile `{prof}`: smaller sizes than the thesis's experiments (see each command); "
+            "it checks that every experiment runs. Its numbers are not the thesis's "
+            "experiments.**",
+            "",
+        ]
+    m, c = report["machine"], report["commit"]
+    lines += [
+        f"Written by `{report['command']}` ({report['date']}), commit `{c['commit'][:12]}`"
+        + (" (with uncommitted changes)" if c["dirty"] else "")
+        + f"; {m['cpu']}, {m['cores_available']} cores available, jax {m['jax']} on "
+        f"{m['backend']}, load average {' / '.join(map(str, m['load_average']))} at the start. "
+        f"Suite wall time {report['wall_s']:.0f} s ({report['runs_trained']} runs trained, "
+        f"{report['runs_reused']} reused). The JSON beside this file holds every row.",
+        "",
+        "Tables in this report: "
+        + (", ".join(f"`{t}`" for t in report.get("tables", [])) or "none")
+        + "; not run by this command: "
+        + (", ".join(f"`{t}`" for t in TABLES if t not in report.get("tables", [])) or "none")
+        + " (`--only`).",
+        "",
+    ]
+    ran = {r["experiment"] for r in report["rows"]}
+    left = [
+        e.name for e in EXPERIMENTS if e.table in report.get("tables", []) and e.name not in ran
+    ]
+    if left:  # an --only of experiments by name: the rest of their tables' rows are missing
+        lines += [
+            "Experiments of these tables not in this report: "
+            + ", ".join(f"`{n}`" for n in left)
+            + " (not run by this command, or they failed: see its output).",
+            "",
+        ]
+    lines += [
+        "nsjax: the mean over seeds with a 95% percentile bootstrap interval over the seeds "
+        "(10,000 resamples, fixed RNG seed; `nsjax.analysis.stats.bootstrap_mean`). Wall: the "
+        "run's compile + training seconds (summary.json).",
+        "",
+    ]
+    for table, heading in TABLES.items():
+        rows = [r for r in report["rows"] if r["table"] == table]
+        if not rows:
+            continue
+        lines += [
+            f"## {heading}",
+            "",
+            "| experiment | figure | thesis (source) | nsjax mean "
+            "[95% interval] | per seed | seeds (base) | runs | wall s | run |",
+            "|---|---|---|---|---|---|---:|---:|---|",
+        ]
+        for r in rows:
+            ci = (
+                f"**{_fmt(r['mean'])}** [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]"
+                if r["mean"] is not None
+                else "-"
+            )
+            if r["values"] != r["runs"]:
+                ci += f" ({r['values']} of {r['runs']} runs)"
+            seeds = f"{r['seeds'][0]}-{r['seeds'][-1]} ({r['base_seed']})"
+            per = ", ".join(_fmt(v) for v in r["per_seed"])
+            lines.append(
+                f"| {r['title']} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {ci} "
+                f"| {per} | {seeds} | {r['runs']} | {r['wall_s']:.0f} | `{r['run_dir']}` |"
+            )
+        lines.append("")
+        for cmd in dict.fromkeys(r["command"] for r in rows):
+            lines.append(f"    {cmd}")
+        lines.append("")
+        for exp, path, figs in dict.fromkeys(
+            (r["experiment"], r["run_dir"], tuple(r["figures"])) for r in rows
+        ):
+            names = ", ".join(Path(f).name for f in figs) or "none (--no-plots)"
+            lines.append(f"- `{exp}`: `{path}/eval.json`; figures: {names}")
+        lines.append("")
+    md_path.write_text("\n".join(lines).rstrip() + "\n")
+    return js
