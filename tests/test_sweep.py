@@ -229,3 +229,36 @@ def test_two_jax_distributed_processes_give_the_same_per_seed_results(one_proces
     errs = [p.communicate(timeout=900)[1] for p in procs]
     assert [p.returncode for p in procs] == [0, 0], errs[0][-2000:] + errs[1][-2000:]
     _same_per_seed(one_process, out)
+
+
+def test_the_merge_keeps_every_tree_the_parts_name(tmp_path):
+    """``sweep.merge`` concatenates the per-seed checkpoints each part's summary names in
+    ``saved`` (the driver's and each novelty term's, ``knn_archive`` among them), not a list
+    of its own: a term's saved state reaches the merged run."""
+    import dataclasses
+
+    from test_eval import S, write_run
+
+    out = tmp_path / "sweep"
+    parts = [out / sweep.PROCS / f"p{i}" for i in range(2)]
+    trees = []
+    for i, part in enumerate(parts):
+        write_run(part)
+        cfg = rundir.read_config(part)
+        rundir.write_config(part, dataclasses.replace(cfg, first_seed=i * S))
+        summary = rundir.read_summary(part)
+        rundir.write_summary(part, dict(summary, saved=["final", "knn_archive"], run_seconds=2.0))
+        tree = {"behaviours": np.full((S, 3, 2), i, np.float32), "added": np.full((S,), i + 1)}
+        rundir.save_params(part, "knn_archive", tree)
+        rundir.save_params(part, "final", {"actor": {"w": np.full((S, 2), float(i))}})
+        trees.append(tree)
+    rundir.write_config(out, dataclasses.replace(rundir.read_config(parts[0]), seeds=2 * S))
+    merged_summary = sweep.merge(out)
+    merged = rundir.load_params(out, "knn_archive")
+    np.testing.assert_array_equal(
+        merged["behaviours"], np.concatenate([t["behaviours"] for t in trees])
+    )
+    np.testing.assert_array_equal(merged["added"], [1] * S + [2] * S)
+    assert rundir.load_params(out, "final")["actor"]["w"].shape == (2 * S, 2)
+    assert merged_summary["saved"] == ["final", "knn_archive"]
+    assert [s["seed"] for s in merged_summary["seeds"]] == list(range(2 * S))

@@ -547,9 +547,13 @@ def _write_results(
     )
     if n_pol > 1:
         rundir.save_params(run_path, "policies", rec.policies)
-    for term in trainer.terms:  # what each novelty term keeps (the archive, ...)
+    # the per-seed trees under checkpoints/ (leading axis the seeds): the driver's, then what
+    # each novelty term keeps (the archive, the kNN archive, ...), named by the term
+    saved = ["snapshots", "final", "best", "models"] + (["policies"] if n_pol > 1 else [])
+    for term in trainer.terms:
         for name, tree in term.saved(final_state.novelty[term.name]).items():
             rundir.save_params(run_path, name, tree)
+            saved.append(name)
     ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
     seeds = []
     for s in range(cfg.seeds):
@@ -597,6 +601,7 @@ def _write_results(
         archive_precision=next(
             (t.precision for t in trainer.terms if hasattr(t, "precision")), None
         ),
+        saved=saved,
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary

@@ -89,6 +89,9 @@ class Summary:
     host_envs: dict[str, int] | None = None
     #: archive runs (ae, both): the scoring precision ``--archive-precision`` resolved to
     archive_precision: str | None = None
+    #: the per-seed trees under ``checkpoints/`` (leading axis the seeds: the driver's and each
+    #: novelty term's ``saved``), which a ``--procs`` merge concatenates
+    saved: list[str] | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -98,7 +101,7 @@ class Summary:
                 v = [dataclasses.asdict(s) for s in v]
             elif f.name == "policy_info":
                 v = [p.to_json() for p in v]
-            elif f.name in ("procs", "host_envs", "archive_precision") and v is None:
+            elif f.name in ("procs", "host_envs", "archive_precision", "saved") and v is None:
                 continue
             out[f.name] = v
         return out

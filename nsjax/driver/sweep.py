@@ -47,7 +47,9 @@ class SweepError(RuntimeError):
 LOG = "log.txt"
 #: trajectories.npz arrays without a seed axis
 UNSTACKED = ("snapshot_iterations", "policy_iterations")
-PARAMS = ("final", "best", "snapshots", "policies", "archive", "models")
+#: the per-seed checkpoints of a part whose summary.json predates its ``saved`` list (an older
+#: nsjax); a current part names its own, the novelty terms' among them
+OLD_PARAMS = ("final", "best", "snapshots", "policies", "archive", "models")
 #: the sweep's persistent XLA compilation cache, ``procs/xla-cache`` (unless
 #: JAX_COMPILATION_CACHE_DIR names one): a --resume or a later sweep of the same shapes loads
 #: the programs its processes compiled (``stages``)
@@ -259,7 +261,8 @@ def merge(run_path: Path) -> dict:
     rundir.write_trajectories(run_path, **traj)
     import jax
 
-    for name in PARAMS:
+    saved = parts[0].summary.get("saved") or OLD_PARAMS
+    for name in saved:
         if not (parts[0].path / rundir.CHECKPOINTS / name).exists():
             continue
         trees = [rundir.load_params(r.path, name) for r in parts]
