@@ -346,13 +346,10 @@ def _start_noise_checks(
     )
 
 
-def validate(cfg: RunConfig) -> None:
-    """Raise ``ValueError`` with a one-line fix for an impossible config (the novelty mode's
-    own checks come from ``nsjax.novelty.modes``)."""
-    from nsjax.novelty import modes  # imports this module: not at the top
-
-    checks = [
-        *modes.checks(cfg),
+def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
+    """``[(ok, one-line fix), ...]``: the checks of a run config that hold whatever its novelty
+    mode (``nsjax.novelty.modes.validate`` adds the mode's own and raises)."""
+    return [
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),
         (cfg.n_envs >= 1, f"--n-envs must be at least 1, got {cfg.n_envs}"),
@@ -428,9 +425,6 @@ def validate(cfg: RunConfig) -> None:
             f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",
         ),
     ]
-    for ok, msg in checks:
-        if not ok:
-            raise ValueError(msg)
 
 
 # --- command line generated from the dataclasses -------------------------------------------

@@ -1,6 +1,6 @@
 """A numba kernel for the LSTM-AE's backward recurrence (thesis section 7, the cell of eq. 18).
 
-``lstm_recurrence_numba`` is ``nsjax.networks.lstm_recurrence`` (same arguments, same result,
+``lstm_recurrence_numba`` is ``nsjax.lstm_cell.lstm_recurrence`` (same arguments, same result,
 same hand-written gradient, the same arithmetic step for step) with the reverse loop of the
 backward pass run by numba instead of an XLA ``while`` loop. Why only that loop:
 
@@ -39,6 +39,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from nsjax.lstm_cell import _lstm_forward, lstm_backward_coefficients
+
 #: the FFI target's name, registered for the CPU platform by ``available()``
 TARGET = "nsjax_lstm_backward_f32"
 #: the XLA FFI API version this handler speaks (``XLA_FFI_API_MAJOR`` / ``MINOR`` of the
@@ -65,7 +67,7 @@ def _compiled():
 
     @numba.njit(cache=True, nogil=True)
     def backward(dys, dc_from_dy, dz_coef, carry_f, keep, w_t, dz):
-        """The reverse loop of ``nsjax.networks._lstm_bwd`` over a batch: ``dys``,
+        """The reverse loop of ``nsjax.lstm_cell._lstm_bwd`` over a batch: ``dys``,
         ``dc_from_dy``, ``carry_f [B, T, h]``, ``dz_coef [B, T, 4h]``, ``keep [B, T]``,
         ``w_t [B, 4h, h]`` -> ``dz [B, T, 4h]`` (written in place)."""
         n_b, t_len, h = dys.shape
@@ -193,14 +195,12 @@ def backward_loop(dys, dc_from_dy, dz_coef, carry_f, keep, w_t) -> jax.Array:
 
 
 def _forward(x_proj, w_h, keep):
-    from nsjax.networks import _lstm_forward
-
     return _lstm_forward(x_proj, w_h, keep)
 
 
 @jax.custom_vjp
 def lstm_recurrence_numba(x_proj: jax.Array, w_h: jax.Array, keep: jax.Array) -> jax.Array:
-    """``nsjax.networks.lstm_recurrence`` with the backward loop in numba: ``x_proj [T, 4h]``
+    """``nsjax.lstm_cell.lstm_recurrence`` with the backward loop in numba: ``x_proj [T, 4h]``
     (gates i, f, g, o), ``w_h [h, 4h]``, ``keep [T]`` (0 where an episode starts) ->
     ``ys [T, h]``. CPU only; float32 (``nsjax.networks`` sends other dtypes to the pure-JAX
     path)."""
@@ -213,8 +213,6 @@ def _fwd(x_proj, w_h, keep):
 
 
 def _bwd(res, dys):
-    from nsjax.networks import lstm_backward_coefficients
-
     x_proj, ys, cs, w_h, keep = res
     y_prev, dc_from_dy, dz_coef, carry_f = lstm_backward_coefficients(x_proj, ys, cs, w_h, keep)
     dz = backward_loop(dys, dc_from_dy, dz_coef, carry_f, keep, w_h.T)

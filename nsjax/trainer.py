@@ -176,7 +176,7 @@ def _first_end_xy(tr: Transition) -> jax.Array:
 
 def make_train(cfg: RunConfig, env: Any) -> Trainer:
     """Build the pure training functions for ``cfg`` on ``env`` (an ``envs.make`` env)."""
-    config_lib.validate(cfg)
+    modes.validate(cfg)
     obs_size, act_size = env.observation_size, env.action_size
     nets = ppo.make_networks(cfg.ppo, act_size)
     optimizer = ppo.make_optimizer(cfg.ppo)

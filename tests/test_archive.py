@@ -565,7 +565,7 @@ def test_bfloat16_term_reports_its_error(maze_archive):
 
 
 def test_archive_precision_is_validated():
-    from nsjax.config import validate
+    from nsjax.novelty.modes import validate
 
     with pytest.raises(ValueError, match="--archive-precision must be float32, bfloat16 or auto"):
         validate(RunConfig(archive=ArchiveConfig(archive_precision="float16")))

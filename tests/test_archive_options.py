@@ -11,8 +11,9 @@ from probe_env import Probe
 from test_archive import TINY_ARCHIVE
 
 from envs.base import EpisodeWrapper
-from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig, validate
+from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import archive as ar
+from nsjax.novelty.modes import validate
 from nsjax.rollout import Transition
 from nsjax.trainer import make_train
 

@@ -13,8 +13,9 @@ import envs
 from nsjax import ppo, starts
 from nsjax.analysis import robust
 from nsjax.cli import train
-from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig, validate
+from nsjax.config import ArchiveConfig, LSTMConfig, PPOConfig, RunConfig
 from nsjax.novelty import archive as ar
+from nsjax.novelty.modes import validate
 from nsjax.trainer import best_of_policies, make_train, no_best, update_best
 
 SCALE = 1e-3

@@ -8,8 +8,9 @@ import pytest
 from probe_env import Probe
 
 from envs.base import EpisodeWrapper
-from nsjax.config import KNNConfig, PPOConfig, RunConfig, validate
+from nsjax.config import KNNConfig, PPOConfig, RunConfig
 from nsjax.novelty import knn
+from nsjax.novelty.modes import validate
 from nsjax.rollout import Transition
 from nsjax.trainer import make_train
 

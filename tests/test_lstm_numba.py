@@ -9,10 +9,10 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from nsjax import config as config_lib
 from nsjax import lstm_numba
 from nsjax.config import LSTMConfig, RunConfig
 from nsjax.networks import LSTMAutoencoder, lstm_recurrence, resolve_lstm_kernel
+from nsjax.novelty import modes
 from nsjax.novelty.lstm import LSTMNovelty
 from nsjax.rollout import Transition
 
@@ -132,7 +132,7 @@ def test_kernel_choice_and_the_fallback(monkeypatch):
     with pytest.raises(ValueError, match="--lstm-kernel must be one of"):
         resolve_lstm_kernel("cuda")
     with pytest.raises(ValueError, match="--lstm-kernel must be one of"):
-        config_lib.validate(RunConfig(lstm=LSTMConfig(lstm_kernel="fast")))
+        modes.validate(RunConfig(lstm=LSTMConfig(lstm_kernel="fast")))
     # not on a CPU backend: auto is the pure-JAX path
     monkeypatch.setattr(jax, "default_backend", lambda: "gpu")
     assert resolve_lstm_kernel("auto") == "jax"

@@ -99,10 +99,10 @@ def test_report_rows_match_the_run_directories(suite):
 def test_a_second_invocation_trains_nothing(suite, tmp_path, monkeypatch):
     out, report = _copy(suite, tmp_path)
 
-    def no_training(job):
-        raise AssertionError(f"{job.exp.name} was trained again")
+    def no_training(argv):
+        raise AssertionError(f"train.py {' '.join(argv)}: trained again")
 
-    monkeypatch.setattr(schedule, "train_here", no_training)
+    monkeypatch.setattr(reproduce, "_train_here", no_training)
     assert _suite(out, report, "--no-plots") == 0
     rep = _read(report)
     assert rep["runs_trained"] == 0 and rep["runs_reused"] == 2
@@ -134,7 +134,7 @@ def test_another_config_in_the_directory_is_moved_aside(suite, tmp_path):
     cfg_file.write_text(json.dumps(cfg))
     exp = next(e for e in experiments.EXPERIMENTS if e.name == "open-lstm-fit")
     flags = experiments.train_flags(exp, "tiny", None, 0)
-    job = jobs.Job(exp, out / exp.name, flags, jobs.expected_config(flags, out / exp.name))
+    job = jobs.Job(exp, out / exp.name, flags, reproduce.expected_config(flags, out / exp.name))
     assert jobs.inspect(job)[0] == "stale"
     assert "iterations 3 (expected 4)" in jobs.inspect(job)[1]
     jobs.settle(job, lambda line: None)  # moved aside (kept), to be trained again
@@ -213,7 +213,7 @@ def test_the_time_estimates_are_the_committed_reports_walls():
     assert len(walls) >= 10
     for name, wall in walls.items():
         flags = experiments.train_flags(exps[name], "full", None, 0)
-        est = schedule.expected_wall(jobs.expected_config(flags, docblocks.REPORT.parent))
+        est = schedule.expected_wall(reproduce.expected_config(flags, docblocks.REPORT.parent))
         assert 1 / 1.6 < wall / est < 1.6, (name, wall, est)
 
 
@@ -382,7 +382,7 @@ def test_every_table_and_profile_makes_valid_configs(tmp_path):
     assert set(experiments.TABLES) == {e.table for e in experiments.EXPERIMENTS}
     for exp in experiments.EXPERIMENTS:
         for profile in ("full", "quick", "tiny"):
-            cfg = jobs.expected_config(
+            cfg = reproduce.expected_config(
                 experiments.train_flags(exp, profile, None, 0), tmp_path / exp.name
             )
             assert cfg["seeds"] == (exp.seeds if profile == "full" else exp.quick_seeds)

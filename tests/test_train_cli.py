@@ -7,8 +7,9 @@ import pytest
 from conftest import TINY  # the tiny_run and tiny_ae_run fixtures' flags
 
 from nsjax.cli import train
-from nsjax.config import RunConfig, snapshot_iterations, validate
+from nsjax.config import RunConfig, snapshot_iterations
 from nsjax.driver import progress, rundir
+from nsjax.novelty.modes import validate
 
 
 def test_run_directory_is_complete(tiny_run, capsys):

@@ -29,9 +29,26 @@ from pathlib import Path
 
 from nsjax.driver.runtime import use_cache
 from nsjax.reproduction.experiments import EXPERIMENTS, TABLES, train_flags
-from nsjax.reproduction.jobs import Job, expected_config, move_aside, settle
+from nsjax.reproduction.jobs import Job, comparable, move_aside, settle
 from nsjax.reproduction.report import ROOT, commit, evaluate_job, figure_rows, machine, write_report
 from nsjax.reproduction.schedule import train_all
+
+
+def expected_config(flags: list[str], path: Path) -> dict:
+    """The RunConfig dict train.py makes of ``flags`` (``ValueError`` for bad flags)."""
+    from nsjax import config as config_lib
+    from nsjax.cli import train
+
+    argv = [*flags, "--out", str(path)]
+    cfg = train.config_from(train.parse_args(argv), argv)
+    return comparable(config_lib.to_dict(cfg))
+
+
+def _train_here(argv: list[str]) -> int:
+    """Train one run in this process (``--procs 1``): train.py's own ``main``."""
+    from nsjax.cli import train
+
+    return train.main(argv)
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -183,7 +200,7 @@ def _term_as_exit():
 
 def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
     """Train, evaluate and report the settled ``jobs``; the exit code."""
-    failed = train_all(jobs, procs, cache, out / "logs", say)
+    failed = train_all(jobs, procs, cache, out / "logs", say, _train_here)
     # a resume that failed (no whole checkpoint after all): the run is trained from the start
     retry = [j for j in failed if j.state == "resume"]
     for job in retry:
@@ -191,7 +208,7 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         job.state = "new"
     if retry:
         failed = [j for j in failed if j not in retry] + train_all(
-            retry, procs, cache, out / "logs", say
+            retry, procs, cache, out / "logs", say, _train_here
         )
     rows, done = [], []
     for job in jobs:
@@ -247,7 +264,7 @@ def _evaluate_or_redo(job: Job, plots: bool, cache: Path, logs: Path, say) -> di
                 return None
             say(f"{job.exp.name}: {err}; moved to {move_aside(job.path)}, training it again")
             job.state = "new"
-            if train_all([job], 1, cache, logs, say):
+            if train_all([job], 1, cache, logs, say, _train_here):
                 return None
         except Exception as err:  # eval.py failing on a finished run: the others go on
             if _TERMINATED.is_set():  # (SIGTERM in one of its host callbacks: the suite stops)

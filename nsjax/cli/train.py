@@ -194,6 +194,7 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
     import envs
     from nsjax import config as config_lib
     from nsjax.driver import rundir
+    from nsjax.novelty import modes
 
     if ns.config:
         extra = _config_flags(argv)
@@ -215,7 +216,7 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
             "runs", f"{ns.env}-{ns.novelty}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
         )
         cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
-    config_lib.validate(cfg)
+    modes.validate(cfg)
     if cfg.backend != "native":
         envs.require(cfg.env)  # before a --procs parent writes anything
     if ns.checkpoint_every < 0 or ns.keep_checkpoints < 1:

@@ -114,3 +114,11 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         *mode.checks(cfg),
     ]
+
+
+def validate(cfg: RunConfig) -> None:
+    """Raise ``ValueError`` with a one-line fix for an impossible config: the mode's checks
+    (``checks``), then the ones of any run (``nsjax.config.checks``)."""
+    for ok, msg in [*checks(cfg), *config_lib.checks(cfg)]:
+        if not ok:
+            raise ValueError(msg)

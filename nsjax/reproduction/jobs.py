@@ -33,17 +33,7 @@ class Job:
     log: list[str] = field(default_factory=list)
 
 
-def expected_config(flags: list[str], path: Path) -> dict:
-    """The RunConfig dict train.py makes of ``flags`` (``ValueError`` for bad flags)."""
-    from nsjax import config as config_lib
-    from nsjax.cli import train
-
-    argv = [*flags, "--out", str(path)]
-    cfg = train.config_from(train.parse_args(argv), argv)
-    return _comparable(config_lib.to_dict(cfg))
-
-
-def _comparable(d: dict) -> dict:
+def comparable(d: dict) -> dict:
     return {k: v for k, v in d.items() if k != "out"}
 
 
@@ -72,7 +62,7 @@ def inspect(job: Job) -> tuple[str, str]:
     if not (p / rundir.CONFIG).is_file():
         return "damaged", f"{p} has no {rundir.CONFIG}"
     try:
-        cfg = _comparable(config_lib.to_dict(rundir.read_config(p)))
+        cfg = comparable(config_lib.to_dict(rundir.read_config(p)))
     except rundir.RunDirError as e:
         return "damaged", str(e)
     diff = _differences(job.config, cfg)
@@ -117,12 +107,6 @@ def train_argv(job: Job) -> list[str]:
     if job.state == "resume":
         return ["--resume", str(job.path), "--quiet"]
     return [*job.flags, "--out", str(job.path), "--quiet", "--procs", "1"]
-
-
-def train_here(job: Job) -> int:
-    from nsjax.cli import train
-
-    return train.main(train_argv(job))
 
 
 def child_env(cache: Path) -> dict:

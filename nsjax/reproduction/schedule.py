@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from nsjax.reproduction.jobs import Job, child_env, train_argv, train_here
+from nsjax.reproduction.jobs import Job, child_env, train_argv
 
 #: seconds between the lines on a run in training (``Progress.tick``)
 WATCH_S = 60.0
@@ -259,7 +259,14 @@ def longest_first(todo: Sequence[Job], expected: dict[str, float]) -> list[Job]:
     return sorted(todo, key=lambda j: -expected.get(j.exp.name, 0.0))
 
 
-def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list[Job]:
+def train_all(
+    jobs: list[Job],
+    procs: int,
+    cache: Path,
+    logs: Path,
+    say,
+    train_here: Callable[[list[str]], int],
+) -> list[Job]:
     """Train (or resume) every job that is not done: in this process one after another
     (``procs`` 1), else ``procs`` pinned ``train.py --procs 1`` processes at a time, the
     longest first (``longest_first``). Returns the jobs that failed."""
@@ -277,7 +284,7 @@ def train_all(jobs: list[Job], procs: int, cache: Path, logs: Path, say) -> list
             t = time.perf_counter()
             prog.started(job, t)
             with prog.ticking():
-                code = train_here(job)
+                code = train_here(train_argv(job))
             job.wall_s, job.trained = time.perf_counter() - t, code == 0
             if code:
                 failed.append(job)
