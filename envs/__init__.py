@@ -45,7 +45,6 @@ def _import_mjx_quietly() -> None:
 
 
 _REGISTRY: dict[str, Callable[..., Any]] = {}
-_HOST: set[str] = set()
 _NATIVE: dict[str, Callable[..., Any]] = {}
 #: env name -> (the extra of nsjax that installs its simulator, the distributions it brings)
 _EXTRAS: dict[str, tuple[str, tuple[str, ...]]] = {}
@@ -81,12 +80,16 @@ def _lazy(module: str, cls: str, mjx: bool = False) -> Callable[..., Any]:
     """``envs.<module>.<cls>``, imported when first called (``mjx``: ``mujoco.mjx`` first,
     quietly)."""
 
-    def construct(**overrides):
+    def env_class():
         if mjx:
             _import_mjx_quietly()
-        return getattr(importlib.import_module(f"envs.{module}"), cls)(**overrides)
+        return getattr(importlib.import_module(f"envs.{module}"), cls)
+
+    def construct(**overrides):
+        return env_class()(**overrides)
 
     construct.__name__ = construct.__qualname__ = cls
+    construct.env_class = env_class  # envs.info: the class, nothing built
     return construct
 
 
@@ -106,8 +109,37 @@ def register(
 
 def is_host(name: str, backend: str = "mjx") -> bool:
     """Whether env ``name`` on ``backend`` runs on the host (``envs.host``; takes a ``workers``
-    override)."""
-    return name in _HOST or (backend == "native" and name in _NATIVE)
+    override): its lanes bind simulators outside JAX (``binds_simulators``)."""
+    return bool(info(name, backend).binds_simulators)
+
+
+def _constructor(name: str, backend: str) -> Callable[..., Any]:
+    """The constructor of env ``name`` on ``backend``; ``ValueError`` with the known names."""
+    if name not in _REGISTRY:
+        close = difflib.get_close_matches(name, _REGISTRY, n=1)
+        hint = f" (did you mean {close[0]!r}?)" if close else ""
+        raise ValueError(f"unknown env {name!r}{hint}; known envs: {', '.join(names())}")
+    if backend not in ("mjx", "native"):
+        raise ValueError(f"unknown backend {backend!r}; use mjx or native")
+    if backend == "native":
+        if name not in _NATIVE:
+            raise ValueError(
+                f"--backend native exists for {', '.join(sorted(_NATIVE))}, not {name!r}"
+            )
+        return _NATIVE[name]
+    require(name)
+    return _REGISTRY[name]
+
+
+def info(name: str, backend: str = "mjx") -> Any:
+    """What env ``name`` on ``backend`` declares (``envs.base.NSEnv``'s facts: its defaults,
+    goal, start noise, outcome classifiers): its class, imported but not built (an env
+    registered with a plain function is built once, unwrapped). Raises as ``make`` does."""
+    constructor = _constructor(name, backend)
+    env_class = getattr(constructor, "env_class", None)
+    if env_class is not None:
+        return env_class()
+    return constructor if isinstance(constructor, type) else constructor()
 
 
 def names() -> list[str]:
@@ -126,21 +158,7 @@ def make(
     for an ``episode_length`` below 1; ``MissingExtra`` when the env's simulator (an extra) is
     not installed.
     """
-    if name not in _REGISTRY:
-        close = difflib.get_close_matches(name, _REGISTRY, n=1)
-        hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ValueError(f"unknown env {name!r}{hint}; known envs: {', '.join(names())}")
-    if backend not in ("mjx", "native"):
-        raise ValueError(f"unknown backend {backend!r}; use mjx or native")
-    constructor = _REGISTRY[name]
-    if backend == "native":
-        if name not in _NATIVE:
-            raise ValueError(
-                f"--backend native exists for {', '.join(sorted(_NATIVE))}, not {name!r}"
-            )
-        constructor = _NATIVE[name]
-    else:
-        require(name)
+    constructor = _constructor(name, backend)
     from envs.base import EpisodeWrapper
 
     env = constructor(**overrides)
@@ -162,7 +180,6 @@ def _register_builtin() -> None:
 def _register_host() -> None:
     register("walker", _lazy("walker", "Walker"), extra="walker", packages=("box2d",))
     register("ur5", _lazy("ur5", "UR5"), extra="ur5", packages=("pybullet", "example-robot-data"))
-    _HOST.update({"walker", "ur5"})
     _NATIVE.update(
         maze=_lazy("native", "NativeMaze", mjx=True),
         swimmer=_lazy("native", "NativeSwimmer", mjx=True),

@@ -40,6 +40,22 @@ On top of Brax's ``Env`` an nsjax env (``NSEnv``) declares:
 * ``simulator_counts()``: the simulators it created and those still bound, or ``None``
   (``envs.base.simulator_counts(env)``).
 
+And the facts a run's config and its analysis ask of an env (class attributes, read through
+``envs.info(name)`` without building it), never its name:
+
+* ``default_iterations``, ``default_n_steps``: thesis Table 10's iterations per policy and steps
+  per env per rollout (``None``: the run config's own defaults);
+* ``start_noise``: its start is a planar ball that ``nsjax.starts`` may move a little;
+* ``config_options``: the run config's fields its constructor takes (the Open Maze's
+  ``fitness``);
+* ``outcomes`` and ``classify(xy [T, 2], length) -> str``: the distinct ways a behaviour
+  trajectory reaches the goal (the maze's corridors), ``"none"`` for one that does not;
+* ``configurations`` and ``configuration(obs [obs_dim]) -> int``: the distinct configurations
+  a final observation may end in (the UR5's 8 IK solutions), ``-1`` for none;
+* ``plot_map`` (the walls under trajectory plots), ``dead_end`` (the region ``((x0, x1), (y0,
+  y1))`` of the behaviour plane where fitness alone ends), ``gait_joints`` (named observation
+  indices of the joint angles of a gait plot).
+
 All actions live in ``[-1, 1]^action_size``; the trainer clips sampled actions to these bounds
 before the env sees them.
 """
@@ -92,6 +108,37 @@ class NSEnv(Env, abc.ABC):
     #: once (the AE's window collection) goes in passes of the evaluation's lanes, so no more
     #: simulators live than training and evaluation bind (False: every lane at once)
     binds_simulators: bool = False
+    #: thesis Table 10: iterations per policy and steps per env per rollout (None: RunConfig's
+    #: own defaults, 100 and 1024)
+    default_iterations: int | None = None
+    default_n_steps: int | None = None
+    #: its start is a planar ball that ``nsjax.starts`` can move by a small perturbation
+    start_noise: bool = False
+    #: RunConfig fields its constructor takes as keyword options (``nsjax.config.make_env``)
+    config_options: tuple[str, ...] = ()
+    #: the ways a behaviour trajectory can reach the goal (``classify``); () for no classifier
+    outcomes: tuple[str, ...] = ()
+    #: how many configurations a final observation may end in (``configuration``); 0 for none
+    configurations: int = 0
+    #: the walls drawn under trajectory plots (``envs.facts.DECEPTIVE_MAP``'s form), or None
+    plot_map: Any = None
+    #: ``((x0, x1), (y0, y1))``: where in the behaviour plane fitness alone ends, or None
+    dead_end: Any = None
+    #: ``{name: observation index}`` of the joint angles a gait plot draws, or None
+    gait_joints: dict[str, int] | None = None
+
+    @classmethod
+    def classify(cls, xy: Any, length: int | None = None) -> str:
+        """Which of ``outcomes`` the behaviour trajectory ``xy [T, 2]`` (``length`` valid steps)
+        took to the goal, or ``"none"``."""
+        del xy, length
+        return "none"
+
+    @classmethod
+    def configuration(cls, obs: Any) -> int:
+        """Which of ``configurations`` the final observation ``obs [obs_dim]`` is in, or -1."""
+        del obs
+        return -1
 
     @abc.abstractmethod
     def behavior(self, state: State) -> jax.Array:

@@ -2,13 +2,17 @@
 action bounds, termination, the Deceptive Maze's map, goal and gate, the BipedalWalker's joint
 angles and the UR5's joint slice of the observation.
 
-Plain Python and NumPy only: importing this module (or ``envs``) loads no MuJoCo, Box2D or
-PyBullet; the envs that use these facts import them from here.
+Plain Python and NumPy only (the maze's path classifier, ``maze_path``, among them): importing
+this module (or ``envs``) loads no MuJoCo, Box2D or PyBullet; the envs that use these facts
+import them from here.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Any
+
+import numpy as np
 
 #: every nsjax env's action space is [ACTION_LOW, ACTION_HIGH]^action_size
 ACTION_LOW = -1.0
@@ -51,3 +55,71 @@ WALKER_JOINTS = {"hip 1": 4, "knee 1": 6, "hip 2": 9, "knee 2": 11}
 
 #: the UR5 reach task's observation slice of the six joint angles (``envs.ur5``)
 UR5_JOINTS = slice(6, 12)
+
+#: the Deceptive Maze's two corridors from the start to the goal (``maze_path``, Table 12)
+MAZE_PATHS = ("left", "right")
+#: the Deceptive Maze's dead end, the local optimum: the lower two cells of the central corridor
+#: below the start (x in [-0.5, 0.5], y in [-1.5, 0.5]; wall row 7 below it), where fitness
+#: alone ends (thesis figure 30)
+MAZE_DEAD_END = ((-0.5, 0.5), (-1.5, 0.5))
+
+
+def _valid(xy, length) -> np.ndarray:
+    xy = np.asarray(xy, dtype=np.float64)
+    if xy.ndim != 2 or xy.shape[1] != 2:
+        raise ValueError(f"a maze trajectory must be [T, 2], got shape {xy.shape}")
+    n = xy.shape[0] if length is None else int(np.clip(int(length), 0, xy.shape[0]))
+    return xy[:n]
+
+
+def goal_step(
+    xy,
+    length=None,
+    goal: Sequence[float] = MAZE_GOAL,
+    radius: float = MAZE_GOAL_RADIUS + MAZE_STEP_SLACK,
+) -> int:
+    """First step at which a trajectory is within ``radius`` of ``goal``, or -1 if never.
+
+    Args:
+      xy: ``[T, 2]`` positions; length: valid steps (``None``: all T).
+    """
+    p = _valid(xy, length)
+    hit = np.linalg.norm(p - np.asarray(goal, dtype=np.float64), axis=1) <= radius
+    return int(np.argmax(hit)) if hit.any() else -1
+
+
+def maze_path(
+    xy,
+    length=None,
+    *,
+    goal: Sequence[float] = MAZE_GOAL,
+    radius: float = MAZE_GOAL_RADIUS + MAZE_STEP_SLACK,
+    gate_y: float = MAZE_GATE_Y,
+    min_abs_x: float = 1.0,
+) -> str:
+    """Which corridor a Deceptive Maze trajectory took to the goal: 'left', 'right' or 'none'.
+
+    Args:
+      xy: ``[T, 2]`` ball positions; length: valid steps (``None``: all T).
+      goal, radius: the goal and the distance that counts as reaching it.
+      gate_y: the top of the bottom corridor (the y of the wall row's lower edge, -2.5).
+      min_abs_x: how far from the mirror axis the crossing must be to be named.
+
+    Returns 'none' when the goal is never reached (or reached without ever having been above
+    ``gate_y``, or the crossing is within ``min_abs_x`` of x = 0, which the map's walls rule
+    out). Otherwise the side (x < 0: 'left', x > 0: 'right') at the last step above ``gate_y``
+    before the goal is first reached, i.e. the gap in the wall row it came through last.
+    """
+    p = _valid(xy, length)
+    t_goal = goal_step(p, None, goal, radius)
+    if t_goal < 0:
+        return "none"
+    above = np.nonzero(p[:t_goal, 1] > gate_y)[0]
+    if above.size == 0:
+        return "none"
+    x = p[above[-1], 0]
+    if x <= -min_abs_x:
+        return "left"
+    if x >= min_abs_x:
+        return "right"
+    return "none"

@@ -50,7 +50,7 @@ import mujoco
 import numpy as np
 from mujoco import mjx
 
-from envs import mjx_exact
+from envs import facts, mjx_exact
 from envs.base import NSEnv, State
 from envs.facts import DECEPTIVE_MAP, MAZE_GOAL_RADIUS
 
@@ -297,6 +297,8 @@ class Maze(NSEnv):
     'distance_from_start'}``.
     """
 
+    start_noise = True  # nsjax.starts moves the ball's start (qpos and the observation)
+
     def __init__(
         self,
         maze_map: Sequence[Sequence[Any]] = DECEPTIVE_MAP,
@@ -435,6 +437,14 @@ class DeceptiveMaze(Maze):
     """The Double Deceptive Maze (``maze``): ``DECEPTIVE_MAP``, reward ``1 - d/5``, +2500 and
     termination at ``d <= 0.45``, 1024 steps. ``overrides`` go to ``Maze``."""
 
+    episode_length = 1024
+    default_iterations, default_n_steps = 100, 1024
+    has_success = True
+    outcomes = facts.MAZE_PATHS
+    plot_map = facts.DECEPTIVE_MAP
+    dead_end = facts.MAZE_DEAD_END
+    classify = staticmethod(facts.maze_path)
+
     def __init__(self, **overrides):
         kwargs = dict(maze_map=DECEPTIVE_MAP, reward="distance", episode_length=1024)
         kwargs.update(overrides)
@@ -444,6 +454,11 @@ class DeceptiveMaze(Maze):
 class OpenMaze(Maze):
     """The Open Maze (``open-maze``): no walls, start (0, 0), 512 steps, never terminates;
     reward ``0.1 * vx`` with ``fitness`` and 0 without. ``overrides`` go to ``Maze``."""
+
+    episode_length = 512
+    default_iterations, default_n_steps = 100, 512
+    has_success = False
+    config_options = ("fitness",)
 
     def __init__(self, fitness: bool = True, **overrides):
         kwargs = dict(

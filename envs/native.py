@@ -14,6 +14,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
+from envs import facts
 from envs.facts import DECEPTIVE_MAP
 from envs.host import GymSpec, HostEnv
 
@@ -30,6 +31,7 @@ class NativeSwimmer(HostEnv):
 
     episode_length = 1024
     has_success = False
+    default_iterations, default_n_steps = 200, 1024
 
     def __init__(self, workers: int | str = 0, **kwargs):
         super().__init__(GymSpec(make="Swimmer-v5", behavior=swimmer_xy, kwargs=kwargs), workers)
@@ -97,7 +99,12 @@ class NativeMaze(HostEnv):
     """The Deceptive Maze on Gymnasium-Robotics' PointMaze through the host adapter."""
 
     episode_length = 1024
+    default_iterations, default_n_steps = 100, 1024
     has_success = True
+    outcomes = facts.MAZE_PATHS
+    plot_map = facts.DECEPTIVE_MAP
+    dead_end = facts.MAZE_DEAD_END
+    classify = staticmethod(facts.maze_path)
 
     def __init__(self, workers: int | str = 0, **kwargs):
         spec = GymSpec(make=make_point_maze, behavior=ball_xy, kwargs=kwargs, success=_maze_success)

@@ -58,6 +58,7 @@ class Swimmer(NSEnv):
 
     episode_length = 1024
     has_success = False
+    default_iterations, default_n_steps = 200, 1024
 
     def __init__(
         self,

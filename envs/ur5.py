@@ -26,6 +26,7 @@ import sys
 import gymnasium as gym
 import numpy as np
 
+from envs.facts import UR5_JOINTS
 from envs.host import GymSpec, HostEnv
 
 __all__ = ["UR5", "UR5Reach", "ur5_urdf_path", "ee_xy", "NEUTRAL", "TARGET_POS"]
@@ -217,6 +218,16 @@ class UR5(HostEnv):
     #: the thesis fixes the start (section 4.5: "the initial and desired end-effector (EE)
     #: position is set to fixed values"): every reset is the neutral pose
     deterministic_reset = True
+    default_iterations, default_n_steps = 250, 512
+    #: the 8 analytic inverse-kinematics solutions of the final joint angles (Table 11)
+    configurations = 8
+
+    @classmethod
+    def configuration(cls, obs) -> int:
+        """The IK configuration (0..7) of the joint angles of observation ``obs [obs_dim]``."""
+        from envs.ur5_kinematics import ik_configuration
+
+        return int(ik_configuration(np.asarray(obs)[UR5_JOINTS]))
 
     def __init__(self, workers: int | str = 0, **overrides):
         spec = GymSpec(make=UR5Reach, behavior=ee_xy, kwargs=overrides, success=reach_success)

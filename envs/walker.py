@@ -19,6 +19,7 @@ import Box2D
 import numpy as np
 from gymnasium.envs.box2d.bipedal_walker import BipedalWalker
 
+from envs.facts import WALKER_JOINTS
 from envs.host import GymSpec, HostEnv
 
 __all__ = ["FreshWorldWalker", "Walker", "hull_xy"]
@@ -44,6 +45,8 @@ class Walker(HostEnv):
 
     episode_length = 1536
     has_success = False
+    default_iterations, default_n_steps = 200, 1536
+    gait_joints = WALKER_JOINTS
 
     def __init__(self, workers: int | str = 0, hardcore: bool = False):
         kwargs = {"hardcore": True} if hardcore else {}

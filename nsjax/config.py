@@ -25,10 +25,6 @@ NOVELTY_STATS = ("pooled", "per-env")
 ARCHIVE_PRECISIONS = ("auto", "float32", "bfloat16")
 #: how each policy's best actor is chosen (``--best-by``; nsjax.trainer.update_best)
 BEST_BY = ("return", "success")
-#: the envs whose evaluation starts ``--eval-start-noise`` can move (nsjax.starts.ENVS) and
-#: those with a goal, whose success ``--best-by success`` compares
-START_NOISE_ENVS = ("maze", "open-maze")
-GOAL_ENVS = ("maze", "ur5")
 #: the LSTM recurrence's implementations (nsjax.networks.LSTM_KERNELS)
 LSTM_KERNELS = ("auto", "jax", "numba")
 
@@ -190,23 +186,6 @@ class KNNConfig:
 
 
 @dataclass(frozen=True)
-class EnvDefaults:
-    """Per-env defaults of thesis Table 10: episode length equals the steps per env."""
-
-    iterations: int
-    n_steps: int
-
-
-ENV_DEFAULTS: dict[str, EnvDefaults] = {
-    "maze": EnvDefaults(iterations=100, n_steps=1024),
-    "open-maze": EnvDefaults(iterations=100, n_steps=512),
-    "swimmer": EnvDefaults(iterations=200, n_steps=1024),
-    "walker": EnvDefaults(iterations=200, n_steps=1536),
-    "ur5": EnvDefaults(iterations=250, n_steps=512),
-}
-
-
-@dataclass(frozen=True)
 class RunConfig:
     """What to train, how long, how many seeds, and where the run directory goes."""
 
@@ -263,10 +242,29 @@ class RunConfig:
 
     @classmethod
     def for_env(cls, env: str, **overrides: Any) -> RunConfig:
-        """A config with thesis Table 10's iterations and steps for ``env``, then ``overrides``."""
-        d = ENV_DEFAULTS.get(env)
-        base = {} if d is None else {"iterations": d.iterations, "n_steps": d.n_steps}
+        """A config with thesis Table 10's iterations and steps for ``env`` (the env's declared
+        ``default_iterations`` and ``default_n_steps``, ``envs.info``), then ``overrides``. An
+        unknown env gets none (``make_env`` says it is unknown)."""
+        facts = env_info(env, overrides.get("backend", "mjx"))
+        declared = {
+            "iterations": getattr(facts, "default_iterations", None),
+            "n_steps": getattr(facts, "default_n_steps", None),
+        }
+        base = {k: int(v) for k, v in declared.items() if v is not None}
         return cls(env=env, **{**base, **overrides})
+
+
+def env_info(env: str, backend: str = "mjx") -> Any:
+    """``envs.info(env, backend)``: the env's declared facts, or None for an unknown env or
+    backend (``envs.MissingExtra``, a known env whose simulator is not installed, raises)."""
+    import envs
+
+    try:
+        return envs.info(env, backend)
+    except envs.MissingExtra:
+        raise
+    except ValueError:
+        return None
 
 
 def make_env(cfg: RunConfig, workers: int | None = None) -> Any:
@@ -277,7 +275,8 @@ def make_env(cfg: RunConfig, workers: int | None = None) -> Any:
 
     if cfg.env not in envs.names():
         raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
-    overrides: dict[str, Any] = {"fitness": cfg.fitness} if cfg.env == "open-maze" else {}
+    facts = envs.info(cfg.env, cfg.backend)
+    overrides: dict[str, Any] = {name: getattr(cfg, name) for name in facts.config_options}
     if envs.is_host(cfg.env, cfg.backend):
         n = cfg.host_workers if workers is None else workers
         overrides["workers"] = "auto" if n == -1 else n
@@ -332,16 +331,17 @@ def _start_noise_checks(
     cfg: RunConfig, flag: str, scale: float, example: str
 ) -> tuple[tuple[bool, str], ...]:
     """``validate``'s checks of a start-moving option (``nsjax.starts``): a distance of 0 or
-    more, and an env whose start it can move."""
+    more, and an env whose start it can move (one that declares ``start_noise``)."""
+    facts = env_info(cfg.env, cfg.backend) if scale else None
     return (
         (
             math.isfinite(scale) and scale >= 0,
             f"{flag} must be 0 (off) or a positive distance in metres, e.g. {example}, got {scale}",
         ),
         (
-            scale == 0 or (cfg.env in START_NOISE_ENVS and cfg.backend == "mjx"),
-            f"{flag} moves the maze ball's start: --env {' or '.join(START_NOISE_ENVS)} with "
-            f"--backend mjx only, not --env {cfg.env} --backend {cfg.backend}; drop it",
+            scale == 0 or bool(getattr(facts, "start_noise", False)),
+            f"{flag} moves the start of an env whose start is a planar ball (the MJX mazes, "
+            f"start_noise), not --env {cfg.env} --backend {cfg.backend}; drop it",
         ),
     )
 
@@ -369,9 +369,10 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             f"--best-by must be one of {', '.join(BEST_BY)}, not {cfg.best_by}",
         ),
         (
-            cfg.best_by != "success" or cfg.env in GOAL_ENVS,
-            f"--best-by success needs an env with a goal ({', '.join(GOAL_ENVS)}); --env "
-            f"{cfg.env} has none: use --best-by return",
+            cfg.best_by != "success"
+            or bool(getattr(env_info(cfg.env, cfg.backend), "has_success", False)),
+            f"--best-by success needs an env with a goal (has_success); --env {cfg.env} has "
+            "none: use --best-by return",
         ),
         (cfg.ppo.minibatch_size >= 1, "--minibatch-size must be at least 1"),
         (

@@ -22,26 +22,22 @@ other envs in one line.
 
 from __future__ import annotations
 
-import sys
 from typing import Any
 
 import jax
 import jax.numpy as jnp
-
-from nsjax.config import START_NOISE_ENVS
 
 NOISES = ("uniform", "gaussian")
 
 
 def require_planar_ball(env: Any) -> None:
     """Raise ``ValueError`` (one line) unless ``env`` (an ``envs.make`` env, wrappers allowed)
-    is an MJX maze, whose start ``moved_starts`` can move."""
-    maze = sys.modules.get("envs.maze")  # not loaded: the env cannot be one of its mazes
+    declares ``start_noise``: its start is a planar ball that ``moved_starts`` can move."""
     inner = getattr(env, "unwrapped", env)
-    if maze is None or not isinstance(inner, maze.Maze):
+    if not getattr(inner, "start_noise", False):
         raise ValueError(
-            "a perturbed start moves the maze's ball: "
-            f"{', '.join(START_NOISE_ENVS)} (--backend mjx) only, not {type(inner).__name__}"
+            "a perturbed start moves a planar ball's start: an env that declares start_noise "
+            f"(the MJX mazes) only, not {type(inner).__name__}"
         )
 
 

@@ -159,10 +159,10 @@ def test_best_by_success_keeps_the_actor_that_reached_the_goal_most_often():
     [
         (["--eval-start-noise", "-0.0001"], "--eval-start-noise must be 0 (off) or a positive"),
         (["--eval-start-noise", "nan"], "--eval-start-noise must be 0 (off) or a positive"),
-        (["--env", "swimmer", "--eval-start-noise", "1e-4"], "--env maze or open-maze"),
-        (["--backend", "native", "--eval-start-noise", "1e-4"], "with --backend mjx only"),
+        (["--env", "swimmer", "--eval-start-noise", "1e-4"], "whose start is a planar ball"),
+        (["--backend", "native", "--eval-start-noise", "1e-4"], "not --env maze --backend native"),
         (["--archive-start-noise", "-1"], "--archive-start-noise must be 0 (off) or a positive"),
-        (["--env", "walker", "--archive-start-noise", "0.25"], "--env maze or open-maze"),
+        (["--env", "walker", "--archive-start-noise", "0.25"], "not --env walker --backend mjx"),
         (
             ["--env", "open-maze", "--best-by", "success"],
             "--best-by success needs an env with a goal",
@@ -180,7 +180,7 @@ def test_bad_input_is_one_line(args, needle, tmp_path, capsys):
 def test_an_env_without_a_ball_is_refused():
     from probe_env import Probe
 
-    with pytest.raises(ValueError, match="moves the maze's ball") as e:
+    with pytest.raises(ValueError, match="moves a planar ball's start") as e:
         starts.require_planar_ball(Probe())
     assert "\n" not in str(e.value)
     with pytest.raises(ValueError, match="--best-by must be one of"):

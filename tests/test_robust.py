@@ -120,7 +120,7 @@ def test_eval_robust_refuses_other_envs(tmp_path, capsys):
     (run / rundir.CONFIG).write_text(json.dumps(cfg))
     assert eval_cli.main([str(run), "--no-plots", "--robust", "4"]) == 2
     err = capsys.readouterr().err
-    assert err.startswith("error: --robust takes a Deceptive Maze run")
+    assert err.startswith("error: --robust takes a run of an env with a goal")
     assert not (run / "eval.json").exists()
 
 
@@ -160,8 +160,9 @@ def test_eval_dead_end_split(tmp_path, monkeypatch, capsys):
 def test_a_model_that_missed_the_exact_start_counts_by_its_moved_starts():
     """``--best-by success`` may keep an actor whose recorded episode (the exact start) missed
     the goal: robust, it counts for the path most of its moved episodes took."""
-    assert robust_lib.robust_path(["none", "right", "left", "right"]) == "right"
-    assert robust_lib.robust_path(["left", "right"]) == "left"  # a tie: left first
-    assert robust_lib.robust_path(["none", "none"]) == "none"
+    LR = ("left", "right")  # the maze's outcomes, in its order
+    assert robust_lib.robust_path(["none", "right", "left", "right"], LR) == "right"
+    assert robust_lib.robust_path(["left", "right"], LR) == "left"  # a tie: left first
+    assert robust_lib.robust_path(["none", "none"], LR) == "none"
     assert robust_lib.counted_path({"path": "left", "robust_path": "right"}) == "left"
     assert robust_lib.counted_path({"path": "none", "robust_path": "right"}) == "right"

@@ -15,7 +15,7 @@ def dead_end(run, result: dict[str, Any]) -> None:
     """The archive's view of the dead end (a diagnostic, issue 20), added to ``result`` as
     ``dead_end`` rows: for each seed and each policy p >= 1, its final actor's deterministic
     episode is re-run and cut into its windows (every step whose W latest states are of the
-    episode); those whose W positions all lie in the dead end (``metrics.MAZE_DEAD_END``) are
+    episode); those whose W positions all lie in the dead end (the env's ``dead_end``) are
     scored against the archive policy p trained with (AEs 0 .. p - 1): the lowest MSE x, its
     position (x, y) and velocity (vx, vy) parts (``archive.channel_errors``), and eq. 15's
     score of x with the mu and sigma of the policy's last rollout (metrics ``ae_mu``,
@@ -35,12 +35,13 @@ def dead_end(run, result: dict[str, Any]) -> None:
     from nsjax.rollout import first_episode, rollout
 
     cfg = run.config
+    facts = policy_lib.run_facts(cfg)
     has_archive = (Path(run.path) / rundir.CHECKPOINTS / "archive").is_dir()
-    if cfg.env != "maze" or not has_archive or cfg.policies < 2:
+    if facts.dead_end is None or not has_archive or cfg.policies < 2:
         raise rundir.RunDirError(
-            f"--dead-end takes a Deceptive Maze run with an archive (--novelty ae or both, "
-            f"--policies 2 or more); {run.path} is {cfg.env} / {cfg.novelty} with "
-            f"{cfg.policies} policies"
+            f"--dead-end takes a run with an archive (--novelty ae or both, --policies 2 or "
+            f"more) of an env with a dead end (the Deceptive Maze); {run.path} is {cfg.env} / "
+            f"{cfg.novelty} with {cfg.policies} policies"
         )
     archive = rundir.load_params(run.path, "archive")
     finals = rundir.load_params(run.path, "policies")
@@ -81,10 +82,10 @@ def dead_end(run, result: dict[str, Any]) -> None:
         for p in range(1, cfg.policies):
             actor = jax.tree.map(lambda x, s=s, p=p: x[s, p], finals)
             win, valid, x, parts = (np.asarray(a) for a in score(actor, params, jnp.int32(p)))
-            at = valid & metrics.in_dead_end(win[..., :2]).all(axis=1)
+            at = valid & metrics.in_dead_end(win[..., :2], facts.dead_end).all(axis=1)
             last = (p + 1) * cfg.iterations - 1
             mu, sigma = float(mu_all[s, last]), float(sigma_all[s, last])
-            f_n = lambda v, mu=mu, sigma=sigma: 2.0 / (1.0 + np.exp(-(v - mu) / (sigma + 1e-8))) - 1
+            f_n = lambda v, mu=mu, sigma=sigma: np.asarray(ar.novelty_fn(v, mu, sigma))  # eq. 15
             mean = lambda v, m: float(v[m].mean()) if m.any() else None
             rows.append(
                 {

@@ -86,12 +86,14 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     import numpy as np
 
     from nsjax.analysis import metrics, stats
+    from nsjax.analysis import policy as policy_lib
     from nsjax.analysis.ur5_ik import ur5_ik_configurations
     from nsjax.driver import rundir
 
     cfg, tr, summary = run.config, run.trajectories, read_summary(run)
     s_count = cfg.seeds
-    is_maze = cfg.env == "maze"
+    facts = policy_lib.run_facts(cfg)  # the env's outcome classes and configurations
+    is_maze = bool(facts.outcomes)
     ret = run.metric("eval_return")
     ev_succ = run.metric("eval_success")
     tr_succ = run.metric("success_rate")
@@ -110,7 +112,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     first_tr = metrics.first_success(tr_succ)
     rate = metrics.success_rate(ev_succ)
 
-    is_ur5 = cfg.env == "ur5"
+    is_ur5 = facts.configurations > 0
     ik_configs, ik_envs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else (None, None)
     seeds = []
     for s in range(s_count):
@@ -136,16 +138,16 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 first_success_eval=int(first_ev[s]) if first_ev[s] >= 0 else None,
                 first_success_train=int(first_tr[s]) if first_tr[s] >= 0 else None,
             )
-        row["best"] = _best_row(run, s, ret, ev_succ if has_success else None, is_maze)
+        row["best"] = _best_row(run, s, ret, ev_succ if has_success else None, facts)
         if is_maze:
-            paths = metrics.maze_paths(snap_xy[s], snap_len[s])
-            eval_paths = metrics.maze_paths(tr["eval_xy"][s], tr["eval_len"][s])
+            paths = policy_lib.outcomes_of(facts, snap_xy[s], snap_len[s])
+            eval_paths = policy_lib.outcomes_of(facts, tr["eval_xy"][s], tr["eval_len"][s])
             row.update(
                 snapshot_paths=paths,
                 snapshot_success=[p != "none" for p in paths],
-                distinct_paths=metrics.distinct_successful_paths(paths),
-                eval_paths={p: eval_paths.count(p) for p in metrics.PATHS},
-                distinct_paths_over_training=metrics.distinct_successful_paths(eval_paths),
+                distinct_paths=policy_lib.distinct_outcomes(facts, paths),
+                eval_paths={p: eval_paths.count(p) for p in facts.outcomes},
+                distinct_paths_over_training=policy_lib.distinct_outcomes(facts, eval_paths),
             )
             # each policy's best-evaluated iteration (train.py's; older runs: none)
             best_its = summary.seeds[s].policy_best_iteration if s < len(summary.seeds) else []
@@ -159,10 +161,10 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 row.update(
                     policy_best_iterations=best_its,
                     policy_best_paths=best_paths,
-                    distinct_paths_best=metrics.distinct_successful_paths(best_paths),
+                    distinct_paths_best=policy_lib.distinct_outcomes(facts, best_paths),
                     thesis_models=models,
                     thesis_model_paths=model_paths,
-                    distinct_paths_thesis=metrics.distinct_successful_paths(model_paths),
+                    distinct_paths_thesis=policy_lib.distinct_outcomes(facts, model_paths),
                 )
         if is_ur5:
             det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
@@ -237,10 +239,9 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     }
 
 
-def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None:
+def _best_row(run, s: int, ret, ev_succ, facts: Any) -> dict[str, Any] | None:
     """Seed ``s``'s best policy beside its final one (None for runs without a best policy)."""
     from nsjax import config as config_lib
-    from nsjax.analysis import metrics
 
     seeds = read_summary(run).seeds
     if s >= len(seeds):
@@ -255,10 +256,10 @@ def _best_row(run, s: int, ret, ev_succ, is_maze: bool) -> dict[str, Any] | None
     }
     if ev_succ is not None:
         row.update(eval_success=float(ev_succ[s, it]), final_eval_success=float(ev_succ[s, last]))
-    if is_maze:
+    if facts.outcomes:
         row.update(
-            path=metrics.maze_path(tr["eval_xy"][s, it], int(tr["eval_len"][s, it])),
-            final_path=metrics.maze_path(tr["eval_xy"][s, last], int(tr["eval_len"][s, last])),
+            path=facts.classify(tr["eval_xy"][s, it], int(tr["eval_len"][s, it])),
+            final_path=facts.classify(tr["eval_xy"][s, last], int(tr["eval_len"][s, last])),
         )
     return row
 
@@ -271,7 +272,6 @@ def rerun(run) -> list[dict[str, Any]]:
 
     from nsjax import config as config_lib
     from nsjax import ppo, rollout, starts
-    from nsjax.analysis import policy
     from nsjax.analysis import policy as policy_lib
     from nsjax.driver import rundir
     from nsjax.keys import iteration_key, seed_keys, step_keys
@@ -299,8 +299,8 @@ def rerun(run) -> list[dict[str, Any]]:
     last = cfg.iterations - 1
     ret = run.metric("eval_return")
     actors = {
-        "best": policy.load_actors(run.path, "best"),
-        "last": policy.load_actors(run.path, last),
+        "best": policy_lib.load_actors(run.path, "best"),
+        "last": policy_lib.load_actors(run.path, last),
     }
     out, summary = [], read_summary(run)
     for s in range(cfg.seeds):

@@ -39,9 +39,11 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
 
     from nsjax import config as config_lib
     from nsjax.analysis import frechet, plots
+    from nsjax.analysis import policy as policy_lib
 
     cfg, tr = run.config, run.trajectories
-    maze_map = plots.DECEPTIVE_MAZE if cfg.env == "maze" else None
+    facts = policy_lib.run_facts(cfg)
+    maze_map = facts.plot_map  # the walls under the trajectories, where the env has some
     prefix = "policy" if cfg.policies > 1 else "snapshot"
     snap_iters = [int(i) for i in tr[f"{prefix}_iterations"]]
     if cfg.policies > 1:
@@ -107,7 +109,7 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
         title=f"seed 0: {prefix} at iteration {snap_iters[0]} vs {snap_iters[last]}",
         labels=(f"iteration {snap_iters[0]}", f"iteration {snap_iters[last]}"),
     )
-    if cfg.env == "walker":  # the final policies' gaits (eval.py and the reproduction suite)
+    if facts.gait_joints:  # the final policies' gaits (eval.py and the reproduction suite)
         written += write_gaits(run, out)
     return written
 
@@ -133,7 +135,7 @@ def write_gifs(run, out: Path) -> list[str]:
     import jax
 
     from nsjax import ppo, rollout
-    from nsjax.analysis import plots, policy
+    from nsjax.analysis import plots
     from nsjax.analysis import policy as policy_lib
     from nsjax.driver import rundir
 
@@ -156,7 +158,7 @@ def write_gifs(run, out: Path) -> list[str]:
         plots.render_gif(mj_model, qpos, out / name, **_gif_options(env, qpos))
         written.append(name)
     if (run.path / rundir.CHECKPOINTS / "best").exists():
-        best = policy.load_actors(run.path, "best")
+        best = policy_lib.load_actors(run.path, "best")
         for s in range(cfg.seeds):
             params = ppo.Params(actor=jax.tree.map(lambda x, s=s: x[s], best), critic=None)
             qpos = rollout.episode_qpos(env, nets, params, jax.random.key(cfg.seed + s))
@@ -200,5 +202,6 @@ def write_gaits(run, out: Path) -> list[str]:
     titles = [
         f"seed {s}: {int(ends[s])} steps, x {xy[s, ends[s] - 1, 0]:.1f}" for s in range(len(ends))
     ]
-    plots.plot_gait(xy[..., 1], obs, ends, titles, out / "gait.png")
+    joints = policy_lib.run_facts(cfg).gait_joints
+    plots.plot_gait(xy[..., 1], obs, ends, titles, out / "gait.png", joints=joints)
     return ["gait.png"]

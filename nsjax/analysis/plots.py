@@ -436,6 +436,7 @@ def plot_gait(
     lengths: np.ndarray,
     titles: Sequence[str] | None = None,
     path: str | Path | None = None,
+    joints: dict[str, int] = WALKER_JOINTS,
 ) -> plt.Figure:
     """BipedalWalker gaits (thesis section 4.3): for each of P policies one column, the hull
     height ``hull_y [P, T]`` above and the hip and knee angles from ``obs [P, T, 24]`` below,
@@ -448,7 +449,7 @@ def plot_gait(
         axes[0, p].plot(steps, hull_y[p, :t], color="k")
         axes[0, p].set_title(titles[p] if titles else f"policy {p}")
         axes[0, p].set_ylabel("hull height")
-        for name, i in WALKER_JOINTS.items():
+        for name, i in joints.items():
             axes[1, p].plot(steps, obs[p, :t, i], label=name, lw=0.8)
         axes[1, p].set_xlabel("step")
         axes[1, p].set_ylabel("joint angle (rad)")

@@ -91,3 +91,30 @@ def run_env(cfg):
     from nsjax import config as config_lib
 
     return config_lib.make_env(cfg, workers=0)
+
+
+def run_facts(cfg) -> Any:
+    """What the env of run config ``cfg`` declares (``envs.info``: its goal, outcome classes,
+    start noise, ...), or ``envs.base.NSEnv``'s defaults (no classifier, no goal) for an env
+    this process does not know."""
+    from nsjax import config as config_lib
+
+    facts = config_lib.env_info(cfg.env, cfg.backend)
+    if facts is None:
+        from envs.base import NSEnv
+
+        return NSEnv
+    return facts
+
+
+def outcomes_of(facts: Any, xy: Any, lengths: Any = None) -> list[str]:
+    """The env's ``classify`` of every behaviour trajectory of ``xy [K, T, 2]`` with
+    ``lengths [K]`` (``None``: all T): one of ``facts.outcomes`` or ``"none"`` each."""
+    xy = np.asarray(xy)
+    lengths = [None] * xy.shape[0] if lengths is None else np.asarray(lengths)
+    return [facts.classify(xy[k], lengths[k]) for k in range(xy.shape[0])]
+
+
+def distinct_outcomes(facts: Any, outcomes: Any) -> int:
+    """How many of the env's ``outcomes`` occur among ``outcomes`` (thesis Table 12: of 2)."""
+    return len({o for o in outcomes if o in facts.outcomes})

@@ -55,7 +55,7 @@ def robust_episodes(
     env: Any, nets: Networks, actors: Any, starts: Any, length: int, key: jax.Array
 ) -> RobustEpisodes:
     """``robust_success``'s episodes with their trajectories (``T = length``), so the path a
-    model takes from the moved starts can be named (``metrics.maze_path``)."""
+    model takes from the moved starts can be named (the env's ``classify``)."""
 
     def one(actor):
         _, tr = rollout(env, nets, Params(actor, None), starts, starts, key, length, True)
@@ -114,24 +114,20 @@ def _robust_models(run) -> dict[str, tuple[Any, list[list[int]]]]:
     return out
 
 
-def robust_path(paths: list[str]) -> str:
+def robust_path(paths: list[str], outcomes: tuple[str, ...]) -> str:
     """The path most of a model's goal-reaching episodes from the moved starts took
-    (``paths``: each start's ``metrics.maze_path``; 'left' before 'right' on a tie), 'none'
-    when none reached the goal."""
-    from nsjax.analysis import metrics
-
-    counts = {p: paths.count(p) for p in metrics.PATHS}
+    (``paths``: each start's outcome, the env's ``classify``; on a tie the first of the env's
+    ``outcomes``), 'none' when none reached the goal."""
+    counts = {p: paths.count(p) for p in outcomes}
     top = max(counts.values())
-    return next(p for p in metrics.PATHS if counts[p] == top) if top else "none"
+    return next(p for p in outcomes if counts[p] == top) if top else "none"
 
 
 def counted_path(model: dict[str, Any]) -> str:
     """The path a robustly successful model counts for: its recorded one (the exact start's
     episode), or, where that names none (it missed the goal from the exact start), the one
     most of its episodes from the moved starts took (``robust_path``)."""
-    from nsjax.analysis import metrics
-
-    return model["path"] if model["path"] in metrics.PATHS else model["robust_path"]
+    return model["path"] if model["path"] != "none" else model["robust_path"]
 
 
 def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str) -> None:
@@ -147,14 +143,18 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
 
     from nsjax import config as config_lib
     from nsjax import ppo
-    from nsjax.analysis import metrics, stats
     from nsjax.analysis import policy as policy_lib
     from nsjax.analysis import robust as robust_lib
+    from nsjax.analysis import stats
     from nsjax.driver import rundir
 
     cfg = run.config
-    if cfg.env != "maze":
-        raise rundir.RunDirError(f"--robust takes a Deceptive Maze run; {run.path} is {cfg.env}")
+    facts = policy_lib.run_facts(cfg)
+    if not (facts.outcomes and facts.start_noise and facts.has_success):
+        raise rundir.RunDirError(
+            f"--robust takes a run of an env with a goal, outcome classes and a start it can "
+            f"move (the Deceptive Maze); {run.path} is {cfg.env}"
+        )
     models = _robust_models(run)
     # every (seed, policy, model) with an actor, in one stacked batch
     picks = [
@@ -183,13 +183,14 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
     # the path each model takes from the moved starts (--best-by success may keep an actor
     # whose recorded episode, from the exact start, missed the goal)
     moved_paths = [
-        robust_path(metrics.maze_paths(np.swapaxes(xy, 0, 1), lens))
+        robust_path(policy_lib.outcomes_of(facts, np.swapaxes(xy, 0, 1), lens), facts.outcomes)
         for xy, lens in zip(episodes.xy, episodes.length, strict=True)
     ]
     level = robust_lib.ROBUST_LEVEL
     for r in result["per_seed"]:
         s = r["seed"]
-        paths = metrics.maze_paths(run.trajectories["eval_xy"][s], run.trajectories["eval_len"][s])
+        tr = run.trajectories
+        paths = policy_lib.outcomes_of(facts, tr["eval_xy"][s], tr["eval_len"][s])
         table: list[dict[str, Any]] = [{} for _ in range(cfg.policies)]
         for (ps, p, name, it), rate, moved in zip(picks, rates, moved_paths, strict=True):
             if ps == s:
@@ -204,8 +205,8 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
         anys = [counted_path(m) for t in table for m in t.values() if ok(m)]
         r.update(
             robust_models=table,
-            distinct_paths_robust=metrics.distinct_successful_paths(finals),
-            distinct_paths_thesis_robust=metrics.distinct_successful_paths(anys),
+            distinct_paths_robust=policy_lib.distinct_outcomes(facts, finals),
+            distinct_paths_thesis_robust=policy_lib.distinct_outcomes(facts, anys),
         )
     agg = result["aggregate"]
     agg["robust"] = {

@@ -81,13 +81,13 @@ def ur5_ik_configurations(run, sampled: int = 0) -> tuple[Any, dict[str, int]]:
     (``ur5_ik_episodes``) reached the target, and the simulators used."""
     import numpy as np
 
-    from envs.facts import UR5_JOINTS
-    from envs.ur5_kinematics import ik_configuration
+    from nsjax.analysis import policy as policy_lib
 
+    facts = policy_lib.run_facts(run.config)  # the env's configuration(obs) (the UR5's IK)
     obs, success, done, counts = ur5_ik_episodes(run, sampled)
     out = np.full(obs.shape[:3], -1, np.int32)
     for idx in np.ndindex(*obs.shape[:3]):
         end = int(np.argmax(done[idx] > 0))  # the first episode's last step
         if success[idx][end] > 0:
-            out[idx] = ik_configuration(obs[idx][end, UR5_JOINTS])
+            out[idx] = facts.configuration(obs[idx][end])
     return out, counts

@@ -457,3 +457,14 @@ def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> 
     elif profile == "tiny":
         flags = override(flags, TINY + (AE_TINY if exp.is_archive() else ()))
     return flags + ["--seeds", str(n), "--seed", str(seed)]
+
+
+#: the suite's estimate of a run not yet started (``expected_wall``): microseconds per env step
+#: of the env, plus those of the novelty, and seconds of compile (the suite's cache shares most).
+#: From the walls of the full report of 2026-12-15 (docs/REPRODUCTION.json, the 2-core CPU)
+#: over their env steps: the mazes 21-24 us a step with fitness alone, 42-48 with the LSTM-AE,
+#: 44-60 with the archive, 57-64 with both; the swimmer 106; the walker and UR5 396 and 463
+#: with the archive. ``tests/test_reproduce.py`` holds them to that report within 1.6x.
+STEP_US = {"maze": 22.0, "open-maze": 22.0, "swimmer": 100.0, "walker": 370.0, "ur5": 440.0}
+NOVELTY_US = {"none": 0.0, "lstm": 23.0, "ae": 28.0, "both": 40.0}
+COMPILE_S = 10.0

@@ -23,25 +23,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from nsjax.reproduction.experiments import COMPILE_S, NOVELTY_US, STEP_US
 from nsjax.reproduction.jobs import Job, child_env, train_argv
 
 #: seconds between the lines on a run in training (``Progress.tick``)
 WATCH_S = 60.0
-
-
-#: the suite's estimate of a run not yet started (``expected_wall``): microseconds per env step
-#: of the env, plus those of the novelty, and seconds of compile (the suite's cache shares most).
-#: From the walls of the full report of 2026-12-15 (docs/REPRODUCTION.json, the 2-core CPU)
-#: over their env steps: the mazes 21-24 us a step with fitness alone, 42-48 with the LSTM-AE,
-#: 44-60 with the archive, 57-64 with both; the swimmer 106; the walker and UR5 396 and 463
-#: with the archive. ``tests/test_reproduce.py`` holds them to that report within 1.6x.
-STEP_US = {"maze": 22.0, "open-maze": 22.0, "swimmer": 100.0, "walker": 370.0, "ur5": 440.0}
-
-
-NOVELTY_US = {"none": 0.0, "lstm": 23.0, "ae": 28.0, "both": 40.0}
-
-
-COMPILE_S = 10.0
 
 
 def expected_wall(config: dict) -> float:
