@@ -26,7 +26,7 @@ from __future__ import annotations
 import json
 import math
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 EVAL_JSON = "eval.json"
 
@@ -81,152 +81,60 @@ def snapshot_distances(xy, lengths):
 
 def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]:
     """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
-    ``ik_sampled``: UR5 only, sampled-action episodes per snapshot besides the deterministic
-    one whose IK configurations are counted too."""
+    ``ik_sampled``: an env with final configurations (the UR5), sampled-action episodes per
+    snapshot besides the deterministic one whose configurations are counted too."""
     import numpy as np
 
-    from nsjax.analysis import metrics, stats
+    from nsjax.analysis import metrics
     from nsjax.analysis import policy as policy_lib
     from nsjax.analysis.ur5_ik import ur5_ik_configurations
     from nsjax.driver import rundir
 
     cfg, tr, summary = run.config, run.trajectories, read_summary(run)
-    s_count = cfg.seeds
     facts = policy_lib.run_facts(cfg)  # the env's outcome classes and configurations
-    is_maze = bool(facts.outcomes)
-    ret = run.metric("eval_return")
-    ev_succ = run.metric("eval_success")
-    tr_succ = run.metric("success_rate")
     has_success = summary.has_success  # train.py records whether the env has a goal
     compared = "policies" if cfg.policies > 1 else "snapshots"
     prefix = "policy" if cfg.policies > 1 else "snapshot"
     if f"{prefix}_xy" not in tr:
         raise rundir.RunDirError(f"{run.path} has no {prefix}_xy: train it again")
-    snap_iters = np.asarray(tr[f"{prefix}_iterations"], dtype=int)
-    snap_xy = np.asarray(tr[f"{prefix}_xy"], dtype=np.float32)
-    snap_len = np.asarray(tr[f"{prefix}_len"], dtype=np.int32)
-    k = snap_xy.shape[1]
-    dist = snapshot_distances(snap_xy, snap_len)
-    snap_ret = metrics.at_iterations(ret, snap_iters)
-    first_ev = metrics.first_success(ev_succ)
-    first_tr = metrics.first_success(tr_succ)
-    rate = metrics.success_rate(ev_succ)
-
-    is_ur5 = facts.configurations > 0
-    ik_configs, ik_envs = ur5_ik_configurations(run, ik_sampled) if is_ur5 else (None, None)
+    snap = _Compared(
+        iterations=np.asarray(tr[f"{prefix}_iterations"], dtype=int),
+        xy=np.asarray(tr[f"{prefix}_xy"], dtype=np.float32),
+        lengths=np.asarray(tr[f"{prefix}_len"], dtype=np.int32),
+    )
+    dist = snapshot_distances(snap.xy, snap.lengths)
+    ret, ev_succ = run.metric("eval_return"), run.metric("eval_success")
+    ik = ur5_ik_configurations(run, ik_sampled) if facts.configurations else (None, None)
     seeds = []
-    for s in range(s_count):
-        cons = metrics.unique_consecutive_mask(dist[s], threshold)
-        alls = metrics.unique_vs_all_mask(dist[s], threshold)
-        row = {
-            "seed": s,
-            "eval_return_final": float(ret[s, -1]),
-            "eval_return_best": float(np.nanmax(ret[s])) if _has(ret[s]) else math.nan,
-            "snapshot_iterations": snap_iters,
-            "snapshot_eval_return": snap_ret[s],
-            "frechet": dist[s],
-            "consecutive_distances": dist[s][np.arange(1, k), np.arange(k - 1)],
-            "unique_consecutive": int(cons.sum()),
-            "unique_consecutive_mask": cons,
-            "unique_vs_all": int(alls.sum()),
-            "unique_vs_all_mask": alls,
-        }
+    for s in range(cfg.seeds):
+        row = _seed_row(run, s, snap, dist[s], threshold)
         if has_success:
-            row.update(
-                eval_success_final=float(ev_succ[s, -1]),
-                success_rate=float(rate[s]),
-                first_success_eval=int(first_ev[s]) if first_ev[s] >= 0 else None,
-                first_success_train=int(first_tr[s]) if first_tr[s] >= 0 else None,
-            )
+            row.update(_success_row(run, s))
         row["best"] = _best_row(run, s, ret, ev_succ if has_success else None, facts)
-        if is_maze:
-            paths = policy_lib.outcomes_of(facts, snap_xy[s], snap_len[s])
-            eval_paths = policy_lib.outcomes_of(facts, tr["eval_xy"][s], tr["eval_len"][s])
-            row.update(
-                snapshot_paths=paths,
-                snapshot_success=[p != "none" for p in paths],
-                distinct_paths=policy_lib.distinct_outcomes(facts, paths),
-                eval_paths={p: eval_paths.count(p) for p in facts.outcomes},
-                distinct_paths_over_training=policy_lib.distinct_outcomes(facts, eval_paths),
-            )
-            # each policy's best-evaluated iteration (train.py's; older runs: none)
-            best_its = summary.seeds[s].policy_best_iteration if s < len(summary.seeds) else []
-            if best_its:
-                best_paths = [eval_paths[i] for i in best_its]
-                # the thesis's way: final, best, fastest and last goal-reaching model of each
-                models = metrics.thesis_models(
-                    eval_paths, tr["eval_len"][s], ev_succ[s], best_its, cfg.iterations
-                )
-                model_paths = metrics.thesis_model_paths(eval_paths, models)
-                row.update(
-                    policy_best_iterations=best_its,
-                    policy_best_paths=best_paths,
-                    distinct_paths_best=policy_lib.distinct_outcomes(facts, best_paths),
-                    thesis_models=models,
-                    thesis_model_paths=model_paths,
-                    distinct_paths_thesis=policy_lib.distinct_outcomes(facts, model_paths),
-                )
-        if is_ur5:
-            det = [int(c) if c >= 0 else None for c in ik_configs[s, :, 0]]
-            row.update(
-                ik_configurations=det,
-                distinct_ik_configurations=len({c for c in det if c is not None}),
-            )
-            if ik_sampled:
-                found = sorted({int(c) for c in ik_configs[s, :, 1:].ravel() if c >= 0})
-                row.update(
-                    ik_configurations_sampled=found,
-                    distinct_ik_configurations_sampled=len(found),
-                )
+        if facts.outcomes:
+            row.update(_outcome_row(run, s, snap, facts, summary))
+        if facts.configurations:
+            row.update(_configuration_row(ik[0][s], ik_sampled))
         seeds.append(row)
-
     agg: dict[str, Any] = {
-        "snapshots": k,
+        "snapshots": snap.xy.shape[1],
         "compared": compared,
         "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
         "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
         "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
     }
     if has_success:
-        agg["runs_solved_train"] = metrics.runs_solved(tr_succ)
+        agg["runs_solved_train"] = metrics.runs_solved(run.metric("success_rate"))
         agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
-    if is_maze:
-        agg["distinct_paths_mean"] = float(np.mean([r["distinct_paths"] for r in seeds]))
-        agg["distinct_paths_over_training_mean"] = float(
-            np.mean([r["distinct_paths_over_training"] for r in seeds])
-        )
-        if all("distinct_paths_best" in r for r in seeds):
-            agg["distinct_paths_best_mean"] = float(
-                np.mean([r["distinct_paths_best"] for r in seeds])
-            )
-            agg["distinct_paths_thesis_mean"] = float(
-                np.mean([r["distinct_paths_thesis"] for r in seeds])
-            )
-        # each count's mean over seeds with its 95% bootstrap interval (docs/RESULTS.md)
-        agg["intervals"] = {
-            name: stats.as_dict(stats.bootstrap_mean([r[name] for r in seeds]))
-            for name in (
-                "distinct_paths",
-                "distinct_paths_best",
-                "distinct_paths_thesis",
-                "distinct_paths_over_training",
-            )
-            if all(name in r for r in seeds)
-        }
-    if is_ur5:
-        agg["ik_host_envs"] = ik_envs  # PyBullet clients the IK count used (at most IK_LANES)
-        agg["distinct_ik_configurations_mean"] = float(
-            np.mean([r["distinct_ik_configurations"] for r in seeds])
-        )
-        if ik_sampled:
-            agg["distinct_ik_configurations_sampled_mean"] = float(
-                np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
-            )
+    if facts.outcomes:
+        agg.update(_outcome_aggregate(seeds))
+    if facts.configurations:
+        agg.update(_configuration_aggregate(seeds, ik[1], ik_sampled))
     return {
         "run_dir": str(run.path),
         "env": cfg.env,
         "novelty": cfg.novelty,
-        "seeds": s_count,
+        "seeds": cfg.seeds,
         "iterations": cfg.iterations,
         "policies": cfg.policies,
         "threshold": threshold,
@@ -237,6 +145,155 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             "compile_seconds": summary.compile_seconds,
         },
     }
+
+
+class _Compared(NamedTuple):
+    """The trajectories a run's uniqueness counts compare (its snapshots, or its policies)."""
+
+    iterations: Any  # [K]
+    xy: Any  # [S, K, T, 2]
+    lengths: Any  # [S, K]
+
+
+def _seed_row(run, s: int, snap: _Compared, dist: Any, threshold: float) -> dict[str, Any]:
+    """Seed ``s``'s returns and unique trajectories (``dist [K, K]``: its Frechet distances)."""
+    import numpy as np
+
+    from nsjax.analysis import metrics
+
+    ret = run.metric("eval_return")
+    k = snap.xy.shape[1]
+    cons = metrics.unique_consecutive_mask(dist, threshold)
+    alls = metrics.unique_vs_all_mask(dist, threshold)
+    return {
+        "seed": s,
+        "eval_return_final": float(ret[s, -1]),
+        "eval_return_best": float(np.nanmax(ret[s])) if _has(ret[s]) else math.nan,
+        "snapshot_iterations": snap.iterations,
+        "snapshot_eval_return": metrics.at_iterations(ret, snap.iterations)[s],
+        "frechet": dist,
+        "consecutive_distances": dist[np.arange(1, k), np.arange(k - 1)],
+        "unique_consecutive": int(cons.sum()),
+        "unique_consecutive_mask": cons,
+        "unique_vs_all": int(alls.sum()),
+        "unique_vs_all_mask": alls,
+    }
+
+
+def _success_row(run, s: int) -> dict[str, Any]:
+    """Seed ``s``'s success: final, over training, and its first iteration (eval and train)."""
+    from nsjax.analysis import metrics
+
+    ev_succ, tr_succ = run.metric("eval_success"), run.metric("success_rate")
+    first_ev, first_tr = metrics.first_success(ev_succ), metrics.first_success(tr_succ)
+    return {
+        "eval_success_final": float(ev_succ[s, -1]),
+        "success_rate": float(metrics.success_rate(ev_succ)[s]),
+        "first_success_eval": int(first_ev[s]) if first_ev[s] >= 0 else None,
+        "first_success_train": int(first_tr[s]) if first_tr[s] >= 0 else None,
+    }
+
+
+def _outcome_row(run, s: int, snap: _Compared, facts: Any, summary: Any) -> dict[str, Any]:
+    """Seed ``s``'s outcomes (the env's ``classify``: the maze's paths, Table 12): of each
+    snapshot or policy, over training, and of the models the thesis's code saved."""
+    from nsjax.analysis import metrics
+    from nsjax.analysis import policy as policy_lib
+
+    cfg, tr = run.config, run.trajectories
+    paths = policy_lib.outcomes_of(facts, snap.xy[s], snap.lengths[s])
+    eval_paths = policy_lib.outcomes_of(facts, tr["eval_xy"][s], tr["eval_len"][s])
+    row: dict[str, Any] = {
+        "snapshot_paths": paths,
+        "snapshot_success": [p != "none" for p in paths],
+        "distinct_paths": policy_lib.distinct_outcomes(facts, paths),
+        "eval_paths": {p: eval_paths.count(p) for p in facts.outcomes},
+        "distinct_paths_over_training": policy_lib.distinct_outcomes(facts, eval_paths),
+    }
+    # each policy's best-evaluated iteration (train.py's; older runs: none)
+    best_its = summary.seeds[s].policy_best_iteration if s < len(summary.seeds) else []
+    if best_its:
+        best_paths = [eval_paths[i] for i in best_its]
+        # the thesis's way: final, best, fastest and last goal-reaching model of each
+        ev_succ = run.metric("eval_success")
+        models = metrics.thesis_models(
+            eval_paths, tr["eval_len"][s], ev_succ[s], best_its, cfg.iterations
+        )
+        model_paths = metrics.thesis_model_paths(eval_paths, models)
+        row.update(
+            policy_best_iterations=best_its,
+            policy_best_paths=best_paths,
+            distinct_paths_best=policy_lib.distinct_outcomes(facts, best_paths),
+            thesis_models=models,
+            thesis_model_paths=model_paths,
+            distinct_paths_thesis=policy_lib.distinct_outcomes(facts, model_paths),
+        )
+    return row
+
+
+def _outcome_aggregate(seeds: list[dict[str, Any]]) -> dict[str, Any]:
+    """The outcome counts' means over seeds, each with its 95% bootstrap interval."""
+    import numpy as np
+
+    from nsjax.analysis import stats
+
+    agg: dict[str, Any] = {
+        "distinct_paths_mean": float(np.mean([r["distinct_paths"] for r in seeds])),
+        "distinct_paths_over_training_mean": float(
+            np.mean([r["distinct_paths_over_training"] for r in seeds])
+        ),
+    }
+    if all("distinct_paths_best" in r for r in seeds):
+        agg["distinct_paths_best_mean"] = float(np.mean([r["distinct_paths_best"] for r in seeds]))
+        agg["distinct_paths_thesis_mean"] = float(
+            np.mean([r["distinct_paths_thesis"] for r in seeds])
+        )
+    # each count's mean over seeds with its 95% bootstrap interval (docs/RESULTS.md)
+    agg["intervals"] = {
+        name: stats.as_dict(stats.bootstrap_mean([r[name] for r in seeds]))
+        for name in (
+            "distinct_paths",
+            "distinct_paths_best",
+            "distinct_paths_thesis",
+            "distinct_paths_over_training",
+        )
+        if all(name in r for r in seeds)
+    }
+    return agg
+
+
+def _configuration_row(configs: Any, ik_sampled: int) -> dict[str, Any]:
+    """A seed's final configurations (the UR5's IK, Table 11) from ``configs [K, 1 + sampled]``
+    (-1: the episode did not reach the goal)."""
+    det = [int(c) if c >= 0 else None for c in configs[:, 0]]
+    row: dict[str, Any] = {
+        "ik_configurations": det,
+        "distinct_ik_configurations": len({c for c in det if c is not None}),
+    }
+    if ik_sampled:
+        found = sorted({int(c) for c in configs[:, 1:].ravel() if c >= 0})
+        row.update(
+            ik_configurations_sampled=found,
+            distinct_ik_configurations_sampled=len(found),
+        )
+    return row
+
+
+def _configuration_aggregate(seeds: list[dict[str, Any]], ik_envs: Any, ik_sampled: int) -> dict:
+    """The configuration counts' means over seeds, and the simulators the count used."""
+    import numpy as np
+
+    agg: dict[str, Any] = {
+        "ik_host_envs": ik_envs,  # PyBullet clients the IK count used (at most IK_LANES)
+        "distinct_ik_configurations_mean": float(
+            np.mean([r["distinct_ik_configurations"] for r in seeds])
+        ),
+    }
+    if ik_sampled:
+        agg["distinct_ik_configurations_sampled_mean"] = float(
+            np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
+        )
+    return agg
 
 
 def _best_row(run, s: int, ret, ev_succ, facts: Any) -> dict[str, Any] | None:

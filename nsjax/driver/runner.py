@@ -272,6 +272,227 @@ def _new_record(cfg, info_shape, actor_spec, best_spec, n_snapshots: int) -> Run
     )
 
 
+@dataclasses.dataclass
+class _Hooks:
+    """The callbacks of ``run`` (see its docstring)."""
+
+    kick: Any
+    report: Any
+    phase: Any
+
+
+@dataclasses.dataclass
+class _Loop:
+    """A run's chunk loop on the host: the placed state, the record so far, and one method per
+    kind of event (``start``, ``chunk``, ``end``)."""
+
+    cfg: RunConfig
+    env: Any
+    run_path: Path
+    trainer: Any
+    place: Any
+    fns: Compiled
+    rec: RunRecord
+    state: Any
+    events: list[Event]
+    snap_iters: list[int]
+    keys: tuple[Any, Any, Any]  # init keys [S] (host), run keys [S] (host), run keys (placed)
+    hooks: _Hooks
+    writer: Any
+    writer_proc: bool
+    checkpoint_every: int
+    keep_checkpoints: int
+    policy_keys: dict[int, Any] = dataclasses.field(default_factory=dict)
+
+    @property
+    def meta(self) -> dict:
+        return self.rec.meta  # updated in place as the run goes on
+
+    def fold(self, keys_h: Any, i: int) -> Any:
+        """``[S]`` keys folded with ``i``, placed as the seeds are."""
+        return self.place.put(jax.vmap(jax.random.fold_in, in_axes=(0, None))(keys_h, i))
+
+    def save_checkpoint(self) -> None:
+        self.meta["last_checkpoint_iteration"] = self.meta["iteration"]
+        flat = self.rec.arrays(self.place.fetch(self.state))  # every process takes part
+        if self.writer_proc:
+            checkpoint.save(
+                self.run_path, self.meta["events_done"], flat, self.meta, self.keep_checkpoints
+            )
+
+    def run_events(self) -> None:
+        for k, ev in enumerate(self.events):
+            if k < self.meta["events_done"]:
+                continue
+            if ev.policy not in self.policy_keys:  # policy p's run keys, folded and placed once
+                p = ev.policy
+                self.policy_keys[p] = self.keys[2] if p == 0 else self.fold(self.keys[1], p)
+            getattr(self, ev.kind)(k, ev, time.perf_counter())
+            self.meta["events_done"] = k + 1
+            _fault_injection(k)
+
+    def start(self, k: int, ev: Event, t: float) -> None:
+        """The next policy: fresh PPO and envs, the archive kept."""
+        del k
+        self.state = self.fns.start(self.state, self.fold(self.keys[0], ev.policy))
+        self.rec.recent = _stack(self.fns.actor_spec, config_lib.archive_actors(self.cfg))
+        self.meta["run_seconds"] += time.perf_counter() - t
+
+    def chunk(self, k: int, ev: Event, t: float) -> None:
+        """``ev.n`` iterations in one compiled call: rows, checks, the record, progress."""
+        cfg, it = self.cfg, self.meta["iteration"]
+        state_next, info = self.fns.chunks[ev.n](self.state, self.policy_keys[ev.policy])
+        info = self.place.fetch(info)
+        self.hooks.kick()
+        dt = time.perf_counter() - t
+        sps = ev.n * cfg.seeds * cfg.n_envs * cfg.n_steps / dt
+        rows = _rows(info, it, ev, cfg.seeds, sps)
+        if self.writer_proc:
+            rundir.append_metrics(self.run_path, rows)
+        self.check_finite(info, it)
+        self.state = state_next
+        self.meta["run_seconds"] += dt
+        self.write_scalars(rows, it, ev.n)
+        self.record(info, it, ev)
+        self.meta["iteration"] = it = it + ev.n
+        self.meta["events_done"] = k + 1
+        self.hooks.report(self.progress(info, ev.policy, sps))
+        due = (
+            self.checkpoint_every > 0
+            and it - self.meta["last_checkpoint_iteration"] >= self.checkpoint_every
+        )
+        if due and self.events[k + 1].kind == "chunk":  # else the policy's end checkpoints next
+            self.save_checkpoint()
+            self.hooks.kick()
+
+    def check_finite(self, info: Any, it: int) -> None:
+        """Raise ``Diverged`` (one line, what was kept) for a loss that is not finite."""
+        bad = [
+            (name, s, j)
+            for name, v in info.metrics.items()
+            if _is_loss(name)
+            for s, j in zip(*np.nonzero(~np.isfinite(v)), strict=True)
+        ]
+        if not bad:
+            return
+        name, s, j = bad[0]
+        kept = checkpoint.steps(self.run_path)
+        where = (
+            f"the last good checkpoint (iteration {self.meta['last_checkpoint_iteration']}) "
+            f"is kept in {checkpoint.root(self.run_path)}"
+            if kept
+            else "no checkpoint was taken before it"
+        )
+        raise Diverged(
+            f"{name} of seed {self.cfg.first_seed + int(s)} is {info.metrics[name][s, j]} at "
+            f"iteration {it + int(j)}: training diverged and stopped; {where}. Train "
+            "again with a smaller --lr or --max-grad-norm"
+        )
+
+    def write_scalars(self, rows: list[dict], it: int, n: int) -> None:
+        """The chunk's rows to TensorBoard (the writing process only)."""
+        if self.writer is None:
+            return
+        seeds = self.cfg.seeds
+        for j in range(n):
+            for row in rows[j * seeds : (j + 1) * seeds]:
+                tag = f"seed{self.cfg.first_seed + row['seed']}"
+                for name, v in row.items():
+                    if name not in ("iteration", "seed") and np.isfinite(v):
+                        self.writer.add_scalar(f"{tag}/{name}", v, it + j)
+
+    def record(self, info: Any, it: int, ev: Event) -> None:
+        """The chunk's snapshots, trajectories, metrics, goal models and recent actors."""
+        rec, n = self.rec, ev.n
+        for j in range(n):
+            if it + j in self.snap_iters:
+                q = self.snap_iters.index(it + j)
+                actor_j = jax.tree.map(lambda a, j=j: a[:, j], info.actor)
+                _assign(rec.snapshots, (slice(None), q), actor_j)
+        sl = slice(it, it + n)
+        rec.traj["eval_xy"][:, sl] = info.eval_xy
+        rec.traj["eval_len"][:, sl] = info.eval_len
+        rec.traj["rollout_final_xy"][:, sl] = info.rollout_final_xy
+        for name, v in info.metrics.items():
+            rec.metrics[name][:, sl] = v
+        if self.env.has_success:
+            for j in range(n):
+                _keep_goal_models(rec, ev.policy, it + j, info, j)
+        n_actors = config_lib.archive_actors(self.cfg)
+        rec.recent = jax.tree.map(
+            lambda r, a: np.concatenate([r, a], axis=1)[:, -n_actors:], rec.recent, info.actor
+        )
+
+    def progress(self, info: Any, p: int, sps: float) -> Progress:
+        """The progress line's entries after a chunk."""
+        m, n_pol = info.metrics, self.cfg.policies
+        status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
+        if n_pol > 1:
+            status["policy"] = f"{p + 1}/{n_pol}"
+        last = {name: v[:, -1] for name, v in m.items()}
+        for term in self.trainer.terms:
+            status.update(term.status(last))
+        if self.env.has_success:
+            status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
+        total = config_lib.total_iterations(self.cfg)
+        return Progress(iteration=self.meta["iteration"], total=total, policy=p, status=status)
+
+    def end(self, k: int, ev: Event, t: float) -> None:
+        """The end of a policy: its actors kept; the terms' end-of-policy work (an archive's AE)."""
+        rec, p, cfg = self.rec, ev.policy, self.cfg
+        _assign(rec.policies, (slice(None), p), jax.tree.map(lambda a: a[:, -1], rec.recent))
+        best_p = self.place.fetch(self.state.best)  # the best of this policy (reset at its start)
+        best_p = best_p.replace(iteration=best_p.iteration + p * cfg.iterations)
+        _assign(rec.bests, p, best_p)
+        entry: dict = {"policy": p, "last_iteration": self.meta["iteration"] - 1}
+        if p < cfg.policies - 1 and self.trainer.ends_policy:
+            entry.update(self.end_terms(p, t))
+        self.meta["policy_info"].append(entry)
+        self.meta["events_done"] = k + 1
+        self.save_checkpoint()
+        self.hooks.kick()
+
+    def end_terms(self, p: int, t: float) -> dict:
+        """The terms' end of policy ``p`` (phase.json says it runs); their summary entries."""
+        ends = self.meta.setdefault("policy_ends", [])  # earlier ends' times (progress only)
+        n_pol = self.cfg.policies
+        info = {
+            "active": True,
+            "policy": p,
+            "policies": n_pol,
+            "started": time.time(),
+            "ends": ends,
+        }
+        if self.writer_proc:
+            rundir.write_phase(self.run_path, info)
+        self.hooks.phase(info)
+        key = self.fold(self.keys[1], keys_lib.end_policy_fold(p))
+        self.state, end_m = self.fns.end(self.state, self.place.put(self.rec.recent), key)
+        end_m = self.place.fetch(end_m)
+        self.hooks.kick()
+        end_s = time.perf_counter() - t
+        ends.append({"policy": p, "seconds": end_s})
+        if self.writer_proc:
+            rundir.write_phase(self.run_path, {**info, "active": False, "ends": ends})
+        self.hooks.phase(None)
+        self.meta["run_seconds"] += end_s
+        entry: dict = {}
+        for term in self.trainer.terms:
+            entry.update(term.policy_entries(end_m, end_s))
+        return entry
+
+
+def _rows(info: Any, it: int, ev: Event, seeds: int, sps: float) -> list[dict]:
+    """metrics.jsonl's rows of a chunk: one per iteration and seed."""
+    rows = []
+    for j in range(ev.n):
+        for s in range(seeds):
+            row = {"iteration": it + j, "seed": s, "policy": ev.policy, "steps_per_second": sps}
+            row.update({name: float(v[s, j]) for name, v in info.metrics.items()})
+            rows.append(row)
+    return rows
+
+
 def run(
     cfg: RunConfig,
     env: Any,
@@ -306,194 +527,62 @@ def run(
     place = devices_lib.choose(cfg.seeds, devices, host_env=host)
     trainer = trainer or make_train(cfg, env)
     events = schedule(cfg)
-    n_pol, seeds, total = cfg.policies, cfg.seeds, config_lib.total_iterations(cfg)
     init_keys_h, run_keys_h = seed_keys(cfg.seed, cfg.seeds, cfg.first_seed)
     init_keys, run_keys = place.put((init_keys_h, run_keys_h))
-    vmap = jax.vmap
-
-    def fold(keys_h, i: int):  # [S] keys folded with i, placed as the seeds are
-        return place.put(vmap(jax.random.fold_in, in_axes=(0, None))(keys_h, i))
-
-    # ---- compile everything once (nothing recompiles between chunks or policies)
+    # compile everything once (nothing recompiles between chunks or policies)
     fns = _compile(cfg, trainer, events, place, init_keys, run_keys, host and resume)
-    state, chunk_fns, info_shape = fns.state, fns.chunks, fns.info_shape
-    start_fn, end_fn, restart_fn, actor_spec = fns.start, fns.end, fns.restart, fns.actor_spec
-    n_actors, compile_s = config_lib.archive_actors(cfg), fns.seconds
     kick()
-
-    # ---- the host-side record of the run so far (fixed shapes: checkpointed as is)
+    # the host-side record of the run so far (fixed shapes: checkpointed as is)
     snap_iters = [
-        p * cfg.iterations + i for p in range(n_pol) for i in config_lib.snapshot_iterations(cfg)
+        p * cfg.iterations + i
+        for p in range(cfg.policies)
+        for i in config_lib.snapshot_iterations(cfg)
     ]
-    stack = lambda k: _stack(actor_spec, k)
-    rec = _new_record(cfg, info_shape, actor_spec, place.fetch(state.best), len(snap_iters))
+    state = fns.state
+    rec = _new_record(cfg, fns.info_shape, fns.actor_spec, place.fetch(state.best), len(snap_iters))
     if resume:
         _, got, got_meta = checkpoint.latest(run_path, rec.spec(place.fetch(state)), warn=warn)
         state = place.put(_unflat(got["state"], place.fetch(state)))
         rec = rec.restored(got, got_meta)
-    meta = rec.meta  # updated in place as the run goes on
-    if resume:
         if writer_proc:
-            rundir.truncate_metrics(run_path, meta["iteration"])
-        if restart_fn is not None:  # the simulators' state is not in the checkpoint
-            state = restart_fn(
-                state, fold(run_keys_h, keys_lib.restart_envs_fold(meta["iteration"]))
-            )
-    writer = (
-        SummaryWriter(str(run_path / "tb"), purge_step=meta["iteration"] if resume else None)
-        if writer_proc
-        else None
+            rundir.truncate_metrics(run_path, rec.meta["iteration"])
+    writer = None
+    if writer_proc:
+        purge = rec.meta["iteration"] if resume else None
+        writer = SummaryWriter(str(run_path / "tb"), purge_step=purge)
+    loop = _Loop(
+        cfg=cfg,
+        env=env,
+        run_path=run_path,
+        trainer=trainer,
+        place=place,
+        fns=fns,
+        rec=rec,
+        state=state,
+        events=events,
+        snap_iters=snap_iters,
+        keys=(init_keys_h, run_keys_h, run_keys),
+        hooks=_Hooks(kick=kick, report=report, phase=phase),
+        writer=writer,
+        writer_proc=writer_proc,
+        checkpoint_every=checkpoint_every,
+        keep_checkpoints=keep_checkpoints,
     )
-    steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
-    it = meta["iteration"]
-
-    def save_checkpoint():
-        meta["last_checkpoint_iteration"] = it
-        flat = rec.arrays(place.fetch(state))  # every process takes part in the gather
-        if writer_proc:
-            checkpoint.save(run_path, meta["events_done"], flat, meta, keep_checkpoints)
-
-    policy_keys: dict[int, Any] = {}
-    for k, ev in enumerate(events):
-        if k < meta["events_done"]:
-            continue
-        p = ev.policy
-        if p not in policy_keys:  # the run keys of policy p, folded and placed once
-            policy_keys[p] = run_keys if p == 0 else fold(run_keys_h, p)
-        keys_p = policy_keys[p]
-        t = time.perf_counter()
-        if ev.kind == "start":  # the next policy: fresh PPO and envs, the archive kept
-            state = start_fn(state, fold(init_keys_h, p))
-            rec.recent = stack(n_actors)
-            meta["run_seconds"] += time.perf_counter() - t
-        elif ev.kind == "chunk":
-            n = ev.n
-            state_next, info = chunk_fns[n](state, keys_p)
-            info = place.fetch(info)
-            kick()
-            dt = time.perf_counter() - t
-            sps = n * steps_per_iter / dt
-            rows = []
-            for j in range(n):
-                for s in range(seeds):
-                    row = {"iteration": it + j, "seed": s, "policy": p, "steps_per_second": sps}
-                    row.update({name: float(v[s, j]) for name, v in info.metrics.items()})
-                    rows.append(row)
-            bad = [
-                (name, s, j)
-                for name, v in info.metrics.items()
-                if _is_loss(name)
-                for s, j in zip(*np.nonzero(~np.isfinite(v)), strict=True)
-            ]
-            if writer_proc:
-                rundir.append_metrics(run_path, rows)
-            if bad:
-                name, s, j = bad[0]
-                kept = checkpoint.steps(run_path)
-                where = (
-                    f"the last good checkpoint (iteration {meta['last_checkpoint_iteration']}) "
-                    f"is kept in {checkpoint.root(run_path)}"
-                    if kept
-                    else "no checkpoint was taken before it"
-                )
-                raise Diverged(
-                    f"{name} of seed {cfg.first_seed + int(s)} is {info.metrics[name][s, j]} at "
-                    f"iteration {it + int(j)}: training diverged and stopped; {where}. Train "
-                    "again with a smaller --lr or --max-grad-norm"
-                )
-            state = state_next
-            meta["run_seconds"] += dt
-            for j in range(n):
-                if writer is not None:
-                    for row in rows[j * seeds : (j + 1) * seeds]:
-                        tag = f"seed{cfg.first_seed + row['seed']}"
-                        for name, v in row.items():
-                            if name not in ("iteration", "seed") and np.isfinite(v):
-                                writer.add_scalar(f"{tag}/{name}", v, it + j)
-                if it + j in snap_iters:
-                    q = snap_iters.index(it + j)
-                    _assign(
-                        rec.snapshots,
-                        (slice(None), q),
-                        jax.tree.map(lambda a, j=j: a[:, j], info.actor),
-                    )
-            sl = slice(it, it + n)
-            rec.traj["eval_xy"][:, sl] = info.eval_xy
-            rec.traj["eval_len"][:, sl] = info.eval_len
-            rec.traj["rollout_final_xy"][:, sl] = info.rollout_final_xy
-            for name, v in info.metrics.items():
-                rec.metrics[name][:, sl] = v
-            if env.has_success:
-                for j in range(n):
-                    _keep_goal_models(rec, p, it + j, info, j)
-            rec.recent = jax.tree.map(
-                lambda r, a: np.concatenate([r, a], axis=1)[:, -n_actors:], rec.recent, info.actor
-            )
-            it += n
-            m = info.metrics
-            status = {"eval": f"{np.mean(m['eval_return'][:, -1]):.1f}", "sps": f"{sps:,.0f}"}
-            if n_pol > 1:
-                status["policy"] = f"{p + 1}/{n_pol}"
-            last = {name: v[:, -1] for name, v in m.items()}
-            for term in trainer.terms:
-                status.update(term.status(last))
-            if env.has_success:
-                status["succ"] = f"{np.mean(m['success_rate'][:, -1]):.2f}"
-            meta["iteration"] = it
-            meta["events_done"] = k + 1
-            report(Progress(iteration=it, total=total, policy=p, status=status))
-            due = (
-                checkpoint_every > 0 and it - meta["last_checkpoint_iteration"] >= checkpoint_every
-            )
-            if due and events[k + 1].kind == "chunk":  # else the policy's end checkpoints next
-                save_checkpoint()
-                kick()
-        else:  # "end": keep the policy's actors; the terms' end-of-policy work (an archive's AE)
-            _assign(rec.policies, (slice(None), p), jax.tree.map(lambda a: a[:, -1], rec.recent))
-            best_p = place.fetch(state.best)  # the best of this policy (reset at its start)
-            best_p = best_p.replace(iteration=best_p.iteration + p * cfg.iterations)
-            _assign(rec.bests, p, best_p)
-            entry: dict = {"policy": p, "last_iteration": it - 1}
-            if p < n_pol - 1 and trainer.ends_policy:
-                ends = meta.setdefault("policy_ends", [])  # earlier ends' times (progress only)
-                info = {
-                    "active": True,
-                    "policy": p,
-                    "policies": n_pol,
-                    "started": time.time(),
-                    "ends": ends,
-                }
-                if writer_proc:
-                    rundir.write_phase(run_path, info)
-                phase(info)
-                state, end_m = end_fn(
-                    state, place.put(rec.recent), fold(run_keys_h, keys_lib.end_policy_fold(p))
-                )
-                end_m = place.fetch(end_m)
-                kick()
-                end_s = time.perf_counter() - t
-                ends.append({"policy": p, "seconds": end_s})
-                if writer_proc:
-                    rundir.write_phase(run_path, {**info, "active": False, "ends": ends})
-                phase(None)
-                meta["run_seconds"] += end_s
-                for term in trainer.terms:
-                    entry.update(term.policy_entries(end_m, end_s))
-            meta["policy_info"].append(entry)
-            meta["events_done"] = k + 1
-            save_checkpoint()
-            kick()
-        meta["events_done"] = k + 1
-        _fault_injection(k)
+    if resume and fns.restart is not None:  # the simulators' state is not in the checkpoint
+        fold = keys_lib.restart_envs_fold(rec.meta["iteration"])
+        loop.state = fns.restart(loop.state, loop.fold(run_keys_h, fold))
+    loop.run_events()
     if writer is not None:
         writer.close()
     if host:  # the run is over: its last training episodes' simulators go back to the pool
-        jax.jit(lambda env_state: release(env, env_state))(state.env_state)
+        jax.jit(lambda env_state: release(env, env_state))(loop.state.env_state)
         jax.effects_barrier()  # (the release is an ordered host callback: done before counting)
-    final_state = place.fetch(state)
+    final_state = place.fetch(loop.state)
     if not writer_proc:
         return {}
-    return _write_results(cfg, env, trainer, run_path, rec, final_state, snap_iters, compile_s)
+    return _write_results(
+        cfg, env, trainer, run_path, loop.rec, final_state, snap_iters, fns.seconds
+    )
 
 
 def _write_results(
