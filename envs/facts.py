@@ -123,3 +123,16 @@ def maze_path(
     if x >= min_abs_x:
         return "right"
     return "none"
+
+
+class DeceptiveMazeFacts:
+    """What the Deceptive Maze declares (``envs.base.NSEnv``'s facts), on MJX
+    (``envs.maze.DeceptiveMaze``) and on Gymnasium-Robotics (``envs.native.NativeMaze``)."""
+
+    episode_length = 1024
+    default_iterations, default_n_steps = 100, 1024
+    has_success = True
+    outcomes = MAZE_PATHS
+    plot_map = DECEPTIVE_MAP
+    dead_end = MAZE_DEAD_END
+    classify = staticmethod(maze_path)

@@ -433,17 +433,9 @@ class Maze(NSEnv):
         return np.asarray(qpos)[..., :2]
 
 
-class DeceptiveMaze(Maze):
+class DeceptiveMaze(facts.DeceptiveMazeFacts, Maze):
     """The Double Deceptive Maze (``maze``): ``DECEPTIVE_MAP``, reward ``1 - d/5``, +2500 and
     termination at ``d <= 0.45``, 1024 steps. ``overrides`` go to ``Maze``."""
-
-    episode_length = 1024
-    default_iterations, default_n_steps = 100, 1024
-    has_success = True
-    outcomes = facts.MAZE_PATHS
-    plot_map = facts.DECEPTIVE_MAP
-    dead_end = facts.MAZE_DEAD_END
-    classify = staticmethod(facts.maze_path)
 
     def __init__(self, **overrides):
         kwargs = dict(maze_map=DECEPTIVE_MAP, reward="distance", episode_length=1024)

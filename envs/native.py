@@ -95,16 +95,8 @@ def _maze_success(info: dict) -> bool:
     return bool(info.get("success", False))
 
 
-class NativeMaze(HostEnv):
+class NativeMaze(facts.DeceptiveMazeFacts, HostEnv):
     """The Deceptive Maze on Gymnasium-Robotics' PointMaze through the host adapter."""
-
-    episode_length = 1024
-    default_iterations, default_n_steps = 100, 1024
-    has_success = True
-    outcomes = facts.MAZE_PATHS
-    plot_map = facts.DECEPTIVE_MAP
-    dead_end = facts.MAZE_DEAD_END
-    classify = staticmethod(facts.maze_path)
 
     def __init__(self, workers: int | str = 0, **kwargs):
         spec = GymSpec(make=make_point_maze, behavior=ball_xy, kwargs=kwargs, success=_maze_success)

@@ -3,21 +3,10 @@
 Parses the arguments, calls ``nsjax.analysis`` (``evaluation.evaluate`` for the rows,
 ``robust``, ``diagnostics.dead_end``, ``figures``) and prints one table row per seed; the rows
 go to ``eval.json`` and the PNG figures into the run directory (or ``--out``) (thesis sections
-5, 6.4 and 7.2):
+5, 6.4 and 7.2).
 
-* evaluation return, final and best; for the Deceptive Maze the evaluation success (final, mean
-  over iterations) and the first iteration with a success (training envs / evaluation episodes);
-* the intermediate policies' (snapshots') trajectories: Frechet distance matrix, unique ones by
-  the consecutive rule (thesis Table 14; policy 1 counts by convention) and against all (Table
-  13), threshold 2.5 by default; for a run of several policies (``--policies N``, thesis
-  section 6) the same for the final trajectory of each policy instead (``compared:
-  policies``; Tables 13 and 15 count ``unique_vs_all`` of N);
-* Deceptive Maze: which corridor (left / right) each successful snapshot (or policy) took, and
-  how many of the two paths the run found (Table 12: distinct successful paths among a run's
-  policies: their final actors, and each policy's best-evaluated iteration);
-* UR5: the IK configuration (one of 8, ``envs.ur5_kinematics.ik_configuration``) of each snapshot
-  whose deterministic episode reached the target, and how many distinct ones each run found
-  (Table 11).
+The rows (``nsjax.analysis.evaluation``'s docstring lists them): returns, unique trajectories,
+success, and the env's outcomes (the maze's paths) and configurations (the UR5's IK).
 
 Figures: ``learning_curves.png``, ``trajectories.png`` (snapshots over the walls, a panel per
 seed), ``final_positions.png`` (where the training episodes ended), ``frechet.png`` (distance

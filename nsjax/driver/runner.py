@@ -598,82 +598,20 @@ def _write_results(
     """Write trajectories, parameters and ``summary.json`` of a finished run; return the summary."""
     total = config_lib.total_iterations(cfg)
     steps_per_iter = cfg.seeds * cfg.n_envs * cfg.n_steps
-    policy_info, metrics, bests = rec.meta["policy_info"], rec.metrics, rec.bests
-    eval_xy, eval_len = rec.traj["eval_xy"], rec.traj["eval_len"]
-    snap_idx = np.asarray(snap_iters, dtype=np.int64)
+    policy_info = rec.meta["policy_info"]
     pol_idx = np.asarray([e["last_iteration"] for e in policy_info], dtype=np.int64)
-    rundir.write_trajectories(
-        run_path,
-        eval_xy=eval_xy,
-        eval_len=eval_len,
-        rollout_final_xy=rec.traj["rollout_final_xy"],
-        snapshot_iterations=snap_idx,
-        snapshot_xy=eval_xy[:, snap_idx],
-        snapshot_len=eval_len[:, snap_idx],
-        policy_iterations=pol_idx,
-        policy_xy=eval_xy[:, pol_idx],
-        policy_len=eval_len[:, pol_idx],
-    )
-    rundir.save_params(run_path, "snapshots", rec.snapshots)
-    final = final_state.params
-    rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
+    _write_trajectories(run_path, rec, np.asarray(snap_iters, dtype=np.int64), pol_idx)
     # the best-evaluated actor of the run: of one policy, or the best of all the policies' bests
-    pick = best_of_policies(bests)  # [S]
-    seeds_idx = np.arange(cfg.seeds)
-    best = jax.tree.map(lambda x: x[pick, seeds_idx], bests)
-    rundir.save_params(run_path, "best", best.actor)
-    n_pol = cfg.policies
-    goal_its = rec.traj["goal_iteration"]
-    # each policy's best, fastest and last goal-reaching actor: [S, P, ...] each
-    rundir.save_params(
-        run_path,
-        "models",
-        {
-            "best": jax.tree.map(lambda x: np.swapaxes(x, 0, 1), bests.actor),
-            "fastest": jax.tree.map(lambda x: x[:, :, 0], rec.goal),
-            "last": jax.tree.map(lambda x: x[:, :, 1], rec.goal),
-        },
-    )
-    if n_pol > 1:
-        rundir.save_params(run_path, "policies", rec.policies)
-    # the per-seed trees under checkpoints/ (leading axis the seeds): the driver's, then what
-    # each novelty term keeps (the archive, the kNN archive, ...), named by the term
-    saved = ["snapshots", "final", "best", "models"] + (["policies"] if n_pol > 1 else [])
-    for term in trainer.terms:
-        for name, tree in term.saved(final_state.novelty[term.name]).items():
-            rundir.save_params(run_path, name, tree)
-            saved.append(name)
-    ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
-    seeds = []
-    for s in range(cfg.seeds):
-        first_tr = np.flatnonzero(tr_succ[s] > 0)
-        first_ev = np.flatnonzero(ev_succ[s] > 0)
-        best_it = int(best.iteration[s])
-        seeds.append(
-            SeedSummary(
-                seed=s,
-                final_eval_return=float(ev[s, -1]),
-                final_eval_success=float(ev_succ[s, -1]),
-                best_eval_return=float(best.eval_return[s]),
-                best_iteration=best_it,
-                best_eval_success=float(ev_succ[s, best_it]),
-                first_success_iteration=int(first_tr[0]) if first_tr.size else None,
-                first_eval_success_iteration=int(first_ev[0]) if first_ev.size else None,
-                policy_eval_return=[float(ev[s, i]) for i in pol_idx],
-                policy_best_eval_return=[float(bests.eval_return[q, s]) for q in range(n_pol)],
-                policy_best_iteration=[int(bests.iteration[q, s]) for q in range(n_pol)],
-                # -1: the policy's evaluation never reached the goal (checkpoints/models)
-                policy_fastest_goal_iteration=[int(i) for i in goal_its[s, :, 0]],
-                policy_last_goal_iteration=[int(i) for i in goal_its[s, :, 1]],
-            )
-        )
+    pick = best_of_policies(rec.bests)  # [S]
+    best = jax.tree.map(lambda x: x[pick, np.arange(cfg.seeds)], rec.bests)
+    saved = _save_trees(cfg, trainer, run_path, rec, final_state, best)
     run_s = rec.meta["run_seconds"]
     summary = Summary(
         env=cfg.env,
         novelty=cfg.novelty,
-        seeds=seeds,
+        seeds=_seed_summaries(cfg, rec, best, pol_idx),
         iterations=cfg.iterations,
-        policies=n_pol,
+        policies=cfg.policies,
         policy_info=[PolicyInfo.from_json(e) for e in policy_info],
         env_steps=total * steps_per_iter,
         steps_per_second=total * steps_per_iter / run_s,
@@ -694,3 +632,83 @@ def _write_results(
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary
+
+
+def _write_trajectories(run_path: Path, rec: RunRecord, snap_idx: Any, pol_idx: Any) -> None:
+    """trajectories.npz: every iteration's evaluation, and those of the snapshots and policies
+    (``snap_idx [K]``, ``pol_idx [P]``: their iterations)."""
+    eval_xy, eval_len = rec.traj["eval_xy"], rec.traj["eval_len"]
+    rundir.write_trajectories(
+        run_path,
+        eval_xy=eval_xy,
+        eval_len=eval_len,
+        rollout_final_xy=rec.traj["rollout_final_xy"],
+        snapshot_iterations=snap_idx,
+        snapshot_xy=eval_xy[:, snap_idx],
+        snapshot_len=eval_len[:, snap_idx],
+        policy_iterations=pol_idx,
+        policy_xy=eval_xy[:, pol_idx],
+        policy_len=eval_len[:, pol_idx],
+    )
+
+
+def _save_trees(cfg, trainer, run_path: Path, rec: RunRecord, final_state, best) -> list[str]:
+    """The per-seed trees under checkpoints/ (leading axis the seeds): the driver's, then what
+    each novelty term keeps (the archive, the kNN archive, ...), named by the term; returns
+    their names (summary.json's ``saved``, which a ``--procs`` merge concatenates)."""
+    bests = rec.bests
+    rundir.save_params(run_path, "snapshots", rec.snapshots)
+    final = final_state.params
+    rundir.save_params(run_path, "final", {"actor": final.actor, "critic": final.critic})
+    rundir.save_params(run_path, "best", best.actor)
+    # each policy's best, fastest and last goal-reaching actor: [S, P, ...] each
+    rundir.save_params(
+        run_path,
+        "models",
+        {
+            "best": jax.tree.map(lambda x: np.swapaxes(x, 0, 1), bests.actor),
+            "fastest": jax.tree.map(lambda x: x[:, :, 0], rec.goal),
+            "last": jax.tree.map(lambda x: x[:, :, 1], rec.goal),
+        },
+    )
+    if cfg.policies > 1:
+        rundir.save_params(run_path, "policies", rec.policies)
+    saved = ["snapshots", "final", "best", "models"] + (["policies"] if cfg.policies > 1 else [])
+    for term in trainer.terms:
+        for name, tree in term.saved(final_state.novelty[term.name]).items():
+            rundir.save_params(run_path, name, tree)
+            saved.append(name)
+    return saved
+
+
+def _seed_summaries(cfg: RunConfig, rec: RunRecord, best: Any, pol_idx: Any) -> list:
+    """summary.json's ``seeds``: each seed's final and best evaluation, its first successes,
+    and each policy's returns, best iteration and goal-reaching iterations."""
+    metrics, bests, goal_its = rec.metrics, rec.bests, rec.traj["goal_iteration"]
+    ev, ev_succ, tr_succ = (metrics[k] for k in ("eval_return", "eval_success", "success_rate"))
+    seeds = []
+    for s in range(cfg.seeds):
+        first_tr = np.flatnonzero(tr_succ[s] > 0)
+        first_ev = np.flatnonzero(ev_succ[s] > 0)
+        best_it = int(best.iteration[s])
+        seeds.append(
+            SeedSummary(
+                seed=s,
+                final_eval_return=float(ev[s, -1]),
+                final_eval_success=float(ev_succ[s, -1]),
+                best_eval_return=float(best.eval_return[s]),
+                best_iteration=best_it,
+                best_eval_success=float(ev_succ[s, best_it]),
+                first_success_iteration=int(first_tr[0]) if first_tr.size else None,
+                first_eval_success_iteration=int(first_ev[0]) if first_ev.size else None,
+                policy_eval_return=[float(ev[s, i]) for i in pol_idx],
+                policy_best_eval_return=[
+                    float(bests.eval_return[q, s]) for q in range(cfg.policies)
+                ],
+                policy_best_iteration=[int(bests.iteration[q, s]) for q in range(cfg.policies)],
+                # -1: the policy's evaluation never reached the goal (checkpoints/models)
+                policy_fastest_goal_iteration=[int(i) for i in goal_its[s, :, 0]],
+                policy_last_goal_iteration=[int(i) for i in goal_its[s, :, 1]],
+            )
+        )
+    return seeds
