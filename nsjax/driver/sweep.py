@@ -25,7 +25,6 @@ import json
 import os
 import shutil
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -34,6 +33,7 @@ from pathlib import Path
 import numpy as np
 
 from nsjax import config as config_lib
+from nsjax.driver import procs as procs_lib
 from nsjax.driver import rundir
 from nsjax.driver.summary import Summary
 
@@ -127,14 +127,6 @@ def prepare(cfg: config_lib.RunConfig, run_path: Path, procs: int) -> list[Path]
     return files
 
 
-def _pythonpath() -> str:
-    """The child's PYTHONPATH: this checkout's root first, so ``-m nsjax.cli.train`` runs this
-    copy of nsjax whatever the working directory and whether or not it is installed."""
-    root = str(Path(__file__).resolve().parents[2])
-    rest = os.environ.get("PYTHONPATH", "")
-    return root + (os.pathsep + rest if rest else "")
-
-
 def launch(
     run_path: Path,
     children: dict[int, list[str]],
@@ -158,24 +150,16 @@ def launch(
     ids = sorted(children)
     cfgs = {i: json.loads((logs_dir / f"p{i}.json").read_text()) for i in ids}
     total = config_lib.total_iterations(config_lib.from_dict(cfgs[ids[0]]))
-    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=_pythonpath())
-    env.setdefault("JAX_COMPILATION_CACHE_DIR", str((logs_dir / CACHE).absolute()))
-    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-    env.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
     marker = {i: logs_dir / f"p{i}.compiled" for i in ids}
     for m in marker.values():
         m.unlink(missing_ok=True)
     waits = stages({i: cfgs[i]["seeds"] for i in ids}, len(set(pool)))
     core = {i: pool[k % len(pool)] for k, i in enumerate(ids)}
-    running: dict[int, tuple] = {}
+    running = procs_lib.TrainProcs(logs_dir / CACHE, grace_s=10.0)
 
     def start(i: int) -> None:
-        log = open(logs_dir / f"p{i}.log", "w")
-        cmd = [sys.executable, "-m", "nsjax.cli.train", *children[i]]
-        cmd += ["--pin", str(core[i]), "--procs", "1"]
-        child_env = dict(env, **{COMPILED_ENV: str(marker[i])})
-        proc = subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env)
-        running[i] = (proc, log)
+        argv = [*children[i], "--pin", str(core[i]), "--procs", "1"]
+        running.start(i, argv, logs_dir / f"p{i}.log", **{COMPILED_ENV: str(marker[i])})
 
     waiting = sorted(waits)
     # SIGTERM (a kill, a scheduler) ends the sweep through the ``finally`` below, which stops
@@ -190,10 +174,10 @@ def launch(
         while True:
             for i in list(waiting):
                 j = waits[i]
-                if marker[j].exists() or running[j][0].poll() == 0:
+                if marker[j].exists() or running.poll(j) == 0:
                     start(i)
                     waiting.remove(i)
-            codes = {i: running[i][0].poll() if i in running else None for i in ids}
+            codes = {i: running.poll(i) for i in ids}
             for i, code in codes.items():
                 if code not in (None, 0):
                     c = cfgs[i]
@@ -209,15 +193,8 @@ def launch(
             if not waiting and all(code == 0 for code in codes.values()):
                 return
             time.sleep(poll_s)
-    finally:
-        for c, log in running.values():
-            if c.poll() is None:
-                c.terminate()
-                try:
-                    c.wait(10)
-                except subprocess.TimeoutExpired:
-                    c.kill()
-            log.close()
+    finally:  # the processes still running stop (each resumable from its last checkpoint)
+        running.stop()
         if term is not None:
             signal.signal(signal.SIGTERM, term)
 

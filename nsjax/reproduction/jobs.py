@@ -9,7 +9,6 @@ reported, moved aside to ``<name>.old<k>`` and trained again.
 
 from __future__ import annotations
 
-import os
 import shutil
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -107,13 +106,3 @@ def train_argv(job: Job) -> list[str]:
     if job.state == "resume":
         return ["--resume", str(job.path), "--quiet"]
     return [*job.flags, "--out", str(job.path), "--quiet", "--procs", "1"]
-
-
-def child_env(cache: Path) -> dict:
-    from nsjax.driver import sweep
-
-    env = dict(os.environ, PYTHONUNBUFFERED="1", PYTHONPATH=sweep._pythonpath())
-    env.setdefault("JAX_COMPILATION_CACHE_DIR", str(cache))
-    env.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
-    env.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
-    return env

@@ -14,17 +14,15 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import subprocess
-import sys
 import threading
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
+from nsjax.driver import procs as procs_lib
 from nsjax.reproduction.experiments import COMPILE_S, NOVELTY_US, STEP_US
-from nsjax.reproduction.jobs import Job, child_env, train_argv
+from nsjax.reproduction.jobs import Job, train_argv
 
 #: seconds between the lines on a run in training (``Progress.tick``)
 WATCH_S = 60.0
@@ -280,44 +278,33 @@ def train_all(
 
     pool = sweep.cores()
     logs.mkdir(parents=True, exist_ok=True)
-    running: dict[int, tuple[Job, subprocess.Popen, Any, float]] = {}  # slot -> ...
+    slots: dict[int, tuple[Job, float]] = {}  # slot -> (its job, when it started)
     queue = longest_first(todo, prog.expected)
-    try:
-        while queue or running:
+    # the suite stopped (a kill, ^C): leaving the pool stops its children, resumable later
+    with procs_lib.TrainProcs(cache, grace_s=30.0) as running:
+        while queue or slots:
             for slot in range(procs):
-                if slot in running or not queue:
+                if slot in slots or not queue:
                     continue
                 job = queue.pop(0)
                 log_path = logs / f"{job.exp.name}.log"
-                log = open(log_path, "a")
-                cmd = [sys.executable, "-m", "nsjax.cli.train", *train_argv(job)]
-                cmd += ["--pin", str(pool[slot % len(pool)])]
-                say(f"training {job.exp.name} on core {pool[slot % len(pool)]} (log {log_path})")
-                proc = subprocess.Popen(
-                    cmd, stdout=log, stderr=subprocess.STDOUT, env=child_env(cache)
-                )
-                running[slot] = (job, proc, log, time.perf_counter())
+                core = pool[slot % len(pool)]
+                say(f"training {job.exp.name} on core {core} (log {log_path})")
+                running.start(slot, [*train_argv(job), "--pin", str(core)], log_path, mode="a")
+                slots[slot] = (job, time.perf_counter())
                 prog.started(job)
             time.sleep(0.5)
             prog.tick()
-            for slot, (job, proc, log, t) in list(running.items()):
-                code = proc.poll()
+            for slot, (job, t) in list(slots.items()):
+                code = running.poll(slot)
                 if code is None:
                     continue
-                log.close()
-                del running[slot]
-                log_path = logs / f"{job.exp.name}.log"
+                running.finish(slot)
+                del slots[slot]
                 job.wall_s, job.trained = time.perf_counter() - t, code == 0
                 if code:
                     failed.append(job)
+                    log_path = logs / f"{job.exp.name}.log"
                     say(f"{job.exp.name}: train.py exited with {code}; see {log_path}")
                 prog.finished(job, code == 0)
-    finally:  # the suite stopped (a kill, ^C): its children stop too, resumable later
-        for _job, proc, log, _ in running.values():
-            proc.terminate()
-            try:
-                proc.wait(30)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-            log.close()
     return failed
