@@ -262,3 +262,43 @@ def test_the_merge_keeps_every_tree_the_parts_name(tmp_path):
     assert rundir.load_params(out, "final")["actor"]["w"].shape == (2 * S, 2)
     assert merged_summary["saved"] == ["final", "knn_archive"]
     assert [s["seed"] for s in merged_summary["seeds"]] == list(range(2 * S))
+
+
+@pytest.mark.slow
+def test_a_knn_sweep_keeps_its_archive_and_resumes_it_bit_for_bit(tmp_path):
+    """``--novelty knn --procs 2``: the merged run holds the kNN archive (the term's saved
+    state), and a sweep whose process 1 is cut back to its first checkpoint resumes to the
+    same metrics and the same archive, bit for bit."""
+    import shutil
+
+    import jax
+
+    from nsjax.driver import checkpoint
+
+    args = ["--env", "maze", "--novelty", "knn", "--seeds", "2", "--iterations", "4"]
+    args += ["--chunk", "2", "--n-envs", "2", "--n-steps", "32", "--n-eval-episodes", "2"]
+    args += ["--n-snapshots", "2", "--checkpoint-every", "2", "--procs", "2", "--quiet"]
+    full = tmp_path / "full"
+    assert train.main([*args, "--out", str(full)]) == 0
+    parts = sweep.part_dirs(full)
+    merged = rundir.load_params(full, "knn_archive")
+    halves = [rundir.load_params(p, "knn_archive") for p in parts]
+    for name in ("behaviours", "added"):
+        np.testing.assert_array_equal(merged[name], np.concatenate([h[name] for h in halves]))
+    cut = tmp_path / "cut"
+    shutil.copytree(full, cut)
+    p1 = sweep.part_dirs(cut)[1]
+    for f in (cut / rundir.SUMMARY, p1 / rundir.SUMMARY):
+        f.unlink()
+    steps = checkpoint.steps(p1)
+    assert len(steps) >= 2, steps
+    for step in steps[1:]:  # back to its first checkpoint: iterations 2..3 run again
+        shutil.rmtree(checkpoint.root(p1) / f"step_{step:06d}")
+    assert train.main(["--resume", str(cut), "--quiet"]) == 0
+    for a, b in zip(
+        jax.tree.leaves(rundir.load_params(full, "knn_archive")),
+        jax.tree.leaves(rundir.load_params(cut, "knn_archive")),
+        strict=True,
+    ):
+        np.testing.assert_array_equal(a, b)
+    assert _rows(full) == _rows(cut)
