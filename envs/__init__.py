@@ -13,12 +13,16 @@ from __future__ import annotations
 
 import contextlib
 import difflib
+import functools
 import importlib
 import io
 import re
 import sys
+import types
 from collections.abc import Callable
 from typing import TYPE_CHECKING, Any
+
+from envs import spec
 
 if TYPE_CHECKING:
     from envs.base import EpisodeWrapper, NSEnv
@@ -107,18 +111,29 @@ def register(
         _EXTRAS[name] = (extra, tuple(packages))
 
 
-def is_host(name: str, backend: str = "mjx") -> bool:
+def is_host(name: str, backend: str = "mjx", **options: Any) -> bool:
     """Whether env ``name`` on ``backend`` runs on the host (``envs.host``; takes a ``workers``
     override): its lanes bind simulators outside JAX (``binds_simulators``)."""
-    return bool(info(name, backend).binds_simulators)
+    if spec.is_gym(name):
+        return True
+    return bool(info(name, backend, **options).binds_simulators)
 
 
 def _constructor(name: str, backend: str) -> Callable[..., Any]:
     """The constructor of env ``name`` on ``backend``; ``ValueError`` with the known names."""
+    if name not in _REGISTRY and spec.is_spec(name):
+        if backend != "mjx":
+            raise ValueError(f"--backend {backend} is for registered envs, not --env {name}")
+        if spec.is_gym(name):
+            return functools.partial(spec.gym_env, name)
+        return functools.partial(spec.factory_env, name)
     if name not in _REGISTRY:
         close = difflib.get_close_matches(name, _REGISTRY, n=1)
         hint = f" (did you mean {close[0]!r}?)" if close else ""
-        raise ValueError(f"unknown env {name!r}{hint}; known envs: {', '.join(names())}")
+        raise ValueError(
+            f"unknown env {name!r}{hint}; known envs: {', '.join(names())}, or gym:ID "
+            "(a Gymnasium id) or module:attr (a factory of a JAX env)"
+        )
     if backend not in ("mjx", "native"):
         raise ValueError(f"unknown backend {backend!r}; use mjx or native")
     if backend == "native":
@@ -131,15 +146,60 @@ def _constructor(name: str, backend: str) -> Callable[..., Any]:
     return _REGISTRY[name]
 
 
-def info(name: str, backend: str = "mjx") -> Any:
+#: the facts of an env that ``info`` reads off a built one (a spec's, a function's)
+FACTS = (
+    "episode_length",
+    "has_success",
+    "deterministic_reset",
+    "binds_simulators",
+    "default_iterations",
+    "default_n_steps",
+    "start_noise",
+    "outcomes",
+    "configurations",
+    "plot_map",
+    "dead_end",
+    "gait_joints",
+    "classify",
+    "configuration",
+)
+#: the run config's fields that a spec's constructor takes (``envs.spec``)
+SPEC_OPTIONS = ("env_kwargs", "behavior", "success", "env_path")
+_SPEC_FACTS: dict[str, Any] = {}
+
+
+def info(name: str, backend: str = "mjx", **options: Any) -> Any:
     """What env ``name`` on ``backend`` declares (``envs.base.NSEnv``'s facts: its defaults,
-    goal, start noise, outcome classifiers): its class, imported but not built (an env
-    registered with a plain function is built once, unwrapped). Raises as ``make`` does."""
+    goal, start noise, outcome classifiers): its class, imported but not built. A spec
+    (``gym:ID``, ``module:attr``; ``options``: its ``SPEC_OPTIONS``) and an env registered with
+    a plain function are built once, unwrapped, and their facts kept. Raises as ``make`` does."""
     constructor = _constructor(name, backend)
     env_class = getattr(constructor, "env_class", None)
     if env_class is not None:
         return env_class()
-    return constructor if isinstance(constructor, type) else constructor()
+    if isinstance(constructor, type):
+        return constructor
+    if spec.is_spec(name):
+        options = {k: v for k, v in options.items() if k in SPEC_OPTIONS and v}
+        if spec.is_gym(name):
+            options["workers"] = 0
+        else:
+            options.pop("success", None)
+    else:
+        options = {}
+    memo = f"{name} {backend} {sorted(options.items())}"
+    if memo not in _SPEC_FACTS:
+        env = constructor(**options)
+        try:
+            facts = {k: getattr(env, k) for k in FACTS if hasattr(env, k)}
+        finally:
+            if hasattr(env, "close"):
+                env.close()
+        opts = SPEC_OPTIONS if spec.is_gym(name) else SPEC_OPTIONS[:2] + SPEC_OPTIONS[3:]
+        facts["config_options"] = opts if spec.is_spec(name) else ()
+        facts["__name__"] = type(env).__name__
+        _SPEC_FACTS[memo] = types.SimpleNamespace(**facts)
+    return _SPEC_FACTS[memo]
 
 
 def names() -> list[str]:

@@ -139,14 +139,18 @@ class GymSpec:
     ``make``: a Gymnasium id (built with ``gymnasium.make(make, **kwargs)``, its ``TimeLimit``
     removed: ``envs.make`` owns the time limit) or a top-level constructor ``make(**kwargs)``.
     ``behavior(env) -> [2]``: the planar behaviour of the env's current state (top-level
-    function of the unwrapped env). ``success(info) -> bool``: whether a step's info says the
-    goal was reached (``None``: the env has no goal).
+    function of the unwrapped env; ``None``: the first two observation components).
+    ``success(info) -> bool``: whether a step's info says the goal was reached (``None``: the
+    env has no goal); ``success_on_terminated``: the goal is the env's termination instead (a
+    MountainCar's flag). A Dict observation of Boxes is flattened (Gymnasium's
+    ``FlattenObservation``).
     """
 
     make: str | Callable[..., Any]
-    behavior: Callable[[Any], Any]
+    behavior: Callable[[Any], Any] | None
     kwargs: dict[str, Any] = dataclasses.field(default_factory=dict)
     success: Callable[[dict], bool] | None = None
+    success_on_terminated: bool = False
 
     def build(self):
         import gymnasium as gym
@@ -155,8 +159,18 @@ class GymSpec:
             env = gym.make(self.make, **self.kwargs)
             while isinstance(env, gym.wrappers.TimeLimit):  # gym.make puts it outermost
                 env = env.env
-            return env
-        return self.make(**self.kwargs)
+        else:
+            env = self.make(**self.kwargs)
+        if isinstance(env.observation_space, gym.spaces.Dict):
+            env = gym.wrappers.FlattenObservation(env)
+        return env
+
+    def xy(self, env, obs) -> np.ndarray:
+        """The behaviour ``[2]`` of ``env`` (its wrapper chain) after observation ``obs``."""
+        if self.behavior is not None:
+            return np.asarray(self.behavior(env.unwrapped), np.float32)
+        flat = np.asarray(obs, np.float32).reshape(-1)[:2]
+        return np.pad(flat, (0, 2 - flat.shape[0]))
 
 
 def host_seed(key_data: np.ndarray) -> int:
@@ -193,7 +207,7 @@ class _Envs:
     def reset(self, i: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         env = self._get(i)
         obs, _ = env.reset(seed=seed)
-        return np.asarray(obs, np.float32), np.asarray(self.spec.behavior(env.unwrapped))
+        return np.asarray(obs, np.float32), self.spec.xy(env, obs)
 
     def run(self, jobs: list[tuple[int, int | None, np.ndarray]]) -> list[tuple]:
         out = []
@@ -204,8 +218,11 @@ class _Envs:
                 reset_obs, _ = env.reset(seed=seed)
                 reset_obs = np.asarray(reset_obs, np.float32)
             obs, reward, term, trunc, info = env.step(action)
-            success = bool(self.spec.success(info)) if self.spec.success else False
-            xy = np.asarray(self.spec.behavior(env.unwrapped), np.float32)
+            if self.spec.success_on_terminated:
+                success = bool(term)
+            else:
+                success = bool(self.spec.success(info)) if self.spec.success else False
+            xy = self.spec.xy(env, obs)
             out.append(
                 (np.asarray(obs, np.float32), float(reward), bool(term), bool(trunc), xy, success)
                 + (reset_obs,)

@@ -205,6 +205,29 @@ class RunConfig:
     n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
+    env_kwargs: str = _f(
+        "",
+        "gym:ID and module:attr envs: keyword arguments of gymnasium.make or of the factory, a "
+        "JSON object, e.g. '{\"continuous\": true}'",
+    )
+    behavior: str = _f(
+        "",
+        "gym:ID and module:attr envs: module:function giving the [2] behaviour that kNN novelty, "
+        "trajectories and plots read, of the unwrapped Gymnasium env or of the JAX env's state; "
+        "default: the first two observation components",
+    )
+    success: str = _f(
+        "",
+        "gym:ID envs: 'terminated' when the env's termination is its goal (MountainCar's "
+        "flag); default: info['is_success'] or info['success'] where the env gives one",
+        choices=("", "terminated"),
+    )
+    env_path: tuple[str, ...] = _f(
+        (),
+        "directories put on sys.path before a module:attr env or --behavior is imported (the "
+        "start's working directory and PYTHONPATH)",
+        cli=False,
+    )
     eval_start_noise: float = _f(
         0.0,
         "maze, open-maze: the evaluation episodes 1.. of every iteration start from the start "
@@ -245,7 +268,10 @@ class RunConfig:
         """A config with thesis Table 10's iterations and steps for ``env`` (the env's declared
         ``default_iterations`` and ``default_n_steps``, ``envs.info``), then ``overrides``. An
         unknown env gets none (``make_env`` says it is unknown)."""
-        facts = env_info(env, overrides.get("backend", "mjx"))
+        import envs
+
+        options = {k: overrides[k] for k in envs.SPEC_OPTIONS if k in overrides}
+        facts = env_info(env, overrides.get("backend", "mjx"), **options)
         declared = {
             "iterations": getattr(facts, "default_iterations", None),
             "n_steps": getattr(facts, "default_n_steps", None),
@@ -254,17 +280,26 @@ class RunConfig:
         return cls(env=env, **{**base, **overrides})
 
 
-def env_info(env: str, backend: str = "mjx") -> Any:
-    """``envs.info(env, backend)``: the env's declared facts, or None for an unknown env or
-    backend (``envs.MissingExtra``, a known env whose simulator is not installed, raises)."""
+def env_info(env: str, backend: str = "mjx", **options: Any) -> Any:
+    """``envs.info(env, backend, **options)``: the env's declared facts, or None for an unknown
+    env or backend (``envs.MissingExtra``, a known env whose simulator is not installed, and
+    ``envs.spec.SpecError``, a spec that does not build, raise)."""
     import envs
+    from envs.spec import SpecError
 
     try:
-        return envs.info(env, backend)
-    except envs.MissingExtra:
+        return envs.info(env, backend, **options)
+    except (envs.MissingExtra, SpecError):
         raise
     except ValueError:
         return None
+
+
+def spec_options(cfg: RunConfig) -> dict[str, Any]:
+    """The fields of ``cfg`` that a ``gym:`` or ``module:attr`` env's constructor takes."""
+    import envs
+
+    return {name: getattr(cfg, name) for name in envs.SPEC_OPTIONS}
 
 
 def make_env(cfg: RunConfig, workers: int | None = None) -> Any:
@@ -273,11 +308,11 @@ def make_env(cfg: RunConfig, workers: int | None = None) -> Any:
     ``cfg.host_workers``). Raises ``ValueError`` for an unknown env."""
     import envs  # loads no simulator until make builds the env
 
-    if cfg.env not in envs.names():
+    if cfg.env not in envs.names() and not envs.spec.is_spec(cfg.env):
         raise ValueError(f"unknown env {cfg.env!r}; choose one of: {', '.join(envs.names())}")
-    facts = envs.info(cfg.env, cfg.backend)
+    facts = envs.info(cfg.env, cfg.backend, **spec_options(cfg))
     overrides: dict[str, Any] = {name: getattr(cfg, name) for name in facts.config_options}
-    if envs.is_host(cfg.env, cfg.backend):
+    if envs.is_host(cfg.env, cfg.backend, **spec_options(cfg)):
         n = cfg.host_workers if workers is None else workers
         overrides["workers"] = "auto" if n == -1 else n
     if cfg.backend != "mjx":
@@ -296,8 +331,15 @@ def n_minibatches(cfg: RunConfig) -> int:
 
 
 def episode_length(cfg: RunConfig) -> int:
-    """The env time limit: ``cfg.episode_length`` or, when 0, ``n_steps``."""
-    return cfg.episode_length or cfg.n_steps
+    """The env time limit: ``cfg.episode_length`` or, when 0, ``n_steps`` (thesis Table 10:
+    the episode is the rollout); a ``gym:`` or ``module:attr`` env's own limit."""
+    if cfg.episode_length:
+        return cfg.episode_length
+    import envs
+
+    if envs.spec.is_spec(cfg.env) and cfg.env not in envs.names():
+        return int(envs.info(cfg.env, cfg.backend, **spec_options(cfg)).episode_length)
+    return cfg.n_steps
 
 
 def total_iterations(cfg: RunConfig) -> int:
@@ -332,7 +374,7 @@ def _start_noise_checks(
 ) -> tuple[tuple[bool, str], ...]:
     """``validate``'s checks of a start-moving option (``nsjax.starts``): a distance of 0 or
     more, and an env whose start it can move (one that declares ``start_noise``)."""
-    facts = env_info(cfg.env, cfg.backend) if scale else None
+    facts = env_info(cfg.env, cfg.backend, **spec_options(cfg)) if scale else None
     return (
         (
             math.isfinite(scale) and scale >= 0,
@@ -349,7 +391,14 @@ def _start_noise_checks(
 def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
     """``[(ok, one-line fix), ...]``: the checks of a run config that hold whatever its novelty
     mode (``nsjax.novelty.modes.validate`` adds the mode's own and raises)."""
+    import envs
+
     return [
+        (
+            envs.spec.is_spec(cfg.env) or not (cfg.env_kwargs or cfg.behavior or cfg.success),
+            "--env-kwargs, --behavior and --success are for gym:ID and module:attr envs, not "
+            f"--env {cfg.env}; drop them",
+        ),
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),
         (cfg.n_envs >= 1, f"--n-envs must be at least 1, got {cfg.n_envs}"),
@@ -370,7 +419,9 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (
             cfg.best_by != "success"
-            or bool(getattr(env_info(cfg.env, cfg.backend), "has_success", False)),
+            or bool(
+                getattr(env_info(cfg.env, cfg.backend, **spec_options(cfg)), "has_success", False)
+            ),
             f"--best-by success needs an env with a goal (has_success); --env {cfg.env} has "
             "none: use --best-by return",
         ),
@@ -496,11 +547,14 @@ def _pick(ns: argparse.Namespace, cls: type) -> dict[str, Any]:
     return out
 
 
-def from_arguments(ns: argparse.Namespace, env: str, novelty: str, out: str = "") -> RunConfig:
-    """Build the run config: Table 10 defaults for ``env``, then the flags that were given."""
+def from_arguments(
+    ns: argparse.Namespace, env: str, novelty: str, out: str = "", **extra: Any
+) -> RunConfig:
+    """Build the run config: Table 10 defaults for ``env``, then the flags that were given
+    (``extra``: fields without a flag, such as ``env_path``)."""
     run = _pick(ns, RunConfig)  # the sections have no flags of their own: never picked
     nested = {name: cls(**_pick(ns, cls)) for name, cls in sections().items()}
-    return RunConfig.for_env(env, novelty=novelty, out=out, **nested, **run)
+    return RunConfig.for_env(env, novelty=novelty, out=out, **nested, **run, **extra)
 
 
 def to_dict(cfg: RunConfig) -> dict[str, Any]:
@@ -519,4 +573,7 @@ def from_dict(d: dict[str, Any]) -> RunConfig:
             if f.name in part and isinstance(f.default, tuple):
                 part[f.name] = tuple(part[f.name])
         nested[name] = cls(**part)
+    for f in dataclasses.fields(RunConfig):
+        if f.name in d and isinstance(f.default, tuple):
+            d[f.name] = tuple(d[f.name])
     return RunConfig(**nested, **d)

@@ -99,7 +99,7 @@ def run_facts(cfg) -> Any:
     this process does not know."""
     from nsjax import config as config_lib
 
-    facts = config_lib.env_info(cfg.env, cfg.backend)
+    facts = config_lib.env_info(cfg.env, cfg.backend, **config_lib.spec_options(cfg))
     if facts is None:
         from envs.base import NSEnv
 

@@ -5,7 +5,9 @@
 * 2: bad input: a flag, a config, a run directory or a checkpoint to mend (the message says
   how), nothing overwritten (any ``ValueError`` while the input is read;
   ``nsjax.driver.rundir.RunDirError`` and its ``nsjax.driver.checkpoint.CheckpointError`` at any
-  time; ``envs.MissingExtra``, an env whose extra is not installed, at any time); a release
+  time; ``envs.MissingExtra``, an env whose extra is not installed, ``envs.spec.SpecError`` and
+  ``envs.check.ContractError``, an env spec that does not build or keep the contract, at any
+  time); a release
   outside the tested ranges (``nsjax.versions``), before anything else;
 * 3: a picture could not be rendered (``nsjax.analysis.plots.RenderError``);
 * 4: training diverged, a loss is not finite; the last good checkpoint is kept
@@ -45,6 +47,8 @@ TABLE: tuple[tuple[str, str, int], ...] = (
     ("nsjax.driver.sweep", "SweepError", 1),
     ("nsjax.driver.rundir", "RunDirError", BAD_INPUT),  # CheckpointError is a RunDirError
     ("envs", "MissingExtra", BAD_INPUT),  # an env whose extra is not installed
+    ("envs.spec", "SpecError", BAD_INPUT),  # a gym: or module:attr env that does not build
+    ("envs.check", "ContractError", BAD_INPUT),  # an env that breaks the env contract
 )
 
 

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import sys
 from datetime import datetime
 from pathlib import Path
@@ -24,7 +25,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     # every help text states its own default, once (the config fields' come from config.py)
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument(
-        "--env", default="maze", help=f"environment: {', '.join(envs.names())} (default maze)"
+        "--env",
+        default="maze",
+        help=f"environment: {', '.join(envs.names())}, gym:ID (any Gymnasium id with Box "
+        "spaces; gym:module:ID for one a module registers), or module:attr (a factory of a JAX "
+        "env; docs/ENVS.md) (default maze)",
     )
     p.add_argument(
         "--novelty",
@@ -169,6 +174,7 @@ def main(argv: list[str] | None = None) -> int:
 
             devices.choose(cfg.seeds, ns.devices, envs.is_host(cfg.env, cfg.backend))
         env = None if procs > 1 else make_env(cfg)
+        _check_spec_env(cfg, env)  # a gym: or module:attr env keeps the contract, or exit 2
         if _writes_files(ns):
             run_path = rundir.create(cfg.out)
         else:  # a later process of a --distributed run: process 0 makes the directory
@@ -210,18 +216,45 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
         if ns.out:
             cfg = config_lib.dataclasses.replace(cfg, out=ns.out)
     else:
-        if ns.env not in envs.names():
-            raise ValueError(f"unknown env {ns.env!r}; choose one of: {', '.join(envs.names())}")
+        if ns.env not in envs.names() and not envs.spec.is_spec(ns.env):
+            raise ValueError(
+                f"unknown env {ns.env!r}; choose one of: {', '.join(envs.names())}, or gym:ID "
+                "(a Gymnasium id) or module:attr (a factory of a JAX env)"
+            )
+        slug = re.sub(r"[^A-Za-z0-9_.-]+", "-", ns.env).strip("-")
         out = ns.out or os.path.join(
-            "runs", f"{ns.env}-{ns.novelty}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
+            "runs", f"{slug}-{ns.novelty}-{datetime.now().strftime('%Y%m%d-%H%M%S')}"
         )
-        cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out)
+        extra = {}
+        if envs.spec.is_spec(ns.env) and ns.env not in envs.names():
+            # where the user's modules import from, for --procs children, --resume and eval.py
+            dirs = [d for d in os.environ.get("PYTHONPATH", "").split(os.pathsep) if d]
+            extra["env_path"] = tuple(dict.fromkeys([os.getcwd(), *map(os.path.abspath, dirs)]))
+        cfg = config_lib.from_arguments(ns, ns.env, ns.novelty, out, **extra)
     modes.validate(cfg)
     if cfg.backend != "native":
         envs.require(cfg.env)  # before a --procs parent writes anything
     if ns.checkpoint_every < 0 or ns.keep_checkpoints < 1:
         raise ValueError("--checkpoint-every must be >= 0 and --keep-checkpoints >= 1")
     return cfg
+
+
+def _check_spec_env(cfg, env) -> None:
+    """``envs.check.check_env`` on a ``gym:`` or ``module:attr`` env (the registered envs are
+    held to the contract by the tests): one jitted reset and step, seconds, before anything is
+    written. ``env``: the run's, or None (a ``--procs`` parent builds one to check)."""
+    import envs
+    from envs.check import check_env
+    from nsjax import config as config_lib
+
+    if cfg.env in envs.names() or not envs.spec.is_spec(cfg.env):
+        return
+    probe = env if env is not None else config_lib.make_env(cfg, workers=0)
+    try:
+        check_env(probe, cfg.env)
+    finally:
+        if env is None and hasattr(probe, "close"):
+            probe.close()
 
 
 def make_env(cfg):

@@ -86,20 +86,35 @@ class Progress:
     status: dict[str, str]
 
 
+def _is_key(x: Any) -> bool:
+    """A typed PRNG key array (``jax.random.key``), which NumPy cannot hold."""
+    return isinstance(x, jax.Array) and jax.dtypes.issubdtype(x.dtype, jax.dtypes.prng_key)
+
+
 def _flat(tree: Any) -> dict[str, np.ndarray]:
-    return {f"{i:04d}": np.asarray(x) for i, x in enumerate(jax.tree.leaves(tree))}
+    """The leaves of ``tree`` as NumPy arrays by index; a typed key as its ``key_data``."""
+    return {
+        f"{i:04d}": np.asarray(jax.random.key_data(x) if _is_key(x) else x)
+        for i, x in enumerate(jax.tree.leaves(tree))
+    }
 
 
 def _unflat(flat: dict[str, np.ndarray], like: Any) -> Any:
+    """``_flat``'s inverse on the structure of ``like`` (typed keys rewrapped with its impl)."""
     leaves, treedef = jax.tree.flatten(like)
-    return jax.tree.unflatten(treedef, [flat[f"{i:04d}"] for i in range(len(leaves))])
+    out = []
+    for i, x in enumerate(leaves):
+        a = flat[f"{i:04d}"]
+        out.append(jax.random.wrap_key_data(a, impl=jax.random.key_impl(x)) if _is_key(x) else a)
+    return jax.tree.unflatten(treedef, out)
 
 
 def _spec(tree: Any) -> dict[str, Any]:
-    return {
-        f"{i:04d}": jax.ShapeDtypeStruct(np.shape(x), x.dtype)
-        for i, x in enumerate(jax.tree.leaves(tree))
-    }
+    def one(x):
+        x = jax.random.key_data(x) if _is_key(x) else x
+        return jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+
+    return {f"{i:04d}": one(x) for i, x in enumerate(jax.tree.leaves(tree))}
 
 
 #: tests set this to an event index: the process SIGKILLs itself after that event (nothing
