@@ -12,6 +12,8 @@ processes. All in one process, so the ratios come from one run.
     python benchmarks/bench_host.py                           # walker, batch 8 and 16
     python benchmarks/bench_host.py --envs walker ur5 --batch-sizes 8 --workers 2
     python benchmarks/bench_host.py --envs maze swimmer --batch-sizes 8 40   # native vs MJX
+    python benchmarks/bench_host.py --envs gym:MountainCarContinuous-v0 gym:BipedalWalker-v3 \
+        --batch-sizes 16                                   # the gym:ID path (docs/ENVS.md)
 
 For maze and swimmer the adapter runs ``--backend native`` and a last row (workers ``mjx``) the
 MJX env in the same harness.
@@ -30,7 +32,10 @@ sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 def _parse(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     p.add_argument(
-        "--envs", nargs="+", default=["walker"], choices=["walker", "ur5", "maze", "swimmer"]
+        "--envs",
+        nargs="+",
+        default=["walker"],
+        help="walker, ur5, maze, swimmer, or gym:ID (the gym: path of envs/spec.py)",
     )
     p.add_argument("--batch-sizes", nargs="+", type=int, default=[8, 16])
     p.add_argument("--steps", type=int, default=500, help="env steps per call (default 500)")
@@ -44,6 +49,8 @@ def _gym_env(name, steps):
     """The Gymnasium env of ``name`` with episodes of ``steps`` steps, as the adapter's."""
     import gymnasium as gym
 
+    if name.startswith("gym:"):
+        return lambda: gym.make(name[4:], max_episode_steps=steps)
     from envs.ur5 import UR5Reach
 
     if name == "walker":
@@ -129,7 +136,12 @@ def main(argv=None):
     )
     print(f"{'env':>7} {'batch':>5} {'gym vector':>11} {'nsjax':>9} {'overhead':>9}  host workers")
     for name in ns.envs:
-        act_dim = {"walker": 4, "ur5": 6, "maze": 2, "swimmer": 2}[name]
+        if name.startswith("gym:"):
+            import gymnasium as gym
+
+            act_dim = int(np.prod(gym.make(name[4:]).action_space.shape))
+        else:
+            act_dim = {"walker": 4, "ur5": 6, "maze": 2, "swimmer": 2}[name]
         for b in ns.batch_sizes:
             acts = np.random.default_rng(0).uniform(-1, 1, (ns.steps, b, act_dim))
             acts = acts.astype(np.float32)

@@ -189,9 +189,11 @@ def info(name: str, backend: str = "mjx", **options: Any) -> Any:
         options = {}
     memo = f"{name} {backend} {sorted(options.items())}"
     if memo not in _SPEC_FACTS:
-        env = constructor(**options)
+        from envs.base import NSEnv
+
+        env = _as_nsenv(constructor(**options))
         try:
-            facts = {k: getattr(env, k) for k in FACTS if hasattr(env, k)}
+            facts = {k: getattr(env, k, getattr(NSEnv, k)) for k in FACTS}
         finally:
             if hasattr(env, "close"):
                 env.close()
@@ -221,13 +223,21 @@ def make(
     constructor = _constructor(name, backend)
     from envs.base import EpisodeWrapper
 
-    env = constructor(**overrides)
+    env = _as_nsenv(constructor(**overrides))
     length = env.episode_length if episode_length is None else int(episode_length)
     if length < 1:
         raise ValueError(f"episode_length must be at least 1, got {length}")
     if hasattr(env, "set_time_limit"):  # a host env frees its simulator at the time limit
         env.set_time_limit(length)
     return EpisodeWrapper(env, episode_length=length, action_repeat=1)
+
+
+def _as_nsenv(env: Any) -> Any:
+    """``env`` as an ``envs.base.NSEnv``: a plain Brax-style env gets the facts it does not
+    declare (``envs.spec.UserEnv``)."""
+    from envs.base import NSEnv
+
+    return env if isinstance(env, NSEnv) else spec.UserEnv(env)
 
 
 def _register_builtin() -> None:
