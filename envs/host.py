@@ -70,6 +70,7 @@ import math
 import multiprocessing as mp
 import os
 import signal
+import tempfile
 import traceback
 from collections.abc import Callable
 from typing import Any
@@ -806,3 +807,34 @@ class HostEnv(NSEnv):
     def close(self) -> None:
         """Stop the workers and close the host envs."""
         self.pool.close()
+
+    def episode_frames(self, act: Callable[[np.ndarray], Any], seed: int, length: int):
+        """RGB frames ``[H, W, 3]`` of one episode of ``act(obs [obs_dim]) -> action
+        [act_dim]`` (in ``[-1, 1]``) from the reset of ``seed``, at most ``length`` steps, drawn
+        by the env's own ``render_mode="rgb_array"``; None where the env cannot render."""
+        os.environ.setdefault("SDL_VIDEODRIVER", "dummy")  # pygame's renderers need no screen
+        os.environ.setdefault("SDL_AUDIODRIVER", "dummy")
+        os.environ.setdefault("XDG_RUNTIME_DIR", tempfile.gettempdir())  # (SDL asks for one)
+        spec = dataclasses.replace(
+            self.spec, kwargs={**self.spec.kwargs, "render_mode": "rgb_array"}
+        )
+        try:
+            env = spec.build()
+            obs, _ = env.reset(seed=seed)
+            frames = [env.render()]
+        except Exception:  # no render_mode, no pygame, no OpenGL: no frames
+            return None
+        try:
+            if frames[0] is None:
+                return None
+            for _ in range(length):
+                a = np.clip(np.asarray(act(np.asarray(obs, np.float32)), np.float32), -1.0, 1.0)
+                if not self._unit:
+                    a = self._low + (a + 1.0) * 0.5 * (self._high - self._low)
+                obs, _, term, trunc, _ = env.step(a)
+                frames.append(env.render())
+                if term or trunc:
+                    break
+            return frames
+        finally:
+            env.close()

@@ -143,8 +143,7 @@ def write_gifs(run, out: Path) -> list[str]:
     env = policy_lib.run_env(cfg)
     mj_model = getattr(env, "mj_model", None)
     if mj_model is None:
-        print(f"note: {cfg.env} has no MuJoCo model to render; no GIFs", file=sys.stderr)
-        return []
+        return _host_gifs(run, env, out)
     nets = ppo.make_networks(cfg.ppo, env.action_size)
     final = rundir.load_params(run.path, "final")
     written = []
@@ -205,3 +204,41 @@ def write_gaits(run, out: Path) -> list[str]:
     joints = policy_lib.run_facts(cfg).gait_joints
     plots.plot_gait(xy[..., 1], obs, ends, titles, out / "gait.png", joints=joints)
     return ["gait.png"]
+
+
+def _host_gifs(run, env, out: Path) -> list[str]:
+    """GIFs of a host env that draws itself (``episode_frames``: a Gymnasium env's
+    ``render_mode="rgb_array"``): one episode of each seed's final and best actor from the
+    reset of seed ``cfg.seed + s``; none, with a note, for an env that cannot draw."""
+    import jax
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax.analysis import plots
+    from nsjax.analysis import policy as policy_lib
+    from nsjax.driver import rundir
+
+    cfg = run.config
+    frames_of = getattr(getattr(env, "unwrapped", env), "episode_frames", None)
+    actors = {"final": rundir.load_params(run.path, "final")["actor"]}
+    if (run.path / rundir.CHECKPOINTS / "best").exists():
+        actors["best"] = policy_lib.load_actors(run.path, "best")
+    written = []
+    length = config_lib.episode_length(cfg)
+    for which, stacked in actors.items():
+        for s in range(cfg.seeds if frames_of is not None else 0):
+            actor = jax.tree.map(lambda x, s=s: x[s], stacked)
+            act = jax.jit(policy_lib.deterministic_act(policy_lib.actor_module(cfg, actor), actor))
+            frames = frames_of(lambda o, act=act: np.asarray(act(o)), cfg.seed + s, length)
+            if frames is None:
+                break
+            name = f"{which}_seed{s}.gif"
+            plots.frames_gif(frames, out / name, fps=50, every=max(1, -(-len(frames) // 200)))
+            written.append(name)
+    if not written:
+        print(
+            f"note: {cfg.env} draws no frames (no MuJoCo model, no rgb_array); no GIFs",
+            file=sys.stderr,
+        )
+    env.close()
+    return written

@@ -430,6 +430,17 @@ def render_gif(
     return path
 
 
+def frames_gif(frames: Sequence[Any], path: str | Path, fps: float = 30.0, every: int = 1) -> Path:
+    """Write RGB ``frames`` (each ``[H, W, 3]`` uint8) as a GIF at ``path``, every ``every``-th
+    one, each lasting ``every / fps`` seconds."""
+    import imageio.v2 as imageio
+
+    path = Path(path)
+    kept = list(frames)[::every]
+    imageio.mimsave(path, kept, duration=1000.0 / fps * every, loop=0)
+    return path
+
+
 def plot_gait(
     hull_y: np.ndarray,
     obs: np.ndarray,
