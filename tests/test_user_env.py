@@ -154,3 +154,29 @@ def test_a_gym_env_trains_and_evaluates(tmp_path):
     assert train.main([*args, "--novelty", "lstm", *TINY, "--out", str(out)]) == 0
     assert eval_cli.main([str(out)]) == 0
     assert (out / "trajectories.png").is_file()
+
+
+def test_typed_keys_and_int_leaves_survive_a_checkpoint(tmp_path):
+    """A state with a typed key, int32 and bool leaves, flattened as the runner checkpoints it
+    (``key_data``), saved, loaded and unflattened: the same keys and leaves, bit for bit."""
+    from nsjax.driver import checkpoint
+    from nsjax.driver.runner import _flat, _spec, _unflat
+
+    state = {
+        "key": jax.random.split(jax.random.key(7), 3),
+        "t": np.arange(3, dtype=np.int32),
+        "alive": np.array([True, False, True]),
+    }
+    flat = {"state": _flat(state)}
+    checkpoint.save(tmp_path, 1, flat, {"events_done": 1}, keep=2)
+    _, got, _ = checkpoint.latest(tmp_path, {"state": _spec(state)})
+    back = _unflat(got["state"], state)
+    assert jax.dtypes.issubdtype(back["key"].dtype, jax.dtypes.prng_key)
+    np.testing.assert_array_equal(
+        jax.random.key_data(back["key"]), jax.random.key_data(state["key"])
+    )
+    np.testing.assert_array_equal(back["t"], state["t"])
+    np.testing.assert_array_equal(back["alive"], state["alive"])
+    assert np.asarray(jax.random.normal(back["key"][0])) == np.asarray(
+        jax.random.normal(state["key"][0])
+    )
