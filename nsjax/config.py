@@ -48,6 +48,12 @@ class PPOConfig:
     n_epochs: int = _f(3, "passes over the rollout per update")
     hidden: tuple[int, ...] = _f((64, 64), "hidden sizes of the policy and value MLPs (tanh)")
     log_std_init: float = _f(0.0, "initial state-independent log standard deviation")
+    normalize_observations: bool = _f(
+        False,
+        "the policy and value see observations normalised by their running mean and variance "
+        "over the rollouts (Stable-Baselines3's VecNormalize; kept in the networks' parameters, "
+        "so saved with each policy and applied by load_policy); off: the thesis's networks",
+    )
     normalize_advantages: bool = _f(True, "normalise advantages per minibatch")
     n_eval_episodes: int = _f(8, "deterministic evaluation episodes after every update")
 

@@ -94,15 +94,52 @@ class MLP(nn.Module):
         return _dense(self.out, self.head_gain)(x)
 
 
+#: the running observation statistics of ``normalize`` networks (parameters PPO never moves:
+#: their gradient is stopped; ``update_obs_stats`` updates them after each rollout)
+OBS_STATS = ("obs_mean", "obs_var", "obs_count")
+#: normalised observations are clipped to this many standard deviations (as VecNormalize)
+OBS_CLIP = 10.0
+
+
+def _normalized(module: nn.Module, obs: jax.Array) -> jax.Array:
+    """``obs`` by the running statistics held as ``module``'s parameters ``OBS_STATS``."""
+    d = obs.shape[-1]
+    mean = module.param("obs_mean", nn.initializers.zeros, (d,))
+    var = module.param("obs_var", nn.initializers.ones, (d,))
+    module.param("obs_count", nn.initializers.zeros, ())
+    mean, var = jax.lax.stop_gradient(mean), jax.lax.stop_gradient(var)
+    return jnp.clip((obs - mean) / jnp.sqrt(var + 1e-8), -OBS_CLIP, OBS_CLIP)
+
+
+def update_obs_stats(params: dict, obs: jax.Array) -> dict:
+    """``params`` (an actor's or critic's) with its ``OBS_STATS`` merged with the batch
+    ``obs [..., obs_dim]`` (Chan et al.'s parallel mean and variance, as SB3's
+    RunningMeanStd)."""
+    p = params["params"]
+    x = obs.reshape((-1, obs.shape[-1])).astype(jnp.float32)
+    n_b = jnp.float32(x.shape[0])
+    mean_b, var_b = x.mean(axis=0), x.var(axis=0)
+    n_a, mean_a, var_a = p["obs_count"], p["obs_mean"], p["obs_var"]
+    n = n_a + n_b
+    delta = mean_b - mean_a
+    mean = mean_a + delta * n_b / n
+    var = (var_a * n_a + var_b * n_b + delta**2 * n_a * n_b / n) / n
+    return {**params, "params": {**p, "obs_mean": mean, "obs_var": var, "obs_count": n}}
+
+
 class Actor(nn.Module):
-    """Gaussian policy: ``obs [..., obs_dim] -> (mean [..., act_dim], log_std [act_dim])``."""
+    """Gaussian policy: ``obs [..., obs_dim] -> (mean [..., act_dim], log_std [act_dim])``;
+    ``normalize``: the observations normalised by running statistics first (``OBS_STATS``)."""
 
     action_size: int
     hidden: Sequence[int] = (64, 64)
     log_std_init: float = 0.0
+    normalize: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> tuple[jax.Array, jax.Array]:
+        if self.normalize:
+            obs = _normalized(self, obs)
         mean = MLP(self.hidden, self.action_size, 0.01)(obs)
         log_std = self.param(
             "log_std", nn.initializers.constant(self.log_std_init), (self.action_size,)
@@ -111,12 +148,15 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """State value: ``obs [..., obs_dim] -> [...]``."""
+    """State value: ``obs [..., obs_dim] -> [...]`` (``normalize``: as the actor's)."""
 
     hidden: Sequence[int] = (64, 64)
+    normalize: bool = False
 
     @nn.compact
     def __call__(self, obs: jax.Array) -> jax.Array:
+        if self.normalize:
+            obs = _normalized(self, obs)
         return MLP(self.hidden, 1, 1.0)(obs)[..., 0]
 
 

@@ -50,8 +50,8 @@ class Networks(NamedTuple):
 
 def make_networks(cfg: PPOConfig, action_size: int) -> Networks:
     return Networks(
-        actor=Actor(action_size, tuple(cfg.hidden), cfg.log_std_init),
-        critic=Critic(tuple(cfg.hidden)),
+        actor=Actor(action_size, tuple(cfg.hidden), cfg.log_std_init, cfg.normalize_observations),
+        critic=Critic(tuple(cfg.hidden), cfg.normalize_observations),
     )
 
 

@@ -50,6 +50,7 @@ from nsjax import config as config_lib
 from nsjax import ppo
 from nsjax.config import RunConfig
 from nsjax.keys import iteration_key, seed_keys, step_keys
+from nsjax.networks import update_obs_stats
 
 __all__ = ["iteration_key", "make_train", "seed_keys", "step_keys"]  # the keys: nsjax.keys
 from nsjax.novelty import NoveltyTerm, PolicyEnd, mix_rewards, modes
@@ -278,6 +279,11 @@ def make_train(cfg: RunConfig, env: Any) -> Trainer:
         params, opt_state, info = ppo.update(
             state.params, state.opt_state, batch, key_update, nets, optimizer, cfg.ppo
         )
+        if cfg.ppo.normalize_observations:  # the next rollout's statistics, this one's kept
+            params = ppo.Params(  # for the update above (its log-probs were taken under them)
+                actor=update_obs_stats(params.actor, tr.obs),
+                critic=update_obs_stats(params.critic, tr.obs),
+            )
 
         # 4. the novelty terms train on the rollout they just scored (alpha: on the fitness)
         fitness = ev.ret.mean()

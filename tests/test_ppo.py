@@ -149,3 +149,45 @@ def test_novelty_changes_what_the_update_sees(probe_env):
         outs["lstm"][0].params.actor,
     )
     assert max(float(d) for d in jax.tree.leaves(same)) == 0.0
+
+
+def test_normalize_observations_keeps_running_stats_that_ppo_never_moves():
+    """``--normalize-observations``: the networks hold the observations' running mean and
+    variance as parameters (none without the flag); ``update_obs_stats`` over two batches gives
+    the mean and variance of both together; a PPO update leaves them as they were."""
+    import optax
+
+    from nsjax.networks import update_obs_stats
+
+    plain = ppo.init_params(ppo.make_networks(PPOConfig(), 2), jax.random.key(0), 3)
+    assert "obs_mean" not in plain.actor["params"]
+    cfg = PPOConfig(normalize_observations=True, minibatch_size=8, n_epochs=2)
+    nets = ppo.make_networks(cfg, 2)
+    params = ppo.init_params(nets, jax.random.key(0), 3)
+    rng = np.random.default_rng(0)
+    a = rng.normal(2.0, 3.0, (5, 4, 3)).astype(np.float32)
+    b = rng.normal(-1.0, 0.5, (7, 3)).astype(np.float32)
+    actor = update_obs_stats(update_obs_stats(params.actor, a), b)
+    both = np.concatenate([a.reshape(-1, 3), b])
+    p = actor["params"]
+    np.testing.assert_allclose(p["obs_mean"], both.mean(0), rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(p["obs_var"], both.var(0), rtol=1e-4)
+    assert float(p["obs_count"]) == len(both)
+    params = ppo.Params(actor=actor, critic=update_obs_stats(params.critic, both))
+    optimizer = optax.adam(1e-2)
+    n = 16
+    batch = ppo.Batch(
+        obs=jnp.asarray(rng.normal(size=(n, 3)), jnp.float32),
+        action=jnp.asarray(rng.uniform(-1, 1, (n, 2)), jnp.float32),
+        log_prob=jnp.zeros((n,)),
+        advantage=jnp.asarray(rng.normal(size=(n,)), jnp.float32),
+        ret=jnp.asarray(rng.normal(size=(n,)), jnp.float32),
+    )
+    opt_state = optimizer.init(params)
+    new, _, _ = ppo.update(params, opt_state, batch, jax.random.key(1), nets, optimizer, cfg)
+    for net in ("actor", "critic"):
+        for name in ("obs_mean", "obs_var", "obs_count"):
+            old_leaf = getattr(params, net)["params"][name]
+            np.testing.assert_array_equal(getattr(new, net)["params"][name], old_leaf)
+    moved = jax.tree.leaves(new.actor["params"]["MLP_0"])[0]
+    assert not np.array_equal(moved, jax.tree.leaves(params.actor["params"]["MLP_0"])[0])

@@ -35,7 +35,8 @@ def actor_module(cfg, params: Any) -> Actor:
     """The ``Actor`` of run config ``cfg`` whose parameters are ``params`` (its action size is
     read off the parameters' ``log_std``)."""
     act_dim = int(np.shape(params["params"]["log_std"])[-1])
-    return Actor(act_dim, tuple(cfg.ppo.hidden), cfg.ppo.log_std_init)
+    normalize = "obs_mean" in params["params"]  # --normalize-observations: its statistics
+    return Actor(act_dim, tuple(cfg.ppo.hidden), cfg.ppo.log_std_init, normalize)
 
 
 def deterministic_act(module: Actor, params: Any):
