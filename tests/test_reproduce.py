@@ -432,3 +432,21 @@ def test_a_profile_overrides_a_flag_in_place_never_names_it_twice():
         for profile in ("full", "quick", "tiny"):
             named = [f for f in experiments.train_flags(exp, profile, None, 0) if f[:2] == "--"]
             assert len(named) == len(set(named)), (exp.name, profile, named)
+
+
+def test_a_check_run_never_replaces_the_published_report(tmp_path, capsys):
+    """``--quick`` (or a partial run) aimed at docs/REPRODUCTION.md, by ``--publish`` or by
+    ``--report``, is refused in one line before anything trains or is written; without either
+    the report goes beside the runs."""
+    before = docblocks.REPORT.read_bytes()
+    for extra in (["--publish"], ["--report", str(docblocks.REPORT.with_suffix(".md"))]):
+        code = reproduce.main(["--quick", *extra, "--out", str(tmp_path / "never")])
+        assert code == 2
+        err = capsys.readouterr().err
+        assert "hold the full report" in err and err.count("\n") == 1
+    code = reproduce.main(["--only", "swimmer", "--publish", "--out", str(tmp_path / "never")])
+    assert code == 2 and "hold the full report" in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+    assert docblocks.REPORT.read_bytes() == before
+    ns = reproduce.parse_args(["--quick", "--out", str(tmp_path / "o")])
+    assert ns.report == "" and not ns.publish

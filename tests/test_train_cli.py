@@ -206,3 +206,18 @@ def test_the_procs_parent_says_its_processes_work_between_policies(tmp_path):
     for p in parts:
         rundir.write_phase(p, {"active": False, "policy": 1, "policies": 4, "started": 1.0})
     assert phases.poll(1300.0) is None and len(lines) == 3
+
+
+def test_the_summary_records_where_its_numbers_come_from(tiny_run):
+    """summary.json's ``provenance``: the code's commit and dirty flag, the installed
+    versions of the field's libraries, the machine."""
+    import importlib.metadata
+
+    import jax
+
+    prov = rundir.read_summary(tiny_run)["provenance"]
+    assert set(prov) >= {"commit", "dirty", "versions", "machine"}
+    assert prov["versions"]["jax"] == jax.__version__
+    assert prov["versions"]["mujoco"] == importlib.metadata.version("mujoco")
+    assert prov["machine"]["cores_available"] >= 1 and prov["machine"]["python"]
+    assert isinstance(prov["dirty"], bool) and isinstance(prov["commit"], str)

@@ -5,8 +5,8 @@ Parses the arguments and drives ``nsjax.reproduction``: the experiments of the c
 directories under ``--out`` (``jobs``: reused, resumed, or moved aside and trained again),
 trained ``--procs P`` at a time (``schedule``), evaluated with
 ``nsjax.analysis.evaluation.evaluate``, and written as one report (``report``):
-``docs/REPRODUCTION.md`` and ``docs/REPRODUCTION.json`` beside it, whose blocks in the README and
-RESULTS are then filled (``docblocks``). One persistent XLA compilation cache
+``<out>/REPRODUCTION.md`` and its JSON (``--publish``: ``docs/REPRODUCTION.md``, whose blocks in
+the README and RESULTS are then filled: ``docblocks``). One persistent XLA compilation cache
 (``<out>/xla-cache``, ``nsjax.driver.runtime``) serves every run of the suite. SIGTERM ends the
 suite's children (each resumable) and exits 143.
 
@@ -27,10 +27,12 @@ import time
 from datetime import UTC, datetime
 from pathlib import Path
 
+from nsjax.driver.provenance import commit, machine
 from nsjax.driver.runtime import use_cache
+from nsjax.reproduction import docblocks
 from nsjax.reproduction.experiments import EXPERIMENTS, TABLES, train_flags
 from nsjax.reproduction.jobs import Job, comparable, move_aside, settle
-from nsjax.reproduction.report import ROOT, commit, evaluate_job, figure_rows, machine, write_report
+from nsjax.reproduction.report import ROOT, evaluate_job, figure_rows, write_report
 from nsjax.reproduction.schedule import train_all
 
 
@@ -83,9 +85,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     )
     p.add_argument(
         "--report",
-        default="docs/REPRODUCTION.md",
+        default="",
         metavar="FILE",
-        help="the report; its JSON goes beside it (default docs/REPRODUCTION.md)",
+        help="the report; its JSON goes beside it (default <out>/REPRODUCTION.md)",
+    )
+    p.add_argument(
+        "--publish",
+        action="store_true",
+        help="write the report to docs/REPRODUCTION.md and fill the README's and RESULTS's "
+        "tables from it (a full run of every table only)",
     )
     p.add_argument(
         "--procs",
@@ -129,6 +137,16 @@ def main(argv: list[str] | None = None) -> int:
     profile = "tiny" if ns.tiny else "quick" if ns.quick else "full"
     out = Path(ns.out or ("runs/reproduce" if profile == "full" else f"runs/reproduce-{profile}"))
     exps = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]
+    published = docblocks.REPORT.with_suffix(".md")
+    report_path = published if ns.publish else Path(ns.report or out / "REPRODUCTION.md")
+    partial = profile != "full" or len(exps) < len(EXPERIMENTS) or ns.seeds or ns.seed != 0
+    if report_path.resolve() == published.resolve() and partial and not ns.list:
+        return _bad(
+            f"{published.relative_to(ROOT)} and the README's and RESULTS's tables hold the full "
+            "report: --publish (or --report there) takes a full run of every table (no --quick, "
+            "--seeds or --seed, every table); drop it to write the report beside the runs"
+        )
+    ns.report = str(report_path)
     if ns.list:
         for e in exps:
             flags = " ".join(train_flags(e, profile, ns.seeds, ns.seed))
@@ -239,8 +257,6 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         f"wrote {ns.report} and {js}: {len(rows)} figures of {len(done)} runs "
         f"in {report['wall_s']:.0f} s"
     )
-    from nsjax.reproduction import docblocks
-
     if js.resolve() == docblocks.REPORT.resolve():  # the committed report: its quotes too
         for doc in docblocks.sync(js):
             say(f"filled {doc.relative_to(ROOT)}'s report blocks from {js}")

@@ -43,7 +43,7 @@ from envs.hooks import binds_simulators, release, simulator_counts
 from nsjax import config as config_lib
 from nsjax import keys as keys_lib
 from nsjax.config import RunConfig
-from nsjax.driver import checkpoint, rundir
+from nsjax.driver import checkpoint, provenance, rundir
 from nsjax.driver import devices as devices_lib
 from nsjax.driver.summary import PolicyInfo, SeedSummary, Summary
 from nsjax.keys import seed_keys
@@ -644,6 +644,7 @@ def _write_results(
             (t.precision for t in trainer.terms if hasattr(t, "precision")), None
         ),
         saved=saved,
+        provenance=provenance.record(),
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary

@@ -67,6 +67,10 @@ class PolicyInfo:
         )
 
 
+#: the fields a summary.json leaves out when they are None (older runs have none of them)
+OPTIONAL = ("procs", "host_envs", "archive_precision", "saved", "provenance")
+
+
 @dataclass
 class Summary:
     """A finished run (``summary.json``)."""
@@ -92,6 +96,9 @@ class Summary:
     #: the per-seed trees under ``checkpoints/`` (leading axis the seeds: the driver's and each
     #: novelty term's ``saved``), which a ``--procs`` merge concatenates
     saved: list[str] | None = None
+    #: the code's commit and dirty flag, the libraries' versions, the machine
+    #: (``nsjax.driver.provenance.record``)
+    provenance: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -101,7 +108,10 @@ class Summary:
                 v = [dataclasses.asdict(s) for s in v]
             elif f.name == "policy_info":
                 v = [p.to_json() for p in v]
-            elif f.name in ("procs", "host_envs", "archive_precision", "saved") and v is None:
+            elif (
+                f.name in ("procs", "host_envs", "archive_precision", "saved", "provenance")
+                and v is None
+            ):
                 continue
             out[f.name] = v
         return out

@@ -9,9 +9,6 @@ run's wall time, the commit and machine, the run directory and its figures.
 from __future__ import annotations
 
 import json
-import os
-import platform
-import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -68,6 +65,10 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
                 "profile": profile,
                 "wall_s": summary.compile_seconds + summary.run_seconds,
                 "trained_now": job.trained,
+                # the code that trained the run (summary.json's provenance; None: an older run
+                # that recorded none), beside the report's own commit
+                "trained_commit": (summary.provenance or {}).get("commit"),
+                "trained_dirty": (summary.provenance or {}).get("dirty"),
                 "run_dir": str(job.path),
                 "figures": [str(job.path / f) for f in result.get("figures", [])],
                 "command": "python train.py " + " ".join(job.flags + ["--out", str(job.path)]),
@@ -78,41 +79,6 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
 
 def _num(x: float) -> float | None:
     return None if x != x else round(float(x), 6)
-
-
-def commit() -> dict:
-    def git(*a):
-        try:
-            return subprocess.run(
-                ["git", *a], cwd=ROOT, capture_output=True, text=True, timeout=20
-            ).stdout.strip()
-        except (OSError, subprocess.TimeoutExpired):
-            return ""
-
-    return {"commit": git("rev-parse", "HEAD"), "dirty": bool(git("status", "--porcelain"))}
-
-
-def machine() -> dict:
-    import jax
-
-    cpu = platform.processor()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "host": platform.node(),
-        "cpu": cpu,
-        "cores_available": len(os.sched_getaffinity(0)),
-        "load_average": [round(x, 2) for x in os.getloadavg()],
-        "jax": jax.__version__,
-        "backend": jax.default_backend(),
-        "devices": [str(d) for d in jax.devices()],
-        "python": platform.python_version(),
-    }
 
 
 def _fmt(x: Any) -> str:
