@@ -131,7 +131,8 @@ class ArchiveConfig:
         0.0,
         "maze, open-maze: the AE's collection episodes start from the start moved uniformly in "
         "[-S, S]^2 (metres; e.g. 0.25, a quarter cell as Gymnasium's PointMaze resets), so "
-        "mean-action windows (--no-archive-sampled) still spread around each path (issue 20); "
+        "mean-action windows (--no-archive-sampled) still spread around each path "
+        "(docs/RESULTS.md); "
         "0: every collection episode from the start, as the thesis",
     )
     archive_shuffle: bool = _f(
@@ -142,8 +143,8 @@ class ArchiveConfig:
     archive_channels: tuple[int, ...] = _f(
         (),
         "the observation channels the archive's windows keep (indices; none given: all). "
-        "E.g. 0 1 on the mazes: the position (x, y) alone, without the velocities (issue 20's "
-        "lead 5: at the dead end the velocity channels carry 95-99 percent of the archive's error)",
+        "E.g. 0 1 on the mazes: the position (x, y) alone, without the velocities (at the "
+        "maze's dead end the velocity channels carry 95-99 percent of the archive's error)",
     )
     archive_precision: str = _f(
         "auto",
@@ -152,6 +153,7 @@ class ArchiveConfig:
         "metric ae_precision_error_sigma), or auto: bfloat16 where the hardware multiplies it "
         "natively (such a CPU, a GPU or a TPU), else float32; a run's summary.json records the "
         "one used. bfloat16 left Tables 12 and 13 unchanged (docs/RESULTS.md)",
+        choices=ARCHIVE_PRECISIONS,
     )
     both_lstm_first: float = _f(
         0.5,
@@ -252,8 +254,9 @@ class RunConfig:
     )
     backend: str = _f(
         "mjx",
-        "maze, swimmer: mjx, or native (the Gymnasium reference on the host adapter); walker "
-        "and ur5 always run on the host",
+        "maze, swimmer: mjx, or native (the Gymnasium reference on the host adapter); walker, "
+        "ur5 and gym:ID envs always run on the host",
+        choices=("mjx", "native"),
     )
     host_workers: int = _f(
         -1,
@@ -404,6 +407,13 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             envs.spec.is_spec(cfg.env) or not (cfg.env_kwargs or cfg.behavior or cfg.success),
             "--env-kwargs, --behavior and --success are for gym:ID and module:attr envs, not "
             f"--env {cfg.env}; drop them",
+        ),
+        (
+            cfg.fitness
+            or "fitness"
+            in getattr(env_info(cfg.env, cfg.backend, **spec_options(cfg)), "config_options", ()),
+            f"--no-fitness applies to an env that takes it (the Open Maze), not --env {cfg.env}; "
+            "drop it",
         ),
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),

@@ -167,6 +167,11 @@ def test_best_by_success_keeps_the_actor_that_reached_the_goal_most_often():
             ["--env", "open-maze", "--best-by", "success"],
             "--best-by success needs an env with a goal",
         ),
+        (["--no-fitness"], "--no-fitness applies to an env that takes it"),
+        (
+            ["--novelty", "both", "--policies", "2", "--novelty-weight", "0.3"],
+            "--novelty-weight is the lstm mode's",
+        ),
     ],
 )
 def test_bad_input_is_one_line(args, needle, tmp_path, capsys):

@@ -39,8 +39,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "--threshold",
         type=float,
         default=2.5,
-        help="Frechet distance above which two trajectories differ (unique trajectories; "
-        "default 2.5)",
+        help="Frechet distance, in the behaviour's units (metres in the mazes), above which two "
+        "trajectories differ (unique trajectories, thesis Tables 13-15; default 2.5)",
     )
     p.add_argument(
         "--gif", action="store_true", help="render each seed's final and best policy (MuJoCo)"

@@ -64,6 +64,20 @@ def _window_fits(cfg: RunConfig) -> list[tuple[bool, str]]:
     ]
 
 
+def _lstm_weight_unused(cfg: RunConfig) -> list[tuple[bool, str]]:
+    """``both`` weighs the LSTM-AE by ``--both-lstm-weight``: a ``--novelty-weight`` would be
+    ignored without a word."""
+    default = dataclasses.fields(type(cfg.lstm))
+    default = next(f.default for f in default if f.name == "novelty_weight")
+    return [
+        (
+            cfg.lstm.novelty_weight == default,
+            "--novelty-weight is the lstm mode's; under --novelty both the LSTM-AE's weight is "
+            "--both-lstm-weight (and the archive's (1 - it) alpha): use that",
+        )
+    ]
+
+
 MODES: dict[str, Mode] = {
     "none": Mode(lambda cfg, obs_size: (), "PPO on the task reward alone"),
     "lstm": Mode(
@@ -80,7 +94,7 @@ MODES: dict[str, Mode] = {
         _both,
         "the archive and the LSTM-AE together (thesis section 8)",
         policies=True,
-        checks=_window_fits,
+        checks=lambda cfg: [*_window_fits(cfg), *_lstm_weight_unused(cfg)],
     ),
     "knn": Mode(
         lambda cfg, obs_size: (KNNNovelty(cfg.knn, cfg.n_envs, config_lib.episode_length(cfg)),),
