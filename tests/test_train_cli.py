@@ -221,3 +221,18 @@ def test_the_summary_records_where_its_numbers_come_from(tiny_run):
     assert prov["versions"]["mujoco"] == importlib.metadata.version("mujoco")
     assert prov["machine"]["cores_available"] >= 1 and prov["machine"]["python"]
     assert isinstance(prov["dirty"], bool) and isinstance(prov["commit"], str)
+
+
+def test_load_policy_loads_each_policy_of_an_archive_run(tiny_ae_run):
+    """``which="policy:P"``: policy P's final actor of a run of several policies (the one the
+    archive kept), which acts as its saved parameters say; a P out of range is refused."""
+    from nsjax import load_policy
+
+    saved = rundir.load_params(tiny_ae_run, "policies")
+    for p in (0, 1):
+        pol = load_policy(tiny_ae_run, seed=1, which=f"policy:{p}")
+        kernel = pol.params["params"]["MLP_0"]["Dense_0"]["kernel"]
+        np.testing.assert_array_equal(kernel, saved["params"]["MLP_0"]["Dense_0"]["kernel"][1, p])
+        assert np.asarray(pol.act(np.zeros(4, np.float32))).shape == (2,)
+    with pytest.raises(ValueError, match="policy:0 .. policy:1"):
+        load_policy(tiny_ae_run, which="policy:2")

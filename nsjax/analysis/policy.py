@@ -3,9 +3,10 @@
 The actor of thesis section 3.2 (``nsjax.networks.Actor``) read back from a run directory's orbax
 checkpoints (``nsjax.driver.rundir``): the best-evaluated one (``which="best"``), the one
 training ended with (``"final"``), or the intermediate policy saved after a given iteration (an
-``int``, one of ``snapshot_iterations``). ``Policy.act(obs [..., obs_dim]) -> action [...,
-act_dim]`` is the deterministic action the evaluation episodes take: the Gaussian mean, clipped
-to the action bounds.
+``int``, one of ``snapshot_iterations``), or policy ``P`` of a run of several policies
+(``"policy:P"``: its final actor, as the archive kept it). ``Policy.act(obs [..., obs_dim]) ->
+action [..., act_dim]`` is the deterministic action the evaluation episodes take: the Gaussian
+mean, clipped to the action bounds.
 """
 
 from __future__ import annotations
@@ -61,6 +62,17 @@ def load_actors(run_dir: str | Path, which: str | int = "best") -> Any:
         return rundir.load_params(path, "best")
     if which == "final":
         return rundir.load_params(path, "final")["actor"]
+    if isinstance(which, str) and which.startswith("policy:"):  # policy P of an archive run
+        run = rundir.load(path)
+        p = which.partition(":")[2]
+        if not p.isdigit() or not 0 <= int(p) < run.config.policies:
+            raise ValueError(
+                f"which={which!r}: {path} trained {run.config.policies} policies; give "
+                f"policy:0 .. policy:{run.config.policies - 1}"
+            )
+        if run.config.policies == 1:
+            return rundir.load_params(path, "final")["actor"]
+        return jax.tree.map(lambda x: x[:, int(p)], rundir.load_params(path, "policies"))
     if isinstance(which, int | np.integer) and not isinstance(which, bool):
         run = rundir.load(path)
         iters = [int(i) for i in run.trajectories["snapshot_iterations"]]
@@ -71,7 +83,9 @@ def load_actors(run_dir: str | Path, which: str | int = "best") -> Any:
         snaps = rundir.load_params(path, "snapshots")
         k = iters.index(int(which))
         return jax.tree.map(lambda x: x[:, k], snaps)
-    raise ValueError(f"which must be 'best', 'final' or a snapshot iteration, got {which!r}")
+    raise ValueError(
+        f"which must be 'best', 'final', 'policy:P' or a snapshot iteration, got {which!r}"
+    )
 
 
 def load_policy(run_dir: str | Path, seed: int = 0, which: str | int = "best") -> Policy:
