@@ -236,3 +236,24 @@ def test_load_policy_loads_each_policy_of_an_archive_run(tiny_ae_run):
         assert np.asarray(pol.act(np.zeros(4, np.float32))).shape == (2,)
     with pytest.raises(ValueError, match="policy:0 .. policy:1"):
         load_policy(tiny_ae_run, which="policy:2")
+
+
+def test_the_readme_library_example_is_train_py(tiny_run):
+    """The README's library example (``seed_keys``, ``jit(vmap(init))``, ``jit(vmap(run_chunk))``)
+    on the tiny run's config gives train.py's metrics rows, iteration by iteration."""
+    import jax
+
+    from nsjax import config
+    from nsjax.keys import seed_keys
+    from nsjax.trainer import make_train
+
+    cfg = rundir.read_config(tiny_run)
+    trainer = make_train(cfg, config.make_env(cfg))
+    init_keys, run_keys = seed_keys(cfg.seed, cfg.seeds)
+    state = jax.jit(jax.vmap(trainer.init))(init_keys)
+    run = jax.jit(jax.vmap(trainer.run_chunk, (0, 0, None)), static_argnums=2)
+    state, info = run(state, run_keys, cfg.iterations)
+    rows = rundir.load(tiny_run).metric("eval_return")  # [seeds, iterations]
+    np.testing.assert_allclose(np.asarray(info.metrics["eval_return"]), rows, rtol=1e-5)
+    lstm = rundir.load(tiny_run).metric("lstm_loss")
+    np.testing.assert_allclose(np.asarray(info.metrics["lstm_loss"]), lstm, rtol=1e-4)
