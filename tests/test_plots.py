@@ -89,7 +89,13 @@ def test_render_gif_synthetic_qpos(tmp_path):
             print(e)
             raise SystemExit(7)
     """)
-    backends = [os.environ["MUJOCO_GL"]] if "MUJOCO_GL" in os.environ else ["egl", "osmesa"]
+    import ctypes.util
+
+    # the backends whose library is installed (each try is a process that imports MuJoCo)
+    found = [
+        b for b, lib in (("egl", "EGL"), ("osmesa", "OSMesa")) if ctypes.util.find_library(lib)
+    ]
+    backends = [os.environ["MUJOCO_GL"]] if "MUJOCO_GL" in os.environ else found or ["egl"]
     for backend in backends:  # .ci/run may install either
         env = {**os.environ, "MUJOCO_GL": backend, "PYTHONPATH": str(ROOT)}
         r = subprocess.run(
@@ -134,7 +140,13 @@ def test_maze_gif_draws_ball_trail_and_goal(tmp_path):
             raise SystemExit(7)
         imageio.imwrite({str(png)!r}, imageio.mimread({str(tmp_path / "m.gif")!r})[-1])
     """)
-    backends = [os.environ["MUJOCO_GL"]] if "MUJOCO_GL" in os.environ else ["egl", "osmesa"]
+    import ctypes.util
+
+    # the backends whose library is installed (each try is a process that imports MuJoCo)
+    found = [
+        b for b, lib in (("egl", "EGL"), ("osmesa", "OSMesa")) if ctypes.util.find_library(lib)
+    ]
+    backends = [os.environ["MUJOCO_GL"]] if "MUJOCO_GL" in os.environ else found or ["egl"]
     for backend in backends:
         env = {**os.environ, "MUJOCO_GL": backend, "PYTHONPATH": str(ROOT)}
         r = subprocess.run(
