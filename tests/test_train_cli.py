@@ -238,6 +238,7 @@ def test_load_policy_loads_each_policy_of_an_archive_run(tiny_ae_run):
         load_policy(tiny_ae_run, which="policy:2")
 
 
+@pytest.mark.slow  # 17 s of compile on the busiest xdist group's worker
 def test_the_readme_library_example_is_train_py(tiny_run):
     """The README's library example (``seed_keys``, ``jit(vmap(init))``, ``jit(vmap(run_chunk))``)
     on the tiny run's config gives train.py's metrics rows, iteration by iteration."""
