@@ -21,6 +21,7 @@ observation components. ``env_path``: directories put on ``sys.path`` first (the
 
 from __future__ import annotations
 
+import functools
 import importlib
 import json
 import sys
@@ -185,6 +186,7 @@ def factory_env(
     return UserEnv(env, fn)
 
 
+@functools.cache
 def _user_env_class():
     from envs.base import NSEnv
 
@@ -252,6 +254,4 @@ def _user_env_class():
 def UserEnv(env: Any, behavior: Any = None) -> Any:  # noqa: N802
     """A user's JAX ``env`` as an ``envs.base.NSEnv`` (the class is made on first use:
     ``envs.base`` imports MJX, and importing ``envs`` loads no simulator)."""
-    cls = globals().get("_UserEnvClass") or _user_env_class()
-    globals()["_UserEnvClass"] = cls
-    return cls(env, behavior)
+    return _user_env_class()(env, behavior)

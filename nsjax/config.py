@@ -379,11 +379,10 @@ def snapshot_iterations(cfg: RunConfig) -> list[int]:
 
 
 def _start_noise_checks(
-    cfg: RunConfig, flag: str, scale: float, example: str
+    cfg: RunConfig, facts: Any, flag: str, scale: float, example: str
 ) -> tuple[tuple[bool, str], ...]:
     """``validate``'s checks of a start-moving option (``nsjax.starts``): a distance of 0 or
     more, and an env whose start it can move (one that declares ``start_noise``)."""
-    facts = env_info(cfg.env, cfg.backend, **spec_options(cfg)) if scale else None
     return (
         (
             math.isfinite(scale) and scale >= 0,
@@ -402,6 +401,7 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
     mode (``nsjax.novelty.modes.validate`` adds the mode's own and raises)."""
     import envs
 
+    facts = env_info(cfg.env, cfg.backend, **spec_options(cfg))  # None: an unknown env
     return [
         (
             envs.spec.is_spec(cfg.env) or not (cfg.env_kwargs or cfg.behavior or cfg.success),
@@ -409,9 +409,7 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             f"--env {cfg.env}; drop them",
         ),
         (
-            cfg.fitness
-            or "fitness"
-            in getattr(env_info(cfg.env, cfg.backend, **spec_options(cfg)), "config_options", ()),
+            cfg.fitness or "fitness" in getattr(facts, "config_options", ()),
             f"--no-fitness applies to an env that takes it (the Open Maze), not --env {cfg.env}; "
             "drop it",
         ),
@@ -427,17 +425,16 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (cfg.backend in ("mjx", "native"), f"--backend must be mjx or native, not {cfg.backend}"),
         (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
-        *_start_noise_checks(cfg, "--eval-start-noise", cfg.eval_start_noise, "1e-4"),
-        *_start_noise_checks(cfg, "--archive-start-noise", cfg.archive.archive_start_noise, "0.25"),
+        *_start_noise_checks(cfg, facts, "--eval-start-noise", cfg.eval_start_noise, "1e-4"),
+        *_start_noise_checks(
+            cfg, facts, "--archive-start-noise", cfg.archive.archive_start_noise, "0.25"
+        ),
         (
             cfg.best_by in BEST_BY,
             f"--best-by must be one of {', '.join(BEST_BY)}, not {cfg.best_by}",
         ),
         (
-            cfg.best_by != "success"
-            or bool(
-                getattr(env_info(cfg.env, cfg.backend, **spec_options(cfg)), "has_success", False)
-            ),
+            cfg.best_by != "success" or bool(getattr(facts, "has_success", False)),
             f"--best-by success needs an env with a goal (has_success); --env {cfg.env} has "
             "none: use --best-by return",
         ),

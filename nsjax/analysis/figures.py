@@ -225,11 +225,13 @@ def _host_gifs(run, env, out: Path) -> list[str]:
         actors["best"] = policy_lib.load_actors(run.path, "best")
     written = []
     length = config_lib.episode_length(cfg)
-    for which, stacked in actors.items():
-        for s in range(cfg.seeds if frames_of is not None else 0):
+    one = jax.tree.map(lambda x: x[0], actors["final"])
+    module = policy_lib.actor_module(cfg, one)
+    act = jax.jit(lambda params, obs: policy_lib.deterministic_act(module, params)(obs))
+    for which, stacked in actors.items() if frames_of is not None else ():
+        for s in range(cfg.seeds):
             actor = jax.tree.map(lambda x, s=s: x[s], stacked)
-            act = jax.jit(policy_lib.deterministic_act(policy_lib.actor_module(cfg, actor), actor))
-            frames = frames_of(lambda o, act=act: np.asarray(act(o)), cfg.seed + s, length)
+            frames = frames_of(lambda o, a=actor: np.asarray(act(a, o)), cfg.seed + s, length)
             if frames is None:
                 break
             name = f"{which}_seed{s}.gif"

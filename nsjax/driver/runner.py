@@ -311,7 +311,9 @@ class _Loop:
     state: Any
     events: list[Event]
     snap_iters: list[int]
-    keys: tuple[Any, Any, Any]  # init keys [S] (host), run keys [S] (host), run keys (placed)
+    init_keys_h: Any  # [S] on the host: folded with each later policy (its start)
+    run_keys_h: Any  # [S] on the host: folded with each later policy, each end, each restart
+    run_keys: Any  # [S], placed as the seeds are: policy 0's
     hooks: _Hooks
     writer: Any
     writer_proc: bool
@@ -341,7 +343,7 @@ class _Loop:
                 continue
             if ev.policy not in self.policy_keys:  # policy p's run keys, folded and placed once
                 p = ev.policy
-                self.policy_keys[p] = self.keys[2] if p == 0 else self.fold(self.keys[1], p)
+                self.policy_keys[p] = self.run_keys if p == 0 else self.fold(self.run_keys_h, p)
             getattr(self, ev.kind)(k, ev, time.perf_counter())
             self.meta["events_done"] = k + 1
             _fault_injection(k)
@@ -349,7 +351,7 @@ class _Loop:
     def start(self, k: int, ev: Event, t: float) -> None:
         """The next policy: fresh PPO and envs, the archive kept."""
         del k
-        self.state = self.fns.start(self.state, self.fold(self.keys[0], ev.policy))
+        self.state = self.fns.start(self.state, self.fold(self.init_keys_h, ev.policy))
         self.rec.recent = _stack(self.fns.actor_spec, config_lib.archive_actors(self.cfg))
         self.meta["run_seconds"] += time.perf_counter() - t
 
@@ -481,7 +483,7 @@ class _Loop:
         if self.writer_proc:
             rundir.write_phase(self.run_path, info)
         self.hooks.phase(info)
-        key = self.fold(self.keys[1], keys_lib.end_policy_fold(p))
+        key = self.fold(self.run_keys_h, keys_lib.end_policy_fold(p))
         self.state, end_m = self.fns.end(self.state, self.place.put(self.rec.recent), key)
         end_m = self.place.fetch(end_m)
         self.hooks.kick()
@@ -576,7 +578,9 @@ def run(
         state=state,
         events=events,
         snap_iters=snap_iters,
-        keys=(init_keys_h, run_keys_h, run_keys),
+        init_keys_h=init_keys_h,
+        run_keys_h=run_keys_h,
+        run_keys=run_keys,
         hooks=_Hooks(kick=kick, report=report, phase=phase),
         writer=writer,
         writer_proc=writer_proc,
