@@ -81,7 +81,7 @@ def main(path: Path, n_robust: int = 0) -> None:
                 f"(>= 0.7 in {hi:.0%}, <= 0.1 in {lo:.0%})"
             )
     for k, v in counts.items():
-        print(f"distinct successful paths, {k}: per seed {v}, mean {stats.bootstrap_mean(v)}")
+        print(f"distinct successful paths, {k}: per seed {v}, mean {stats.mean_ci(v)}")
     if done < 2:
         return
     # the dead-end diagnostic of eval.py on the finished policies

@@ -1,6 +1,6 @@
 """``python -m nsjax.reproduce`` end to end on the tests' sizes (``--tiny``): the report's rows
 against the run directories, reuse, resume of a cut run, a damaged run redone, bad input; and
-``nsjax.analysis.stats.bootstrap_mean``.
+``nsjax.analysis.stats.mean_ci``.
 
 The suite runs two Open Maze experiments of two tables: Table 14's LSTM-AE + fitness row and
 Table 13's archive + fitness row, at the sizes of ``tiny_run`` and ``tiny_ae_run``: the same
@@ -396,20 +396,20 @@ def test_every_table_and_profile_makes_valid_configs(tmp_path):
         assert exp.figures and all(f.source for f in exp.figures)
 
 
-def test_bootstrap_mean():
-    one = stats.bootstrap_mean([3.0, 3.0, 3.0])
+def test_mean_ci():
+    one = stats.mean_ci([3.0, 3.0, 3.0])
     assert one == stats.Interval(3.0, 3.0, 3.0, 3)
     x = [0.0, 1.0, 1.0, 2.0, 10.0]
-    a, b = stats.bootstrap_mean(x), stats.bootstrap_mean(x)
+    a, b = stats.mean_ci(x), stats.mean_ci(x)
     assert a == b  # a fixed RNG seed: the same interval every time
     assert a.mean == pytest.approx(2.8) and 0.0 <= a.low < a.mean < a.high <= 10.0 and a.n == 5
-    wide, narrow = stats.bootstrap_mean(x, level=0.99), stats.bootstrap_mean(x, level=0.5)
+    wide, narrow = stats.mean_ci(x, level=0.99), stats.mean_ci(x, level=0.5)
     assert wide.low <= a.low and wide.high >= a.high and narrow.high - narrow.low < a.high - a.low
-    left_out = stats.bootstrap_mean([1.0, None, float("nan"), 3.0])
+    left_out = stats.mean_ci([1.0, None, float("nan"), 3.0])
     assert left_out.n == 2 and left_out.mean == 2.0
-    assert np.isnan(stats.bootstrap_mean([None]).mean) and stats.bootstrap_mean([]).n == 0
+    assert np.isnan(stats.mean_ci([None]).mean) and stats.mean_ci([]).n == 0
     with pytest.raises(ValueError):
-        stats.bootstrap_mean(x, level=1.0)
+        stats.mean_ci(x, level=1.0)
 
 
 def test_a_profile_overrides_a_flag_in_place_never_names_it_twice():

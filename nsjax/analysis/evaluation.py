@@ -232,7 +232,7 @@ def _outcome_row(run, s: int, snap: _Compared, facts: Any, summary: Any) -> dict
 
 
 def _outcome_aggregate(seeds: list[dict[str, Any]]) -> dict[str, Any]:
-    """The outcome counts' means over seeds, each with its 95% bootstrap interval."""
+    """The outcome counts' means over seeds, each with its 95% bootstrap (BCa) interval."""
     import numpy as np
 
     from nsjax.analysis import stats
@@ -248,9 +248,9 @@ def _outcome_aggregate(seeds: list[dict[str, Any]]) -> dict[str, Any]:
         agg["distinct_paths_thesis_mean"] = float(
             np.mean([r["distinct_paths_thesis"] for r in seeds])
         )
-    # each count's mean over seeds with its 95% bootstrap interval (docs/RESULTS.md)
+    # each count's mean over seeds with its 95% bootstrap (BCa) interval (docs/RESULTS.md)
     agg["intervals"] = {
-        name: stats.as_dict(stats.bootstrap_mean([r[name] for r in seeds]))
+        name: stats.as_dict(stats.mean_ci([r[name] for r in seeds]))
         for name in (
             "distinct_paths",
             "distinct_paths_best",

@@ -218,5 +218,5 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
     }
     for name in ("distinct_paths_robust", "distinct_paths_thesis_robust"):
         agg["intervals"][name] = stats.as_dict(
-            stats.bootstrap_mean([r[name] for r in result["per_seed"]])
+            stats.mean_ci([r[name] for r in result["per_seed"]])
         )

@@ -12,10 +12,19 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 
+def _rate(get: Callable[[dict], float | None]) -> Callable[[dict], float | None]:
+    """Marks a figure's value as a rate (0 or 1 per seed): the report gives its exact binomial
+    interval (``nsjax.analysis.stats.rate_ci``), not a bootstrap of the mean."""
+    get.rate = True  # type: ignore[attr-defined]
+    return get
+
+
+@_rate
 def _solved(row: dict) -> float:
     return float(row.get("first_success_train") is not None)
 
 
+@_rate
 def _solved_eval(row: dict) -> float:
     return float(row.get("first_success_eval") is not None)
 
@@ -29,6 +38,7 @@ def _key(name: str) -> Callable[[dict], float | None]:
     return get
 
 
+@_rate
 def _both_paths(row: dict) -> float:
     return float(row.get("distinct_paths_over_training") == 2)
 
@@ -38,7 +48,7 @@ def _above(name: str, level: float) -> Callable[[dict], float | None]:
         v = row.get(name)
         return None if v is None else float(v >= level)
 
-    return get
+    return _rate(get)
 
 
 @dataclass(frozen=True)
@@ -51,6 +61,11 @@ class Figure:
     thesis_text: str  # "8.6 of 10"
     source: str  # "Table 14"
     metric: str  # the eval.json keys it reads, for the reader
+
+    @property
+    def rate(self) -> bool:
+        """Each seed's value is 0 or 1 (solved or not): an exact binomial interval."""
+        return bool(getattr(self.value, "rate", False))
 
 
 @dataclass(frozen=True)

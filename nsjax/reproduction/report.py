@@ -1,9 +1,10 @@
 """The reproduction report: each experiment's figures beside the thesis's, in
 ``docs/REPRODUCTION.md`` and ``docs/REPRODUCTION.json``.
 
-Each row of the report is one figure: the thesis's value, nsjax's mean over seeds with a 95%
-percentile bootstrap interval (``nsjax.analysis.stats``), the seeds, the number of runs, the
-run's wall time, the commit and machine, the run directory and its figures.
+Each row of the report is one figure: the thesis's value, nsjax's figure over seeds with a 95%
+interval (``nsjax.analysis.stats``: exact binomial for rates, BCa bootstrap for means), the
+seeds, the number of runs, the run's wall time, the commit and machine, the run directory and
+its figures.
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
     rows = []
     for fig in job.exp.figures:
         per_seed = [fig.value(r) for r in result["per_seed"]]
-        ci = stats.bootstrap_mean(per_seed)
+        ci = stats.rate_ci(per_seed) if fig.rate else stats.mean_ci(per_seed)
         rows.append(
             {
                 "table": job.exp.table,
@@ -56,6 +57,7 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
                 "ci_low": _num(ci.low),
                 "ci_high": _num(ci.high),
                 "values": ci.n,
+                "interval": "exact binomial" if fig.rate else "bootstrap BCa",
                 "per_seed": per_seed,
                 "base_seed": cfg["seed"],
                 "seeds": [r["seed"] for r in result["per_seed"]],
@@ -131,8 +133,9 @@ def write_report(report: dict, md_path: Path) -> Path:
             "",
         ]
     lines += [
-        "nsjax: the mean over seeds with a 95% percentile bootstrap interval over the seeds "
-        "(10,000 resamples, fixed RNG seed; `nsjax.analysis.stats.bootstrap_mean`). Wall: the "
+        "nsjax: over the seeds, a rate (runs solved, runs that found both paths) with its exact "
+        "(Clopper-Pearson) 95% binomial interval, any other figure the mean with its 95% BCa "
+        "bootstrap interval (10,000 resamples, fixed RNG seed; `nsjax.analysis.stats`). Wall: the "
         "run's compile + training seconds (summary.json).",
         "",
     ]
