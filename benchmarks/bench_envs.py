@@ -23,7 +23,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
-ENVS = ("maze", "open-maze", "swimmer")
+ENVS = ("maze", "open-maze", "ls-medium", "ls-hard", "swimmer")
 
 
 def _parse(argv=None):

@@ -1,7 +1,7 @@
 """nsjax environments: ``envs.make(name, **overrides)`` and the registry of names.
 
-Names: ``maze`` (Double Deceptive Maze), ``open-maze`` (no walls), ``swimmer`` (Swimmer-v5 on
-MJX). Host envs (``walker``, ``ur5``) join the same registry through a host-callback adapter.
+Names: ``maze`` (Double Deceptive Maze), ``open-maze`` (no walls), ``ls-medium`` and
+``ls-hard`` (Lehman and Stanley's mazes), ``swimmer`` (Swimmer-v5 on MJX). Host envs (``walker``, ``ur5``) join the same registry through a host-callback adapter.
 Every env returned by ``make`` is wrapped in Brax's ``EpisodeWrapper`` with its time limit, so
 ``info['truncation']`` and ``info['steps']`` are always present.
 
@@ -243,6 +243,8 @@ def _as_nsenv(env: Any) -> Any:
 def _register_builtin() -> None:
     register("maze", _lazy("maze", "DeceptiveMaze", mjx=True))
     register("open-maze", _lazy("maze", "OpenMaze", mjx=True))
+    register("ls-medium", _lazy("ls_maze", "LSMediumMaze", mjx=True))
+    register("ls-hard", _lazy("ls_maze", "LSHardMaze", mjx=True))
     register("swimmer", _lazy("swimmer", "Swimmer", mjx=True))
     _register_host()
 

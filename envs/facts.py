@@ -10,7 +10,7 @@ import them from here.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -39,6 +39,16 @@ DECEPTIVE_MAP: list[list[Any]] = [
     [1, 0, 0, 0, 0, 0, 1, "g", 1, 0, 0, 0, 0, 0, 1],
     [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
 ]
+
+class SegmentMap(NamedTuple):
+    """A maze whose walls are line segments (``envs.ls_maze``), in metres: ``segments`` of
+    ``(x1, y1, x2, y2)``, the ``start`` and the ``goal`` ``(x, y)``. Trajectory plots draw it
+    (an env's ``plot_map``) as they draw a cell map like ``DECEPTIVE_MAP``."""
+
+    segments: tuple[tuple[float, float, float, float], ...]
+    start: tuple[float, float]
+    goal: tuple[float, float]
+
 
 #: the Deceptive Maze's goal (the ``"g"`` cell of ``DECEPTIVE_MAP``) and the distance to it at
 #: which an episode succeeds and ends (``envs.maze.Maze``'s ``goal_radius``)

@@ -41,6 +41,7 @@ import envs.base  # noqa: F401  (first: it imports mujoco.mjx without the warp l
 
 # isort: on
 
+import functools
 from collections.abc import Sequence
 from typing import Any
 
@@ -170,6 +171,12 @@ def maze_xml(
             f'size="{cols / 2} {rows / 2} {WALL_HEIGHT / 2}" margin="0" contype="1" '
             f'conaffinity="1" rgba="0.7 0.5 0.3 1.0"/>'
         )
+    return point_xml("\n".join(walls), goal, max_geom_pairs)
+
+
+def point_xml(wall_text: str, goal: tuple | None = None, max_geom_pairs: int | None = None) -> str:
+    """The MJCF of point.xml's ball and motors among the wall geoms ``wall_text`` (MJCF lines),
+    with the target site at ``goal`` and MJX's ``max_geom_pairs`` cap."""
     gx, gy = goal if goal is not None else (0.0, 0.0)
     target_rgba = "1 0 0 0.7" if goal is not None else "1 0 0 0"
     custom = ""
@@ -178,7 +185,6 @@ def maze_xml(
             f'  <custom>\n    <numeric name="max_geom_pairs" data="{int(max_geom_pairs)}"/>\n'
             "  </custom>\n"
         )
-    wall_text = "\n".join(walls)
     return f"""<mujoco model="point_maze">
   <compiler inertiafromgeom="true" angle="radian" coordinate="local"/>
   <option timestep="0.01" gravity="0 0 0" iterations="20" integrator="Euler"/>
@@ -245,21 +251,24 @@ def required_geom_pairs(
     0.05 m deep). Returns 0 when there are no walls.
     """
     ball = mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_GEOM, "particle_collision")
-    ids = [g for g in range(mj_model.ngeom) if mj_model.geom_type[g] == mujoco.mjtGeom.mjGEOM_BOX]
+    kinds = (int(mujoco.mjtGeom.mjGEOM_BOX), int(mujoco.mjtGeom.mjGEOM_CAPSULE))
+    ids = [g for g in range(mj_model.ngeom) if int(mj_model.geom_type[g]) in kinds]
     if not ids:
         return 0
     ids = np.array(ids)
-    pos = mj_model.geom_pos[ids]
-    boxes = np.concatenate([pos[:, :2], mj_model.geom_size[ids, :2]], axis=1).astype(np.float32)
+    data = mujoco.MjData(mj_model)
+    mujoco.mj_kinematics(mj_model, data)
+    pos = data.geom_xpos[ids]
+    distance = _wall_distance(mj_model, data, ids)
     rbound = mj_model.geom_rbound[ids] + mj_model.geom_rbound[ball]
-    lo = (boxes[:, :2] - boxes[:, 2:]).min(axis=0) - 1.0
-    hi = (boxes[:, :2] + boxes[:, 2:]).max(axis=0) + 1.0
+    lo = (pos[:, :2] - mj_model.geom_rbound[ids, None]).min(axis=0) - 1.0
+    hi = (pos[:, :2] + mj_model.geom_rbound[ids, None]).max(axis=0) + 1.0
     xs = np.arange(lo[0], hi[0] + resolution, resolution)
     ys = np.arange(lo[1], hi[1] + resolution, resolution)
     grid = np.stack(np.meshgrid(xs, ys, indexing="ij"), axis=-1).reshape(-1, 2).astype(np.float32)
     need = 1
     for chunk in np.array_split(grid, max(1, len(grid) // 20000)):
-        dist = _box_distance(chunk, boxes)
+        dist = distance(chunk)
         keep = (dist.min(axis=1) >= -max_penetration) & (dist.min(axis=1) < reach)
         dist, pts = dist[keep], chunk[keep]
         if not len(pts):
@@ -274,6 +283,36 @@ def required_geom_pairs(
         rank = (est <= worst[:, None]).sum(axis=1)
         need = max(need, int(rank.max()))
     return need
+
+
+def _wall_distance(mj_model: mujoco.MjModel, data: mujoco.MjData, ids: np.ndarray):
+    """``points [P, 2] -> [P, G]``: the ball's signed distance to the walls ``ids`` (boxes
+    aligned with the axes, as ``maze_xml`` writes them, and capsules in the plane, as
+    ``envs.ls_maze`` writes them), with the ball's centre in the walls' plane."""
+    is_box = mj_model.geom_type[ids] == mujoco.mjtGeom.mjGEOM_BOX
+    pos = data.geom_xpos[ids, :2].astype(np.float32)
+    size = mj_model.geom_size[ids].astype(np.float32)
+    boxes = np.concatenate([pos, size[:, :2]], axis=1)
+    axes = data.geom_xmat[ids].reshape(-1, 3, 3)[:, :2, 2].astype(np.float32)  # capsule axis
+    ends_a = pos - axes * size[:, 1:2]
+    ends_b = pos + axes * size[:, 1:2]
+
+    def distance(points: np.ndarray) -> np.ndarray:
+        box = _box_distance(points, boxes)
+        cap = _segment_distance(points, ends_a, ends_b) - size[None, :, 0] - COLLISION_RADIUS
+        return np.where(is_box[None], box, cap)
+
+    return distance
+
+
+def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distance from ``points [P, 2]`` to the segments ``a [S, 2]`` - ``b [S, 2]``: ``[P, S]``."""
+    ab = b - a
+    t = np.einsum("psk,sk->ps", points[:, None] - a[None], ab) / np.maximum(
+        np.einsum("sk,sk->s", ab, ab), 1e-12
+    )
+    near = a[None] + np.clip(t, 0.0, 1.0)[..., None] * ab[None]
+    return np.linalg.norm(points[:, None] - near, axis=-1)
 
 
 class Maze(NSEnv):
@@ -347,14 +386,24 @@ class Maze(NSEnv):
         else:
             self.rects = [(i, j, 1, 1) for i, j in zip(*np.nonzero(walls), strict=True)]
         shape = walls.shape
+        self._compile(lambda cap: maze_xml(self.rects, shape, goal, cap), max_geom_pairs, solver)
+
+    def _compile(
+        self, xml_with_cap, max_geom_pairs: int | None, solver: str, solve_rows: int | None = None
+    ) -> None:
+        """Build the MuJoCo and MJX models from ``xml_with_cap(cap) -> MJCF`` with the smallest
+        safe ``max_geom_pairs`` (``None``: ``required_geom_pairs``; 0 or below: no cap).
+        ``solve_rows``: the exact solve over that many nearest contacts of more
+        (``envs.mjx_exact``)."""
+        probe = mujoco.MjModel.from_xml_string(xml_with_cap(None))
         if max_geom_pairs is None:
-            probe = mujoco.MjModel.from_xml_string(maze_xml(self.rects, shape, goal))
             max_geom_pairs = required_geom_pairs(probe)
         cap = int(max_geom_pairs) if max_geom_pairs > 0 else None
-        if cap is not None and cap >= len(self.rects):
+        n_walls = int(np.sum(probe.geom_contype == 1)) - 1  # less the ball's collision sphere
+        if cap is not None and cap >= n_walls:
             cap = None  # no culling needed
         self.max_geom_pairs = cap
-        self.xml = maze_xml(self.rects, shape, goal, cap)
+        self.xml = xml_with_cap(cap)
         self.mj_model = mujoco.MjModel.from_xml_string(self.xml)
         # on this process's own device: MJX's default, jax.devices()[0], belongs to process 0 of
         # a multi-process run (jax.distributed)
@@ -363,7 +412,8 @@ class Maze(NSEnv):
         self.solver = solver
         if solver == "exact":
             mjx_exact.check_model(self.mj_model, self._data0)
-            self._physics_step, self._forward = mjx_exact.step, mjx_exact.forward
+            self._physics_step = functools.partial(mjx_exact.step, rows=solve_rows)
+            self._forward = functools.partial(mjx_exact.forward, rows=solve_rows)
         else:
             self._physics_step, self._forward = mjx.step, mjx.forward
 

@@ -141,10 +141,26 @@ def _factor_m(d: mjx.Data) -> mjx.Data:
     return d.tree_replace({"_impl.qLD": _chol_upper(d._impl.M)})
 
 
-def _solve(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+def _solve(m: mjx.Model, d: mjx.Data, rows: int | None = None) -> mjx.Data:
     """The exact constraint solve (module docstring); fills ``qacc``, ``qfrc_constraint`` and
-    ``efc_force``. Rows that MJX marks inactive have ``J = 0`` and ``aref = 0`` and get no force."""
+    ``efc_force``. Rows that MJX marks inactive have ``J = 0`` and ``aref = 0`` and get no force.
+    ``rows``: solve over the ``rows`` rows of smallest ``efc_pos`` (the nearest contacts) of more,
+    the others getting no force: the same solve wherever at most ``rows`` rows are active, at
+    ``2 ** rows`` candidates instead of ``2 ** n``."""
     jac, efc_d, aref = d._impl.efc_J, d._impl.efc_D, d._impl.efc_aref
+    if rows is not None and jac.shape[0] > rows:
+        _, near = jax.lax.top_k(-d._impl.efc_pos, rows)  # private, as efc_J
+        sub = d.tree_replace(
+            {"_impl.efc_J": jac[near], "_impl.efc_D": efc_d[near], "_impl.efc_aref": aref[near]}
+        )
+        sub = _solve(m, sub)
+        return d.tree_replace(
+            {
+                "qacc": sub.qacc,
+                "qfrc_constraint": sub.qfrc_constraint,
+                "_impl.efc_force": jnp.zeros_like(aref).at[near].set(sub._impl.efc_force),
+            }
+        )
     n = jac.shape[0]
     a0 = d.qacc_smooth
     w = _solve_m(d, jac.T)  # M^-1 J': [nv, n]
@@ -189,9 +205,11 @@ def _fwd_acceleration(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_solve_m(d, qfrc_smooth))
 
 
-def forward(m: mjx.Model, d: mjx.Data, sensors: bool = True) -> mjx.Data:
+def forward(
+    m: mjx.Model, d: mjx.Data, sensors: bool = True, rows: int | None = None
+) -> mjx.Data:
     """``mjx.forward`` with the exact constraint solve (``sensors=False``: without the sensor
-    stages, as MJX's RK4 stages run it)."""
+    stages, as MJX's RK4 stages run it; ``rows``: ``_solve``'s)."""
     d = _fwd_position(m, d)
     if sensors:
         d = mjx.sensor_pos(m, d)
@@ -203,7 +221,7 @@ def forward(m: mjx.Model, d: mjx.Data, sensors: bool = True) -> mjx.Data:
     if d._impl.efc_J.size == 0:  # no tendons (check_model), so nothing else to refresh
         d = d.replace(qacc=d.qacc_smooth)
     else:
-        d = _solve(m, d)
+        d = _solve(m, d, rows)
     return mjx.sensor_acc(m, d) if sensors else d
 
 
@@ -230,7 +248,7 @@ _RK4_A = np.array([[0.5, 0.0, 0.0], [0.0, 0.5, 0.0], [0.0, 0.0, 1.0]])
 _RK4_B = np.array([1.0 / 6.0, 1.0 / 3.0, 1.0 / 3.0, 1.0 / 6.0])
 
 
-def _rungekutta4(m: mjx.Model, d: mjx.Data) -> mjx.Data:
+def _rungekutta4(m: mjx.Model, d: mjx.Data, rows: int | None = None) -> mjx.Data:
     """MJX's ``rungekutta4`` (same tableau and order of operations; its stages skip the
     sensors) calling ``forward``; without ball or free joints its RKMK correction is the
     identity. The three stages run in a ``lax.scan`` without unrolling, which halves the
@@ -243,7 +261,7 @@ def _rungekutta4(m: mjx.Model, d: mjx.Data) -> mjx.Data:
         a, b, t = x
         kqpos = d0.qpos + dt * (a * kqvel)
         kqvel = d0.qvel + a * d.qacc * dt
-        d = forward(m, d.replace(qpos=kqpos, qvel=kqvel, time=t), sensors=False)
+        d = forward(m, d.replace(qpos=kqpos, qvel=kqvel, time=t), sensors=False, rows=rows)
         return (qvel + b * kqvel, qacc + b * d.qacc, kqvel, d), None
 
     times = d.time + jnp.asarray(np.tril(_RK4_A).sum(axis=0), d.qpos.dtype) * dt
@@ -262,11 +280,12 @@ def _rungekutta4(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     return _advance(m, d, qacc, qvel).replace(qacc=qacc, qacc_warmstart=d1.qacc)
 
 
-def step(m: mjx.Model, d: mjx.Data) -> mjx.Data:
-    """``mjx.step`` (Euler or RK4) with the exact constraint solve; one physics step."""
-    d = forward(m, d)
+def step(m: mjx.Model, d: mjx.Data, rows: int | None = None) -> mjx.Data:
+    """``mjx.step`` (Euler or RK4) with the exact constraint solve; one physics step
+    (``rows``: ``_solve``'s)."""
+    d = forward(m, d, rows=rows)
     if m.opt.integrator == mjx.IntegratorType.EULER:
         return _euler(m, d)
     if m.opt.integrator == mjx.IntegratorType.RK4:
-        return _rungekutta4(m, d)
+        return _rungekutta4(m, d, rows)
     raise NotImplementedError(f"integrator {m.opt.integrator} not supported")
