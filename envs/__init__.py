@@ -1,7 +1,8 @@
 """nsjax environments: ``envs.make(name, **overrides)`` and the registry of names.
 
 Names: ``maze`` (Double Deceptive Maze), ``open-maze`` (no walls), ``ls-medium`` and
-``ls-hard`` (Lehman and Stanley's mazes), ``swimmer`` (Swimmer-v5 on MJX). Host envs (``walker``, ``ur5``) join the same registry through a host-callback adapter.
+``ls-hard`` (Lehman and Stanley's mazes), ``swimmer`` (Swimmer-v5 on MJX). Host envs
+(``walker``, ``ur5``) join the same registry through a host-callback adapter.
 Every env returned by ``make`` is wrapped in Brax's ``EpisodeWrapper`` with its time limit, so
 ``info['truncation']`` and ``info['steps']`` are always present.
 

@@ -40,6 +40,7 @@ DECEPTIVE_MAP: list[list[Any]] = [
     [1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1, 1],
 ]
 
+
 class SegmentMap(NamedTuple):
     """A maze whose walls are line segments (``envs.ls_maze``), in metres: ``segments`` of
     ``(x1, y1, x2, y2)``, the ``start`` and the ``goal`` ``(x, y)``. Trajectory plots draw it

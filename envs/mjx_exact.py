@@ -205,9 +205,7 @@ def _fwd_acceleration(m: mjx.Model, d: mjx.Data) -> mjx.Data:
     return d.replace(qfrc_smooth=qfrc_smooth, qacc_smooth=_solve_m(d, qfrc_smooth))
 
 
-def forward(
-    m: mjx.Model, d: mjx.Data, sensors: bool = True, rows: int | None = None
-) -> mjx.Data:
+def forward(m: mjx.Model, d: mjx.Data, sensors: bool = True, rows: int | None = None) -> mjx.Data:
     """``mjx.forward`` with the exact constraint solve (``sensors=False``: without the sensor
     stages, as MJX's RK4 stages run it; ``rows``: ``_solve``'s)."""
     d = _fwd_position(m, d)

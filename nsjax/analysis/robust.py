@@ -217,6 +217,4 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
         "models": sorted(models),
     }
     for name in ("distinct_paths_robust", "distinct_paths_thesis_robust"):
-        agg["intervals"][name] = stats.as_dict(
-            stats.mean_ci([r[name] for r in result["per_seed"]])
-        )
+        agg["intervals"][name] = stats.as_dict(stats.mean_ci([r[name] for r in result["per_seed"]]))

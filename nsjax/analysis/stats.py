@@ -69,9 +69,7 @@ def rate_ci(values, level: float = LEVEL) -> MeanCI:
     return MeanCI(k / n, float(ci.low), float(ci.high), n)
 
 
-def mean_ci(
-    values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0
-) -> MeanCI:
+def mean_ci(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> MeanCI:
     """The mean of ``values [n]`` (one per seed; None and NaN left out) with the BCa bootstrap
     interval at ``level`` (``scipy.stats.bootstrap``, ``resamples`` resamples,
     ``numpy.random.default_rng(seed)``); the percentile interval where BCa is undefined. One

@@ -273,8 +273,8 @@ def print_table(result: dict[str, Any]) -> None:
 
 
 def print_thesis_paths(result: dict[str, Any]) -> None:
-    """Table 12 counted four ways per seed, then each mean with its 95% bootstrap (BCa) interval over
-    seeds: the final policies, each policy's best iteration, the thesis's way (any of each
+    """Table 12 counted four ways per seed, then each mean with its 95% bootstrap (BCa) interval
+    over seeds: the final policies, each policy's best iteration, the thesis's way (any of each
     policy's final, best, fastest and last goal-reaching models took the path), and all
     evaluation episodes."""
     names = (
@@ -290,7 +290,7 @@ def print_thesis_paths(result: dict[str, Any]) -> None:
     iv = result["aggregate"]["intervals"]
     print(f"{'  mean over seeds':<26}" + "".join(f"{iv[k]['mean']:>{w}.2f}" for _, k in names))
     cell = lambda d: f"[{d['low']:.1f}, {d['high']:.1f}]"
-    print(f"{'  95% bootstrap (BCa) interval':<26}" + "".join(f"{cell(iv[k]):>{w}}" for _, k in names))
+    print(f"{'  95% bootstrap interval':<26}" + "".join(f"{cell(iv[k]):>{w}}" for _, k in names))
 
 
 def _checkpoints_read(path: Path, ns: argparse.Namespace) -> list[str]:
