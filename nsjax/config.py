@@ -132,7 +132,7 @@ class ArchiveConfig:
         "maze, open-maze: the AE's collection episodes start from the start moved uniformly in "
         "[-S, S]^2 (metres; e.g. 0.25, a quarter cell as Gymnasium's PointMaze resets), so "
         "mean-action windows (--no-archive-sampled) still spread around each path "
-        "(docs/RESULTS.md); "
+        "(docs/notes/archive-maze.md); "
         "0: every collection episode from the start, as the thesis",
     )
     archive_shuffle: bool = _f(
@@ -152,7 +152,7 @@ class ArchiveConfig:
         "accumulation, bias, ReLU and error; 2-4x faster on a CPU with AMX or AVX512-BF16; "
         "metric ae_precision_error_sigma), or auto: bfloat16 where the hardware multiplies it "
         "natively (such a CPU, a GPU or a TPU), else float32; a run's summary.json records the "
-        "one used. bfloat16 left Tables 12 and 13 unchanged (docs/RESULTS.md)",
+        "one used. bfloat16 left Tables 12 and 13 unchanged (docs/notes/archive-maze.md)",
         choices=ARCHIVE_PRECISIONS,
     )
     both_lstm_first: float = _f(
@@ -199,7 +199,11 @@ class RunConfig:
 
     env: str = _f("maze", "environment name (envs.names())", cli=False)
     novelty: str = _f("lstm", "novelty mode: one of nsjax.novelty.modes.names()", cli=False)
-    seeds: int = _f(1, "seeds trained side by side in one vmapped program")
+    seeds: int = _f(
+        1,
+        "seeds trained side by side: vmapped in one program, split over processes by --procs "
+        "(on a CPU one per core by default)",
+    )
     seed: int = _f(0, "base PRNG seed; seed s of the sweep uses fold_in(key(seed), s)")
     first_seed: int = _f(
         0,
@@ -207,10 +211,10 @@ class RunConfig:
         "--procs for each process; the keys of a seed do not depend on it)",
         cli=False,
     )
-    iterations: int = _f(100, "rollout-train iterations per policy (Table 10 default per env)")
+    iterations: int = _f(100, "rollout-train iterations per policy", per_env="default_iterations")
     policies: int = _f(1, "policies trained one after another (ae, both: each against the archive)")
     n_envs: int = _f(8, "parallel training envs per seed")
-    n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
+    n_steps: int = _f(1024, "steps per env per rollout", per_env="default_n_steps")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
     env_kwargs: str = _f(
@@ -523,6 +527,11 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any) -> No
                 default=None,
                 help=f"{f.metadata['help']} (default {' '.join(map(str, default)) or 'none'})",
             )
+        elif "per_env" in f.metadata:  # the env's own default: HelpFormatter fills it in
+            action = group.add_argument(
+                _flag(f.name), dest=f.name, type=kind, default=None, help=f.metadata["help"]
+            )
+            action.per_env = (f.metadata["per_env"], default)
         else:
             group.add_argument(
                 _flag(f.name),
@@ -532,6 +541,39 @@ def _add_fields(parser: argparse.ArgumentParser, cls: type, defaults: Any) -> No
                 choices=f.metadata.get("choices"),
                 help=f"{f.metadata['help']} (default {default})",
             )
+
+
+def per_env_defaults(fact: str, default: Any) -> str:
+    """The help's default of a field each env declares (``fact``, e.g. ``default_iterations``:
+    thesis Table 10): every registered env's value, read off ``envs.info``, then ``default`` for
+    an env that declares none (a ``gym:ID`` or ``module:attr`` env may declare its own)."""
+    import envs
+
+    parts = []
+    for name in envs.names():
+        try:
+            value = getattr(envs.info(name), fact, None)
+        except envs.MissingExtra:  # its simulator's extra is not installed
+            parts.append(f"{name} ? (not installed)")
+            continue
+        parts.append(f"{name} {default if value is None else value}")
+    return (
+        f"(default per env, thesis Table 10: {', '.join(parts)}; an env that declares no "
+        f"{fact}: {default})"
+    )
+
+
+class HelpFormatter(argparse.HelpFormatter):
+    """argparse's help, with the per-env defaults of ``--iterations`` and ``--n-steps`` read off
+    each env's declared facts (``per_env_defaults``) when the help is printed: the facts import
+    every env's module, which parsing a command line does not."""
+
+    def _get_help_string(self, action: argparse.Action) -> str | None:
+        text = super()._get_help_string(action)
+        per_env = getattr(action, "per_env", None)
+        if per_env is None or text is None:
+            return text
+        return f"{text} {per_env_defaults(*per_env)}".replace("%", "%%")
 
 
 def sections() -> dict[str, type]:

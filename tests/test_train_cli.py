@@ -1,6 +1,7 @@
 """train.py end to end on a tiny open maze, and its clear errors on bad input."""
 
 import json
+import re
 
 import numpy as np
 import pytest
@@ -69,6 +70,28 @@ def test_bad_input_is_one_clear_line(args, needle, tmp_path, capsys):
     err = capsys.readouterr().err
     assert needle in err and err.startswith("error: ") and err.count("\n") == 1
     assert not out.exists()
+
+
+def test_help_states_each_envs_own_iterations_and_steps(capsys):
+    """``train.py --help`` gives ``--iterations``' and ``--n-steps``' default of every env as the
+    env declares it (thesis Table 10, ``envs.info``), not one number for all."""
+    import envs
+
+    with pytest.raises(SystemExit):
+        train.parse_args(["--help"])
+    blocks = re.split(r"\n  (?=--)", capsys.readouterr().out)
+    helps = {b.split()[0]: " ".join(b.split()) for b in blocks if b.startswith("--")}
+    declared = set()
+    for flag, fact in (("--iterations", "default_iterations"), ("--n-steps", "default_n_steps")):
+        assert "(default 100)" not in helps[flag] and "(default 1024)" not in helps[flag]
+        for name in envs.names():
+            try:
+                value = getattr(envs.info(name), fact)
+            except envs.MissingExtra:
+                continue
+            declared.add((fact, value))
+            assert re.search(rf"(?<![\w-]){re.escape(name)} {value}\b", helps[flag]), (flag, name)
+    assert len(declared) > 2  # the envs differ: one number could not state them
 
 
 def test_snapshot_iterations_even_and_last_included():

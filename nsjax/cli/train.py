@@ -2,7 +2,8 @@
 
 A thin CLI over ``nsjax.trainer.make_train``: parse the typed config, build the env and the
 trainer, compile one vmapped chunk of iterations, run the chunks with a progress bar, and
-write the run directory (``nsjax.driver.rundir``). All seeds train side by side in one program.
+write the run directory (``nsjax.driver.rundir``). The seeds of a process train side by side
+in one vmapped program; on a CPU ``--procs`` (default: one per core) splits them over processes.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     from nsjax.novelty import modes
 
     # every help text states its own default, once (the config fields' come from config.py)
-    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        description=__doc__.splitlines()[0], formatter_class=config_lib.HelpFormatter
+    )
     p.add_argument(
         "--env",
         default="maze",
