@@ -1,7 +1,7 @@
 """The thesis's headline result as a regression check (slow: run with ``pytest -m slow``).
 
 The Deceptive Maze traps fitness-only PPO at the local optimum above the goal; the on-policy
-LSTM-AE novelty escapes it (thesis section 7.2; docs/RESULTS.md has the full 5-seed runs).
+LSTM-AE novelty escapes it (thesis section 7.2; docs/notes/maze.md has the full 5-seed runs).
 """
 
 import numpy as np

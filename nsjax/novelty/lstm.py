@@ -12,8 +12,8 @@ next episode leaks into the code or the reconstruction of the one before it.
 
 By default (``ae_per_env``) it trains env by env, up to ``ae_train_steps`` each, as the thesis's
 loop did; ``ae_per_env=False`` takes the steps on the mean loss over all envs' sequences at
-once, ``n_envs`` times less sequential work but a weaker novelty signal (docs/RESULTS.md: 4.6
-against 8.0 unique trajectories of 10 in the Open Maze).
+once, ``n_envs`` times less sequential work but a weaker novelty signal
+(docs/notes/open-maze.md: 4.6 against 8.0 unique trajectories of 10 in the Open Maze).
 """
 
 from __future__ import annotations

@@ -67,8 +67,8 @@ def block(report: dict, table: str) -> str:
             "Not in the report yet (`docs/REPRODUCTION.md` holds "
             + (", ".join(f"`{t}`" for t in held) or "no table")
             + f"; a `python -m nsjax.reproduce` run of this table, `--only {table}` among its "
-            "tables or no `--only`, adds it). The figures below were measured by hand, with "
-            "the commands shown.\n"
+            "tables or no `--only`, adds it). The runs measured by hand, with their commands, are "
+            "in the notes this section links.\n"
         )
     lines = [source, ""]
     lines += [
@@ -83,7 +83,8 @@ def block(report: dict, table: str) -> str:
     if table != "all":
         lines += [
             "",
-            "The figures below this block were measured by hand, with the commands shown.",
+            "The runs measured by hand before the report, with their commands: the notes this "
+            "section links.",
         ]
     if table == "all":
         missing = [t for t in TABLES if t not in held]
