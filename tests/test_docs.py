@@ -1,10 +1,18 @@
-"""docs/ENVS.md's Python blocks run as written: the small JAX env trains nowhere here, but it
-is built, registered and checked against the env contract as the page says."""
+"""The docs hold: docs/ENVS.md's Python blocks run as written, every relative link of the README
+and docs/ resolves, and docs/REFERENCE.md names every key a run writes and its load-policy
+example runs."""
 
+import json
 import re
 from pathlib import Path
 
-DOC = Path(__file__).resolve().parents[1] / "docs" / "ENVS.md"
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+DOC = ROOT / "docs" / "ENVS.md"
+REFERENCE = ROOT / "docs" / "REFERENCE.md"
+#: every page a reader reaches: the README, docs/ and its notebook
+PAGES = [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]
 
 
 def test_the_envs_page_code_runs():
@@ -20,3 +28,101 @@ def test_the_envs_page_code_runs():
         assert env.unwrapped.has_success and env.episode_length == 50
     finally:
         envs._REGISTRY.pop("push", None)  # the page registers it: not for the other tests
+
+
+def relative_links(text: str) -> list[str]:
+    """The targets of a page's markdown links and images that are paths (no URL, no anchor of
+    the page itself), outside code blocks and code spans; an anchor is cut off."""
+    text = re.sub(r"```.*?```", "", text, flags=re.S)
+    text = re.sub(r"`[^`\n]*`", "", text)
+    targets = re.findall(r"\]\(([^)\s]+)(?:\s+\"[^\"]*\")?\)", text)
+    return [t.split("#")[0] for t in targets if not re.match(r"[a-z]+:|#", t)]
+
+
+def test_every_relative_link_of_the_docs_resolves():
+    assert len(PAGES) > 10 and (ROOT / "docs" / "notes") in {p.parent for p in PAGES}
+    broken = [
+        f"{page.relative_to(ROOT)}: {target}"
+        for page in PAGES
+        for target in relative_links(page.read_text())
+        if not (page.parent / target).exists()
+    ]
+    assert broken == []
+    assert relative_links("[a](x.md#y) ![b](../f.png) [c](https://e.org) [d](#z) `[e](no.md)`") == [
+        "x.md",
+        "../f.png",
+    ]
+
+
+def named(key: str) -> bool:
+    """Whether docs/REFERENCE.md names ``key`` as code."""
+    return f"`{key}`" in REFERENCE.read_text()
+
+
+def summary_keys(summary: dict) -> set[str]:
+    """The keys of a summary.json: its own, each seed's, each policy's and the provenance's."""
+    keys = set(summary)
+    for part in ("seeds", "policy_info"):
+        keys |= {k for entry in summary[part] for k in entry}
+    prov = summary.get("provenance", {})
+    return keys | set(prov) | set(prov.get("machine", {}))
+
+
+def assert_the_reference_names_every_key_of(run: Path) -> None:
+    rows = (run / "metrics.jsonl").read_text().splitlines()
+    metric_keys = {k for line in rows for k in json.loads(line)}
+    keys = metric_keys | summary_keys(json.loads((run / "summary.json").read_text()))
+    assert {"eval_return", "seeds", "provenance"} <= keys
+    assert sorted(k for k in keys if not named(k)) == []
+    versions = json.loads((run / "summary.json").read_text())["provenance"]["versions"]
+    assert all(name in REFERENCE.read_text() for name in versions)
+
+
+def test_the_reference_names_every_key_an_lstm_run_writes(tiny_run):
+    assert_the_reference_names_every_key_of(tiny_run)
+
+
+def test_the_reference_names_every_key_an_archive_run_writes(tiny_ae_run):
+    """The archive's metrics and policy_info entries, phase and precision included."""
+    assert_the_reference_names_every_key_of(tiny_ae_run)
+
+
+@pytest.mark.slow  # two traces of a step (no compile): about 10 s
+def test_the_reference_names_the_metrics_of_every_mode_and_option():
+    """The metrics of kNN, and of ``both`` with every option that adds one (bfloat16 scoring,
+    alpha's mixed fitness, moved evaluation starts), from the step's shapes alone."""
+    import dataclasses
+
+    import jax
+
+    from nsjax import config
+    from nsjax.trainer import make_train
+
+    for novelty, extra in (("knn", {}), ("both", {"eval_start_noise": 1e-4, "policies": 2})):
+        cfg = config.RunConfig.for_env(
+            "open-maze", novelty=novelty, n_envs=2, n_steps=32, iterations=2, **extra
+        )
+        options = {"archive_precision": "bfloat16", "alpha_fitness": "mixed", "window": 8}
+        cfg = dataclasses.replace(cfg, archive=dataclasses.replace(cfg.archive, **options))
+        trainer = make_train(cfg, config.make_env(cfg))
+        key = jax.random.key(0)
+        state = jax.eval_shape(trainer.init, key)
+        _, info = jax.eval_shape(lambda s, k, t=trainer: t.run_chunk(s, k, 1), state, key)
+        assert sorted(k for k in info.metrics if not named(k)) == []
+
+
+@pytest.mark.slow  # the env's step compiles: about 10 s
+def test_the_reference_policy_example_runs(tiny_ae_run, monkeypatch, capsys):
+    """The load-policy example rolls out and renders each policy of an archive run (the render
+    recorded, not drawn: tests/test_plots.py renders)."""
+    from nsjax.analysis import plots
+
+    frames = []
+    monkeypatch.setattr(plots, "render_gif", lambda model, qpos, path: frames.append(qpos.shape))
+    (block,) = re.findall(r"```python\n(.*?)```", REFERENCE.read_text(), re.S)
+    assert '"runs/<run>"' in block
+    code = block.replace('"runs/<run>"', repr(str(tiny_ae_run)))
+    exec(compile(code, str(REFERENCE), "exec"), {})  # noqa: S102
+    out = capsys.readouterr().out
+    assert re.findall(r"policy (\d): return", out) == ["0", "1"]
+    assert len(frames) == 2 and all(len(shape) == 2 and shape[0] >= 2 for shape in frames)

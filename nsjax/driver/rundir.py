@@ -3,7 +3,8 @@
 A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures off these)::
 
     config.json        the full RunConfig (nsjax.config.to_dict)
-    metrics.jsonl      one JSON object per (iteration, seed): see METRIC_KEYS
+    metrics.jsonl      one JSON object per (iteration, seed): each key's meaning and unit
+                       in docs/REFERENCE.md
     trajectories.npz   behaviour trajectories (planar x, y) of the evaluation episodes:
                          eval_xy            [S, I, T, 2]  evaluation episode 0 of every iteration
                          eval_len           [S, I]        its valid steps (early termination)
