@@ -159,6 +159,7 @@ FACTS = (
     "outcomes",
     "configurations",
     "plot_map",
+    "coverage_grid",
     "dead_end",
     "gait_joints",
     "classify",

@@ -52,6 +52,8 @@ And the facts a run's config and its analysis ask of an env (class attributes, r
   trajectory reaches the goal (the maze's corridors), ``"none"`` for one that does not;
 * ``configurations`` and ``configuration(obs [obs_dim]) -> int``: the distinct configurations
   a final observation may end in (the UR5's 8 IK solutions), ``-1`` for none;
+* ``coverage_grid`` ``(x0, y0, dx, dy)``: the cells of the behaviour plane that coverage counts
+  (``nsjax.analysis.coverage``; the mazes' 1 m cells), or ``None``;
 * ``plot_map`` (the walls under trajectory plots), ``dead_end`` (the region ``((x0, x1), (y0,
   y1))`` of the behaviour plane where fitness alone ends), ``gait_joints`` (named observation
   indices of the joint angles of a gait plot).
@@ -120,6 +122,8 @@ class NSEnv(Env, abc.ABC):
     outcomes: tuple[str, ...] = ()
     #: how many configurations a final observation may end in (``configuration``); 0 for none
     configurations: int = 0
+    #: ``(x0, y0, dx, dy)``: the grid of the behaviour plane that coverage counts, or None
+    coverage_grid: tuple[float, float, float, float] | None = None
     #: the walls drawn under trajectory plots (``envs.facts.DECEPTIVE_MAP``'s form), or None
     plot_map: Any = None
     #: ``((x0, x1), (y0, y1))``: where in the behaviour plane fitness alone ends, or None

@@ -145,5 +145,6 @@ class DeceptiveMazeFacts:
     has_success = True
     outcomes = MAZE_PATHS
     plot_map = DECEPTIVE_MAP
+    coverage_grid = (-7.5, -5.5, 1.0, 1.0)  # the map's cells
     dead_end = MAZE_DEAD_END
     classify = staticmethod(maze_path)

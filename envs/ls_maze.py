@@ -99,6 +99,13 @@ MEDIUM_MAP = to_metres(MEDIUM_SEGMENTS, MEDIUM_START, MEDIUM_GOAL)
 HARD_MAP = to_metres(HARD_SEGMENTS, HARD_START, HARD_GOAL)
 
 
+def cell_grid(layout: SegmentMap) -> tuple[float, float, float, float]:
+    """1 m coverage cells from the lower left corner of ``layout``'s walls."""
+    seg = np.asarray(layout.segments, dtype=np.float64).reshape(-1, 2)
+    x0, y0 = seg.min(axis=0)
+    return (float(x0), float(y0), 1.0, 1.0)
+
+
 def pieces(
     segment: Sequence[float], max_length: float = PIECE_LENGTH
 ) -> list[tuple[float, float, float, float]]:
@@ -149,6 +156,7 @@ class SegmentMaze(Maze):
             raise ValueError(f"solver must be 'exact' or 'mjx', got {solver!r}")
         self.layout = layout
         self.plot_map = layout
+        self.coverage_grid = cell_grid(layout)
         self.maze_map = None
         self.walls = None
         self.reward_type = "distance"
@@ -173,6 +181,7 @@ class LSMediumMaze(SegmentMaze):
     episode_length = 1024
     default_iterations = 300
     plot_map = MEDIUM_MAP
+    coverage_grid = cell_grid(MEDIUM_MAP)
 
     def __init__(self, **overrides):
         super().__init__(MEDIUM_MAP, **overrides)
@@ -186,6 +195,7 @@ class LSHardMaze(SegmentMaze):
     episode_length = 1024
     default_iterations = 300
     plot_map = HARD_MAP
+    coverage_grid = cell_grid(HARD_MAP)
 
     def __init__(self, **overrides):
         super().__init__(HARD_MAP, **overrides)

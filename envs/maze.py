@@ -500,6 +500,7 @@ class OpenMaze(Maze):
     episode_length = 512
     default_iterations, default_n_steps = 100, 512
     has_success = False
+    coverage_grid = (-0.5, -0.5, 1.0, 1.0)  # 1 m cells, the start's centred on the origin
     config_options = ("fitness",)
 
     def __init__(self, fitness: bool = True, **overrides):

@@ -134,6 +134,7 @@ def gym_env(
                 f"observation, not {type(act).__name__} actions and {type(obs).__name__} "
                 "observations"
             )
+        grid = _box_grid(obs) if not behavior else None
         has_info_success = False
         if not success:  # does a step's info say whether the goal was reached?
             probe.reset(seed=0)
@@ -153,7 +154,28 @@ def gym_env(
     env.episode_length = int(limit) if limit else 1000
     env.has_success = bool(has_info_success or success == "terminated")
     env.spec_name = spec
+    env.coverage_grid = grid
     return env
+
+
+#: cells per axis of a Gymnasium env's coverage grid over its observation bounds
+GRID_CELLS = 10
+
+
+def _box_grid(space: Any) -> tuple[float, float, float, float] | None:
+    """Coverage cells (``nsjax.analysis.coverage``) for the default behaviour, the first two
+    components of a Box observation: ``GRID_CELLS`` per axis over their bounds, or None where
+    a bound is infinite (or the observation is a Dict)."""
+    import gymnasium as gym
+    import numpy as np
+
+    if not isinstance(space, gym.spaces.Box) or int(np.prod(space.shape)) < 2:
+        return None
+    low, high = np.ravel(space.low)[:2].astype(float), np.ravel(space.high)[:2].astype(float)
+    if not (np.isfinite(low).all() and np.isfinite(high).all()) or np.any(high <= low):
+        return None
+    dx, dy = (high - low) / GRID_CELLS
+    return (float(low[0]), float(low[1]), float(dx), float(dy))
 
 
 def factory_env(
@@ -206,6 +228,7 @@ def _user_env_class():
             "outcomes",
             "configurations",
             "plot_map",
+            "coverage_grid",
             "dead_end",
         )
 

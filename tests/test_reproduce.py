@@ -16,6 +16,7 @@ import pytest
 from nsjax.analysis import evaluation, stats
 from nsjax.cli import docblocks as docblocks_cli
 from nsjax.cli import reproduce
+from nsjax.config import RunConfig
 from nsjax.driver import rundir
 from nsjax.reproduction import docblocks, experiments, jobs, report, schedule
 
@@ -386,13 +387,10 @@ def test_every_table_and_profile_makes_valid_configs(tmp_path):
                 experiments.train_flags(exp, profile, None, 0), tmp_path / exp.name
             )
             assert cfg["seeds"] == (exp.seeds if profile == "full" else exp.quick_seeds)
-            if profile == "full":  # the thesis's sizes (Table 10)
-                assert (
-                    cfg["iterations"]
-                    == {"maze": 100, "open-maze": 100, "swimmer": 200, "walker": 200, "ur5": 250}[
-                        cfg["env"]
-                    ]
-                )
+            if profile == "full":  # the thesis's sizes (Table 10), else the env's declared
+                table10 = {"maze": 100, "open-maze": 100, "swimmer": 200, "walker": 200, "ur5": 250}
+                declared = table10.get(cfg["env"]) or RunConfig.for_env(cfg["env"]).iterations
+                assert cfg["iterations"] == declared
         assert exp.figures and all(f.source for f in exp.figures)
 
 

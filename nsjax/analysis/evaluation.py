@@ -85,7 +85,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     snapshot besides the deterministic one whose configurations are counted too."""
     import numpy as np
 
-    from nsjax.analysis import metrics
+    from nsjax.analysis import coverage, metrics
     from nsjax.analysis import policy as policy_lib
     from nsjax.analysis.ur5_ik import ur5_ik_configurations
     from nsjax.driver import rundir
@@ -105,6 +105,8 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     dist = snapshot_distances(snap.xy, snap.lengths)
     ret, ev_succ = run.metric("eval_return"), run.metric("eval_success")
     ik = ur5_ik_configurations(run, ik_sampled) if facts.configurations else (None, None)
+    grid = facts.coverage_grid
+    cover = coverage.run_coverage(tr, grid) if grid is not None else None
     seeds = []
     for s in range(cfg.seeds):
         row = _seed_row(run, s, snap, dist[s], threshold)
@@ -115,6 +117,10 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             row.update(_outcome_row(run, s, snap, facts, summary))
         if facts.configurations:
             row.update(_configuration_row(ik[0][s], ik_sampled))
+        if cover is not None:
+            for name, curve in cover.items():
+                row[f"coverage_{name}"] = int(curve[s, -1])
+                row[f"coverage_{name}_curve"] = curve[s]
         seeds.append(row)
     agg: dict[str, Any] = {
         "snapshots": snap.xy.shape[1],
@@ -130,6 +136,10 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
         agg.update(_outcome_aggregate(seeds))
     if facts.configurations:
         agg.update(_configuration_aggregate(seeds, ik[1], ik_sampled))
+    if cover is not None:
+        agg["coverage_grid"] = list(grid)
+        for name in cover:
+            agg[f"coverage_{name}_mean"] = float(np.mean([r[f"coverage_{name}"] for r in seeds]))
     return {
         "run_dir": str(run.path),
         "env": cfg.env,

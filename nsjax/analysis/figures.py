@@ -76,6 +76,12 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
     save(
         "final_positions.png", plots.plot_final_positions, tr["rollout_final_xy"], maze_map=maze_map
     )
+    if "coverage_end_points_curve" in per_seed[0]:
+        curves = {
+            k: np.stack([np.asarray(r[f"coverage_{k}_curve"]) for r in per_seed])
+            for k in ("end_points", "trajectories")
+        }
+        save("coverage.png", plots.plot_coverage, curves)
     dist = np.stack([np.asarray(r["frechet"]) for r in per_seed])
     save(
         "frechet.png",

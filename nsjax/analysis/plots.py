@@ -57,8 +57,12 @@ def cell_center(i: int, j: int, maze_map: Sequence[Sequence[Any]]) -> tuple[floa
 
 
 def draw_maze(ax: plt.Axes, maze_map: Sequence[Sequence[Any]] | None) -> None:
-    """Draw the walls (grey squares), start (circle) and goal (star) of ``maze_map`` on ``ax``."""
+    """Draw the walls (grey squares), start (circle) and goal (star) of ``maze_map`` on ``ax``;
+    a map of line segments (``envs.facts.SegmentMap``) as grey lines."""
     if maze_map is None:
+        return
+    if hasattr(maze_map, "segments"):
+        _draw_segments(ax, maze_map)
         return
     h, w = len(maze_map), len(maze_map[0])
     for i, row in enumerate(maze_map):
@@ -73,6 +77,35 @@ def draw_maze(ax: plt.Axes, maze_map: Sequence[Sequence[Any]] | None) -> None:
     ax.set_xlim(-w / 2, w / 2)
     ax.set_ylim(-h / 2, h / 2)
     ax.set_aspect("equal")
+
+
+def _draw_segments(ax: plt.Axes, layout: Any) -> None:
+    seg = np.asarray(layout.segments, dtype=np.float64).reshape(-1, 2, 2)
+    for (x1, y1), (x2, y2) in seg:
+        ax.plot([x1, x2], [y1, y2], color="0.35", lw=3, solid_capstyle="round", zorder=1)
+    ax.plot(*layout.start, "o", ms=9, mfc="none", mec="k", mew=1.5, zorder=5)
+    ax.plot(*layout.goal, "*", ms=14, color="gold", mec="k", zorder=5)
+    lo, hi = seg.reshape(-1, 2).min(axis=0), seg.reshape(-1, 2).max(axis=0)
+    ax.set_xlim(lo[0] - 0.2, hi[0] + 0.2)
+    ax.set_ylim(lo[1] - 0.2, hi[1] + 0.2)
+    ax.set_aspect("equal")
+
+
+def plot_coverage(curves: dict[str, Any], path: str | Path | None = None) -> plt.Figure:
+    """Coverage against iterations (``nsjax.analysis.coverage``): ``curves`` maps a count's name
+    (``end_points``, ``trajectories``) to ``[S, I]`` cells, one line per seed in each panel."""
+    fig, axes = plt.subplots(1, len(curves), figsize=(5 * len(curves), 3.6), squeeze=False)
+    for ax, (name, c) in zip(axes[0], curves.items(), strict=True):
+        c = np.asarray(c)
+        for s in range(c.shape[0]):
+            ax.plot(np.arange(c.shape[1]), c[s], lw=1.2, label=f"seed {s}")
+        ax.set_title(f"cells visited: {name.replace('_', ' ')}")
+        ax.set_xlabel("iteration")
+        ax.set_ylabel("cells (cumulative)")
+    if np.asarray(next(iter(curves.values()))).shape[0] <= 10:
+        axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    return _finish(fig, path)
 
 
 def _finish(fig: plt.Figure, path: str | Path | None) -> plt.Figure:

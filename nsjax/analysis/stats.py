@@ -69,11 +69,22 @@ def rate_ci(values, level: float = LEVEL) -> MeanCI:
     return MeanCI(k / n, float(ci.low), float(ci.high), n)
 
 
+def median_ci(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> MeanCI:
+    """The median of ``values [n]`` (None and NaN left out) with the percentile bootstrap
+    interval of the median (``scipy.stats.bootstrap``; BCa is ill-suited to a median's
+    discreteness); as ``mean_ci`` otherwise. ``mean`` holds the median."""
+    return _bootstrap(values, np.median, ("percentile",), level, resamples, seed)
+
+
 def mean_ci(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int = 0) -> MeanCI:
     """The mean of ``values [n]`` (one per seed; None and NaN left out) with the BCa bootstrap
     interval at ``level`` (``scipy.stats.bootstrap``, ``resamples`` resamples,
     ``numpy.random.default_rng(seed)``); the percentile interval where BCa is undefined. One
     value: an interval of width 0; none: NaNs and ``n = 0``."""
+    return _bootstrap(values, np.mean, ("BCa", "percentile"), level, resamples, seed)
+
+
+def _bootstrap(values, statistic, methods, level, resamples, seed) -> MeanCI:
     from scipy.stats import bootstrap
 
     _check_level(level)
@@ -81,16 +92,16 @@ def mean_ci(values, level: float = LEVEL, resamples: int = RESAMPLES, seed: int 
     n = int(x.size)
     if n == 0:
         return MeanCI(float("nan"), float("nan"), float("nan"), 0)
-    mean = float(x.mean())
+    mean = float(statistic(x))
     if n == 1 or np.all(x == x[0]):
         return MeanCI(mean, mean, mean, n)
     interval = None
-    for method in ("BCa", "percentile"):
+    for method in methods:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # BCa's degenerate-sample warning: we fall back
             res = bootstrap(
                 (x,),
-                np.mean,
+                statistic,
                 confidence_level=level,
                 n_resamples=resamples,
                 method=method,

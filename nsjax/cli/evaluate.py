@@ -236,6 +236,12 @@ def print_table(result: dict[str, Any]) -> None:
             f"; goal reached in {agg['runs_solved_train']} of {result['seeds']} runs "
             f"(evaluation: {agg['runs_solved_eval']})"
         )
+    if "coverage_grid" in agg:
+        per = ", ".join(f"{r['coverage_trajectories']}/{r['coverage_end_points']}" for r in seeds)
+        line += (
+            f"; cells visited (evaluation trajectories / episode ends) {per}, means "
+            f"{agg['coverage_trajectories_mean']:.1f} / {agg['coverage_end_points_mean']:.1f}"
+        )
     if "distinct_ik_configurations_mean" in agg:
         for r in seeds:
             cfgs = ["-" if c is None else str(c) for c in r["ik_configurations"]]

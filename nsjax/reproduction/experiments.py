@@ -19,6 +19,13 @@ def _rate(get: Callable[[dict], float | None]) -> Callable[[dict], float | None]
     return get
 
 
+def _median(get: Callable[[dict], float | None]) -> Callable[[dict], float | None]:
+    """Marks a figure's value as one whose median over the seeds is reported (with its
+    bootstrap interval, ``nsjax.analysis.stats.median_ci``)."""
+    get.median = True  # type: ignore[attr-defined]
+    return get
+
+
 @_rate
 def _solved(row: dict) -> float:
     return float(row.get("first_success_train") is not None)
@@ -67,6 +74,11 @@ class Figure:
         """Each seed's value is 0 or 1 (solved or not): an exact binomial interval."""
         return bool(getattr(self.value, "rate", False))
 
+    @property
+    def median(self) -> bool:
+        """The median over the seeds, not the mean (the first success's iteration)."""
+        return bool(getattr(self.value, "median", False))
+
 
 @dataclass(frozen=True)
 class Experiment:
@@ -82,9 +94,108 @@ class Experiment:
     quick_seeds: int = 2
     ik_sampled: int = 0  # eval.py --ik-sampled (UR5)
     threshold: float = 2.5  # eval.py --threshold
+    base_seed: int | None = None  # its own --seed, named before its runs (None: the command's)
 
     def is_archive(self) -> bool:
         return any(m in self.flags for m in ("ae", "both"))
+
+
+@_rate
+def _best_at_goal(row: dict) -> float | None:
+    best = row.get("best")
+    return None if best is None or "eval_success" not in best else float(best["eval_success"] > 0)
+
+
+#: the generality table's seeds, fold_in(key(GENERALITY_SEED), 0..9): named in docs/RESULTS.md
+#: ("Generality") before its runs, used to choose nothing
+GENERALITY_SEED = 2027
+
+#: the generality table's tasks (docs/RESULTS.md "Generality"): each with the same thesis
+#: hyperparameters; its episode length and iterations are the env's declared defaults
+GENERALITY_TASKS = (
+    ("maze", ("--env", "maze"), "Deceptive Maze"),
+    ("ls-medium", ("--env", "ls-medium"), "Lehman-Stanley medium maze"),
+    ("ls-hard", ("--env", "ls-hard"), "Lehman-Stanley hard maze"),
+    (
+        "mountaincar",
+        ("--env", "gym:MountainCarContinuous-v0", "--success", "terminated"),
+        "MountainCarContinuous (its flag)",
+    ),
+)
+#: the novelty modes of the generality table: (mode, its flags)
+GENERALITY_MODES = (
+    ("none", ()),
+    ("knn", ()),
+    ("lstm", ()),
+    ("ae", ("--policies", "2")),
+    ("both", ("--policies", "2")),
+)
+
+
+def _generality_figures() -> tuple[Figure, ...]:
+    src = "section 9.3 (not run by the thesis)"
+    return (
+        Figure(
+            "runs solved (a training env reached the goal)",
+            _solved,
+            None,
+            "-",
+            src,
+            "per_seed[].first_success_train",
+        ),
+        Figure(
+            "runs whose best deterministic policy reaches the goal",
+            _best_at_goal,
+            None,
+            "-",
+            src,
+            "per_seed[].best.eval_success",
+        ),
+        Figure(
+            "first success (iteration, median of solved runs)",
+            _median(_key("first_success_train")),
+            None,
+            "-",
+            src,
+            "per_seed[].first_success_train",
+        ),
+        Figure(
+            "cells visited by the evaluation trajectories",
+            _key("coverage_trajectories"),
+            None,
+            "-",
+            src,
+            "per_seed[].coverage_trajectories",
+        ),
+        Figure(
+            "cells where episodes ended",
+            _key("coverage_end_points"),
+            None,
+            "-",
+            src,
+            "per_seed[].coverage_end_points",
+        ),
+    )
+
+
+def _generality() -> tuple[Experiment, ...]:
+    """One experiment per task and mode of the generality table (10 seeds each)."""
+    quick = ("--iterations", "12", "--chunk", "4") + ARCHIVE_Q
+    return tuple(
+        Experiment(
+            f"gen-{task}-{mode}",
+            "generality",
+            f"{title}, {mode}",
+            env + ("--novelty", mode) + extra,
+            _generality_figures(),
+            quick=quick,
+            seeds=10,
+            quick_seeds=2,
+            base_seed=GENERALITY_SEED,
+        )
+        for task, env, title in GENERALITY_TASKS
+        for mode, extra in GENERALITY_MODES
+    )
 
 
 UNIQUE_CONSEC = "per_seed[].unique_consecutive"
@@ -416,6 +527,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         + ARCHIVE_Q,
     ),
 )
+EXPERIMENTS += _generality()
 
 
 TABLES: dict[str, str] = {
@@ -427,6 +539,7 @@ TABLES: dict[str, str] = {
     "ur5": "UR5 reach: inverse-kinematics configurations (Table 11)",
     "walker": "BipedalWalker (sections 4.1, 6.4)",
     "swimmer": "Swimmer (section 6.4, figure 16)",
+    "generality": "Generality: four deceptive tasks, five modes, the same settings (section 9.3)",
 }
 
 
@@ -466,6 +579,7 @@ def override(flags: Sequence[str], extra: Sequence[str]) -> list[str]:
 def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> list[str]:
     """The train.py flags of ``exp`` in ``profile`` (without --out)."""
     n = seeds or (exp.quick_seeds if profile in ("quick", "tiny") else exp.seeds)
+    seed = seed if exp.base_seed is None else exp.base_seed
     flags = list(exp.flags)
     if profile == "quick":
         flags = override(flags, exp.quick)
@@ -481,5 +595,8 @@ def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> 
 #: 44-60 with the archive, 57-64 with both; the swimmer 106; the walker and UR5 396 and 463
 #: with the archive. ``tests/test_reproduce.py`` holds them to that report within 1.6x.
 STEP_US = {"maze": 22.0, "open-maze": 22.0, "swimmer": 100.0, "walker": 370.0, "ur5": 440.0}
-NOVELTY_US = {"none": 0.0, "lstm": 23.0, "ae": 28.0, "both": 40.0}
+#: not measured yet by a full report: the Lehman-Stanley mazes step as the maze
+#: (docs/BENCHMARKS.md), MountainCar on the host adapter as a light gym env
+STEP_US.update({"ls-medium": 24.0, "ls-hard": 22.0, "gym:MountainCarContinuous-v0": 60.0})
+NOVELTY_US = {"none": 0.0, "knn": 5.0, "lstm": 23.0, "ae": 28.0, "both": 40.0}
 COMPILE_S = 10.0

@@ -42,7 +42,12 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
     rows = []
     for fig in job.exp.figures:
         per_seed = [fig.value(r) for r in result["per_seed"]]
-        ci = stats.rate_ci(per_seed) if fig.rate else stats.mean_ci(per_seed)
+        if fig.rate:
+            ci = stats.rate_ci(per_seed)
+        elif fig.median:
+            ci = stats.median_ci(per_seed)
+        else:
+            ci = stats.mean_ci(per_seed)
         rows.append(
             {
                 "table": job.exp.table,
@@ -57,7 +62,9 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
                 "ci_low": _num(ci.low),
                 "ci_high": _num(ci.high),
                 "values": ci.n,
-                "interval": "exact binomial" if fig.rate else "bootstrap BCa",
+                "interval": "exact binomial"
+                if fig.rate
+                else ("median, bootstrap" if fig.median else "bootstrap BCa"),
                 "per_seed": per_seed,
                 "base_seed": cfg["seed"],
                 "seeds": [r["seed"] for r in result["per_seed"]],
