@@ -146,6 +146,8 @@ def test_eval_json(evaluated, capsys):
     assert s0["unique_consecutive"] == 3 and s1["unique_consecutive"] == 2
     assert s0["unique_vs_all"] == 3 and s1["unique_vs_all"] == 1
     assert s1["unique_vs_all_mask"] == [False, False, True]
+    # snapshots 0 and 1 of seed 1 coincide: against the later ones only 0 is not unique
+    assert s0["unique_vs_later"] == 3 and s1["unique_vs_later_mask"] == [False, True, True]
     assert s0["first_success_train"] == 2 and s1["first_success_train"] is None
     assert s0["first_success_eval"] == 3 and s1["first_success_eval"] == 5
     assert s0["eval_return_final"] == 5.0 and s1["eval_return_best"] == 15.0
@@ -156,6 +158,7 @@ def test_eval_json(evaluated, capsys):
     np.testing.assert_allclose(s1["frechet"][0][1], 0.0, atol=1e-6)
     agg = res["aggregate"]
     assert agg["unique_consecutive_mean"] == 2.5 and agg["distinct_paths_mean"] == 1.5
+    assert agg["unique_vs_later_mean"] == 2.5 and agg["unique_vs_all_mean"] == 2.0
     assert s0["policy_best_paths"] == ["left"] and s1["policy_best_paths"] == ["none"]
     assert agg["distinct_paths_best_mean"] == 0.5
     # the thesis's way: seed 0's final (5, right), best (3, left), fastest and last
@@ -185,10 +188,11 @@ def test_eval_writes_into_run_dir_and_prints_table(tmp_path, capsys):
     run = write_run(tmp_path / "run")
     assert eval_cli.main([str(run), "--no-plots", "--threshold", "100"]) == 0
     text = capsys.readouterr().out
-    assert "uniq consec/3" in text and "1/1 (2 of 2)" in text
+    assert "uniq consec/3" in text and "uniq later/3" in text and "1/1 (2 of 2)" in text
     res = json.loads((run / "eval.json").read_text())
     assert res["threshold"] == 100 and res["figures"] == []
     assert [r["unique_consecutive"] for r in res["per_seed"]] == [1, 1]
+    assert [r["unique_vs_later"] for r in res["per_seed"]] == [1, 1]  # the last one alone
 
 
 # a run of 2 policies x 4 iterations, 1 seed: the paths of each iteration's evaluation

@@ -107,6 +107,32 @@ def test_unique_vs_all():
     assert metrics.unique_vs_all(np.array([[0, 2.5], [2.5, 0]])) == 0
 
 
+def test_unique_vs_later():
+    # 0: d(0, 2) = 1 is within 2.5; 1: d = 4, 6 later, both farther; 2: d(2, 3) = 2 within;
+    # 3: the last, with nothing after it
+    np.testing.assert_array_equal(metrics.unique_vs_later_mask(DIST), [False, True, False, True])
+    assert metrics.unique_vs_later(DIST) == 2
+    assert metrics.unique_vs_later(DIST, threshold=0.5) == 4
+    assert metrics.unique_vs_later(DIST, threshold=10) == 1  # the last always counts
+    assert metrics.unique_vs_later(np.zeros((1, 1))) == 1
+    assert metrics.unique_vs_later(np.zeros((0, 0))) == 0
+    assert metrics.unique_vs_later(np.array([[0, 2.5], [2.5, 0]])) == 1  # strictly above
+    # a cluster of three near-equal trajectories and one far away: the cluster counts once
+    # here (its last member), zero against all, and once by the consecutive rule (its first)
+    cluster = np.array(
+        [
+            [0.0, 1.0, 0.5, 9.0],
+            [1.0, 0.0, 1.0, 9.0],
+            [0.5, 1.0, 0.0, 9.0],
+            [9.0, 9.0, 9.0, 0.0],
+        ]
+    )
+    np.testing.assert_array_equal(metrics.unique_vs_later_mask(cluster), [0, 0, 1, 1])
+    assert metrics.unique_vs_all(cluster) == 1 and metrics.unique_consecutive(cluster) == 2
+    # only the upper triangle is read: the order of the trajectories matters
+    assert metrics.unique_vs_later(np.triu(DIST) + np.tril(np.full((4, 4), 9.0), -1)) == 2
+
+
 def test_unique_consecutive():
     # policy 1 counts; d(2,1) = 3 and d(3,2) = 4 count; d(4,3) = 2 does not
     np.testing.assert_array_equal(metrics.unique_consecutive_mask(DIST), [True, True, True, False])

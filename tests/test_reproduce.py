@@ -20,7 +20,8 @@ from nsjax.driver import rundir
 from nsjax.reproduction import docblocks, experiments, jobs, report, schedule
 
 ONLY = ["open-lstm-fit", "open-ae-fit-p10"]
-KEY = {"open-lstm-fit": "unique_consecutive", "open-ae-fit-p10": "unique_vs_all"}
+#: Tables 13-15's three counts, a row each (experiments.UNIQUE_COUNTS)
+KEYS = ["unique_consecutive", "unique_vs_later", "unique_vs_all"]
 THESIS = {"open-lstm-fit": 5.4, "open-ae-fit-p10": 9.6}
 
 
@@ -53,7 +54,9 @@ def test_report_rows_match_the_run_directories(suite):
     assert rep["profile"] == "tiny" and rep["runs_trained"] == 2 and rep["runs_failed"] == []
     assert len(rep["commit"]["commit"]) == 40 and rep["machine"]["cores_available"] >= 1
     exps = {e.name: e for e in experiments.EXPERIMENTS}
-    assert [r["experiment"] for r in rep["rows"]] == ONLY  # one figure each
+    # the three counts of each, side by side
+    assert [r["experiment"] for r in rep["rows"]] == [n for n in ONLY for _ in KEYS]
+    assert [r["metric"] for r in rep["rows"]] == [f"per_seed[].{k}" for k in KEYS] * 2
     for row in rep["rows"]:
         run = rundir.load(row["run_dir"])
         cfg, summary = run.config, run.summary
@@ -63,7 +66,7 @@ def test_report_rows_match_the_run_directories(suite):
         assert row["wall_s"] == pytest.approx(summary["compile_seconds"] + summary["run_seconds"])
         # the figure recomputed from eval.py's own evaluation of the run directory
         result = evaluation.evaluate(run, exps[row["experiment"]].threshold)
-        key = KEY[row["experiment"]]
+        key = row["metric"].removeprefix("per_seed[].")
         values = [float(r[key]) for r in result["per_seed"]]
         assert row["per_seed"] == values
         assert row["mean"] == pytest.approx(np.mean(values))

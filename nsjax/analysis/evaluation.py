@@ -5,10 +5,11 @@ Thesis sections 5, 6.4 and 7.2, read off a run directory (``nsjax.driver.rundir.
 * evaluation return, final and best; for an env with a goal the evaluation success (final, mean
   over iterations) and the first iteration with a success (training envs / evaluation episodes);
 * the intermediate policies' (snapshots') trajectories: Frechet distance matrix, unique ones by
-  the consecutive rule (thesis Table 14; policy 1 counts by convention) and against all (Table
-  13), threshold 2.5 by default; for a run of several policies (``--policies N``, thesis
-  section 6) the same for the final trajectory of each policy instead (``compared:
-  policies``; Tables 13 and 15 count ``unique_vs_all`` of N);
+  the consecutive rule (thesis Table 14; policy 1 counts by convention), against every later
+  one (the thesis's commented-out all-pairs rule: a cluster counts once) and against all (Table
+  13), threshold 2.5 by default, the three side by side; for a run of several policies
+  (``--policies N``, thesis section 6) the same for the final trajectory of each policy instead
+  (``compared: policies``; Tables 13 and 15 count of N);
 * Deceptive Maze: which corridor (left / right) each successful snapshot (or policy) took, and
   how many of the two paths the run found (Table 12: distinct successful paths among a run's
   policies: their final actors, and each policy's best-evaluated iteration);
@@ -120,6 +121,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
         "snapshots": snap.xy.shape[1],
         "compared": compared,
         "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
+        "unique_vs_later_mean": float(np.mean([r["unique_vs_later"] for r in seeds])),
         "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
         "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
     }
@@ -164,6 +166,7 @@ def _seed_row(run, s: int, snap: _Compared, dist: Any, threshold: float) -> dict
     ret = run.metric("eval_return")
     k = snap.xy.shape[1]
     cons = metrics.unique_consecutive_mask(dist, threshold)
+    later = metrics.unique_vs_later_mask(dist, threshold)
     alls = metrics.unique_vs_all_mask(dist, threshold)
     return {
         "seed": s,
@@ -175,6 +178,8 @@ def _seed_row(run, s: int, snap: _Compared, dist: Any, threshold: float) -> dict
         "consecutive_distances": dist[np.arange(1, k), np.arange(k - 1)],
         "unique_consecutive": int(cons.sum()),
         "unique_consecutive_mask": cons,
+        "unique_vs_later": int(later.sum()),
+        "unique_vs_later_mask": later,
         "unique_vs_all": int(alls.sum()),
         "unique_vs_all_mask": alls,
     }

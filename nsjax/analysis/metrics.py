@@ -10,7 +10,14 @@ the tables"), with the Frechet distance of ``nsjax.analysis.frechet`` and a thre
   policy 2"). Convention: the first policy has no predecessor to resemble and counts as unique,
   so K policies give at most K unique ones. The thesis reports "x/10" for 10 intermediate
   policies; with the first policy left out the best possible score would be 9/10, so this is the
-  reading under which its scale is reachable. Both rules use a strict ``>``.
+  reading under which its scale is reachable.
+* ``unique_vs_later`` (the all-pairs rule the thesis's ``maze_test.py`` keeps commented out
+  beside its consecutive one): trajectory k counts when no *later* trajectory (j > k) lies
+  within the threshold, so a cluster of near-equal trajectories counts once (its last member),
+  where ``unique_vs_all`` counts it zero; the last trajectory always counts.
+
+All three rules use a strict ``>``. Which one produced each of the thesis's tables is not
+stated; the evaluation gives the three side by side (``nsjax.analysis.evaluation``).
 
 Deceptive Maze paths (thesis section 6.4, Table 12 "unique successful paths", of 2): the map
 (thesis fig. 6) is mirror-symmetric about x = 0. The start room (x, y near (0, 2)) and the dead end
@@ -75,6 +82,30 @@ def unique_vs_all(dist, threshold: float = DEFAULT_THRESHOLD) -> int:
     Returns: an int in ``[0, K]``.
     """
     return int(unique_vs_all_mask(dist, threshold).sum())
+
+
+def unique_vs_later_mask(dist, threshold: float = DEFAULT_THRESHOLD) -> np.ndarray:
+    """``[K]`` bool: trajectory k's distance to every *later* trajectory (j > k) is above
+    ``threshold`` (the last one, with none after it, is unique).
+
+    Args:
+      dist: ``[K, K]`` distance matrix in the trajectories' order (policy or snapshot order);
+        only its upper triangle ``dist[k, j], j > k`` is read.
+    """
+    d = _square(dist)
+    later = np.triu(np.ones(d.shape, bool), k=1)
+    return np.all(~later | (d > threshold), axis=1)
+
+
+def unique_vs_later(dist, threshold: float = DEFAULT_THRESHOLD) -> int:
+    """Number of trajectories farther than ``threshold`` from every later one (the thesis's
+    commented-out all-pairs rule): a cluster counts once.
+
+    Args:
+      dist: ``[K, K]`` distance matrix.
+    Returns: an int in ``[min(K, 1), K]``.
+    """
+    return int(unique_vs_later_mask(dist, threshold).sum())
 
 
 def unique_consecutive_mask(x, threshold: float = DEFAULT_THRESHOLD, lengths=None) -> np.ndarray:

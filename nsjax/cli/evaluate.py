@@ -201,7 +201,7 @@ def print_table(result: dict[str, Any]) -> None:
     cols = [("seed", 4), ("ret final", 10), ("ret best", 10)]
     if has_success:
         cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
-    cols += [(f"uniq consec/{k}", 14), (f"uniq all/{k}", 11)]
+    cols += [(f"uniq consec/{k}", 14), (f"uniq later/{k}", 14), (f"uniq all/{k}", 11)]
     if is_maze:
         cols += [(f"{what} paths L/R", 18), ("all evals L/R", 13)]
     print(
@@ -217,7 +217,7 @@ def print_table(result: dict[str, Any]) -> None:
                 _fmt(r["success_rate"]),
                 f"{_fmt(r['first_success_train'])}/{_fmt(r['first_success_eval'])}",
             ]
-        vals += [str(r["unique_consecutive"]), str(r["unique_vs_all"])]
+        vals += [str(r["unique_consecutive"]), str(r["unique_vs_later"]), str(r["unique_vs_all"])]
         if is_maze:
             p = r["snapshot_paths"]
             e = r["eval_paths"]
@@ -228,7 +228,8 @@ def print_table(result: dict[str, Any]) -> None:
         print("  ".join(f"{v:>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
     line = (
         f"mean over {result['seeds']} seeds: unique consecutive "
-        f"{agg['unique_consecutive_mean']:.1f}/{k}, unique vs all "
+        f"{agg['unique_consecutive_mean']:.1f}/{k}, unique vs later "
+        f"{agg['unique_vs_later_mean']:.1f}/{k}, unique vs all "
         f"{agg['unique_vs_all_mean']:.1f}/{k}"
     )
     if has_success:

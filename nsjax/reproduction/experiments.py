@@ -75,6 +75,9 @@ class Experiment:
 UNIQUE_CONSEC = "per_seed[].unique_consecutive"
 
 
+UNIQUE_LATER = "per_seed[].unique_vs_later"
+
+
 UNIQUE_ALL = "per_seed[].unique_vs_all"
 
 
@@ -99,14 +102,23 @@ HOST_Q += ("--n-envs", "4", "--n-eval-episodes", "2", "--archive-batches", "4")
 HOST_Q += ("--archive-actors", "2", "--n-snapshots", "2")
 
 
-def _unique_row(thesis: float, text: str, source: str, of: str) -> Figure:
-    return Figure(
-        f"unique trajectories of {of}",
-        _key("unique_consecutive"),
-        thesis,
-        text,
-        source,
-        UNIQUE_CONSEC,
+#: Tables 13-15's three counts of unique trajectories (``nsjax.analysis.metrics``), each a row:
+#: the eval.json key, its label, the metric. Which rule produced each of the thesis's tables is
+#: not stated; its ``maze_test.py`` counts by the consecutive rule, with the later-only all-pairs
+#: rule commented out beside it (issue 36)
+UNIQUE_COUNTS = (
+    ("unique_consecutive", "consecutive", UNIQUE_CONSEC),
+    ("unique_vs_later", "vs later, all pairs", UNIQUE_LATER),
+    ("unique_vs_all", "vs all", UNIQUE_ALL),
+)
+
+
+def _unique_rows(label: str, thesis: float, text: str, source: str) -> tuple[Figure, ...]:
+    """The three counts' rows of a Tables 13-15 experiment, the same thesis number beside each:
+    ``label`` is "unique trajectories of {k} snapshots" or its policies' form."""
+    return tuple(
+        Figure(f"{label} ({rule})", _key(key), thesis, text, source, metric)
+        for key, rule, metric in UNIQUE_COUNTS
     )
 
 
@@ -120,6 +132,10 @@ TABLE12_THESIS_MODELS = Figure(
     "Table 12, the models the thesis's code saves",
     "per_seed[].distinct_paths_thesis",
 )
+
+
+SNAPSHOTS = "unique trajectories of {k} snapshots"
+POLICIES = "unique final trajectories of {k} policies"
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
@@ -188,7 +204,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "open-unique",
         "Open Maze, fitness only",
         ("--env", "open-maze", "--novelty", "none"),
-        (_unique_row(3.0, "3.0 of 10", "Tables 14, 15", "{k} snapshots"),),
+        _unique_rows(SNAPSHOTS, 3.0, "3.0 of 10", "Tables 14, 15"),
         quick=OPEN_Q,
     ),
     Experiment(
@@ -196,7 +212,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "open-unique",
         "Open Maze, LSTM-AE",
         ("--env", "open-maze", "--novelty", "lstm", "--no-fitness"),
-        (_unique_row(8.6, "8.6 of 10", "Tables 14, 15", "{k} snapshots"),),
+        _unique_rows(SNAPSHOTS, 8.6, "8.6 of 10", "Tables 14, 15"),
         quick=OPEN_Q,
     ),
     Experiment(
@@ -204,7 +220,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "open-unique",
         "Open Maze, LSTM-AE + fitness",
         ("--env", "open-maze", "--novelty", "lstm"),
-        (_unique_row(5.4, "5.4 of 10", "Tables 14, 15", "{k} snapshots"),),
+        _unique_rows(SNAPSHOTS, 5.4, "5.4 of 10", "Tables 14, 15"),
         quick=OPEN_Q,
     ),
     # -- Open Maze with the archive, 10 policies (Tables 13, 15)
@@ -215,16 +231,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
             title,
             ("--env", "open-maze", "--novelty", mode, "--policies", "10")
             + (() if fit else ("--no-fitness",)),
-            (
-                Figure(
-                    "unique final trajectories of {k} policies (vs all)",
-                    _key("unique_vs_all"),
-                    thesis,
-                    f"{thesis} of 10",
-                    source,
-                    UNIQUE_ALL,
-                ),
-            ),
+            _unique_rows(POLICIES, thesis, f"{thesis} of 10", source),
             quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
         )
         for mode, fit, title, thesis, source in (
