@@ -27,6 +27,11 @@ ARCHIVE_PRECISIONS = ("auto", "float32", "bfloat16")
 BEST_BY = ("return", "success")
 #: the LSTM recurrence's implementations (nsjax.networks.LSTM_KERNELS)
 LSTM_KERNELS = ("auto", "jax", "numba")
+#: the thesis's code's differences (docs/THESIS.md "The thesis's code as options", issue 36):
+#: the LSTM-AE's scored window, its Adam state, the archive's AE windows
+LSTM_SCORE_WINDOWS = ("nsjax", "thesis")
+LSTM_OPTIMIZERS = ("persistent", "fresh")
+ARCHIVE_WINDOWS = ("episode", "stream")
 
 
 def _f(default: Any, help: str, **kw) -> Any:
@@ -82,6 +87,21 @@ class LSTMConfig:
         "backend is a CPU, else jax); the same result to float32 rounding",
         choices=LSTM_KERNELS,
     )
+    lstm_score_window: str = _f(
+        "nsjax",
+        "the rollout the LSTM-AE scores and trains on: nsjax (its states as collected) or thesis "
+        "(the last step's state a row of zeros, as the thesis's SB3 callback read the rollout "
+        "buffer before the newest step was added: that row's error is in the rollout's "
+        "maximum)",
+        choices=LSTM_SCORE_WINDOWS,
+    )
+    lstm_optimizer: str = _f(
+        "persistent",
+        "the LSTM-AE's Adam state: persistent (carried from one training call to the next, "
+        "within a policy) or fresh (each training call, each env's with --ae-per-env, starts "
+        "a new Adam, as the thesis's combined_LSTM.py made its optimiser in the call)",
+        choices=LSTM_OPTIMIZERS,
+    )
 
 
 @dataclass(frozen=True)
@@ -134,6 +154,15 @@ class ArchiveConfig:
         "mean-action windows (--no-archive-sampled) still spread around each path "
         "(docs/RESULTS.md); "
         "0: every collection episode from the start, as the thesis",
+    )
+    archive_windows: str = _f(
+        "episode",
+        "how the AE's training windows are cut from the collected states: episode (each "
+        "episode from its first step, a partial window at its end dropped) or stream (each "
+        "collection lane's states one stream across episode resets, the lanes one after "
+        "another, cut every window states: a window may span two episodes, as the thesis's "
+        "preprocess_states)",
+        choices=ARCHIVE_WINDOWS,
     )
     archive_shuffle: bool = _f(
         True,
@@ -485,6 +514,17 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
         (0 <= cfg.archive.both_lstm_weight <= 1, "--both-lstm-weight must be in [0, 1]"),
+        *(
+            (
+                value in allowed,
+                f"--{flag} must be one of {', '.join(allowed)}, not {value}",
+            )
+            for flag, value, allowed in (
+                ("lstm-score-window", cfg.lstm.lstm_score_window, LSTM_SCORE_WINDOWS),
+                ("lstm-optimizer", cfg.lstm.lstm_optimizer, LSTM_OPTIMIZERS),
+                ("archive-windows", cfg.archive.archive_windows, ARCHIVE_WINDOWS),
+            )
+        ),
         (
             cfg.lstm.lstm_kernel in LSTM_KERNELS,
             f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",

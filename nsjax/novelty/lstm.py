@@ -14,6 +14,12 @@ By default (``ae_per_env``) it trains env by env, up to ``ae_train_steps`` each,
 loop did; ``ae_per_env=False`` takes the steps on the mean loss over all envs' sequences at
 once, ``n_envs`` times less sequential work but a weaker novelty signal (docs/RESULTS.md: 4.6
 against 8.0 unique trajectories of 10 in the Open Maze).
+
+Two options give the thesis's code (docs/THESIS.md "The thesis's code as options"):
+``lstm_score_window="thesis"`` scores and trains on the rollout with its last step's state a
+row of zeros (``thesis_window``: the SB3 callback read the rollout buffer before the newest step
+was added), and ``lstm_optimizer="fresh"`` starts every training call (each env's with
+``ae_per_env``) from a new Adam state.
 """
 
 from __future__ import annotations
@@ -43,6 +49,13 @@ class LSTMState:
 def normalise_errors(errors: jax.Array) -> jax.Array:
     """``2 e / max(e) - 1`` over the whole array (``[T, N]`` -> ``[T, N]``, values in [-1, 1])."""
     return 2.0 * errors / (jnp.max(errors) + 1e-12) - 1.0
+
+
+def thesis_window(obs: jax.Array) -> jax.Array:
+    """``obs [T, N, d]`` with its last step's row zeroed (``[T, N, d]``): the rollout buffer as
+    the thesis's SB3 callback read it, in ``on_step`` before the newest step was added (the
+    buffer's rows start as zeros)."""
+    return obs.at[-1].set(0.0)
 
 
 def epsilon(iteration: jax.Array, decay: float) -> jax.Array:
@@ -128,10 +141,15 @@ class LSTMNovelty(NoveltyTerm):
             return jnp.asarray(self.cfg.novelty_weight, jnp.float32)
         return state.weight
 
+    def observed(self, tr: Transition) -> jax.Array:
+        """``[T, N, d]``: the states the term scores and trains on (``lstm_score_window``)."""
+        return thesis_window(tr.obs) if self.cfg.lstm_score_window == "thesis" else tr.obs
+
     def score(
         self, state: LSTMState, tr: Transition, iteration: jax.Array
     ) -> tuple[LSTMState, jax.Array, jax.Array, dict[str, jax.Array]]:
-        errors = reconstruction_errors(self.module, state.params, tr.obs, episode_starts(tr.done))
+        obs = self.observed(tr)
+        errors = reconstruction_errors(self.module, state.params, obs, episode_starts(tr.done))
         eps = epsilon(iteration, self.cfg.eps_decay)
         score = eps * normalise_errors(errors)
         metrics = {"epsilon": eps, "novelty_mean": jnp.mean(score), "lstm_error": errors.mean()}
@@ -145,7 +163,7 @@ class LSTMNovelty(NoveltyTerm):
         self, state: LSTMState, tr: Transition, key: jax.Array, fitness: jax.Array | None = None
     ) -> tuple[LSTMState, dict[str, jax.Array]]:
         del key, fitness
-        obs, starts = tr.obs, episode_starts(tr.done)
+        obs, starts = self.observed(tr), episode_starts(tr.done)
         if not self.cfg.ae_per_env:
             return self._fit(state, obs, starts)
 
@@ -161,7 +179,8 @@ class LSTMNovelty(NoveltyTerm):
     def _fit(
         self, state: LSTMState, obs: jax.Array, starts: jax.Array
     ) -> tuple[LSTMState, dict[str, jax.Array]]:
-        """Up to ``ae_train_steps`` Adam steps on ``obs [T, B, d]``, stopping below the loss."""
+        """Up to ``ae_train_steps`` Adam steps on ``obs [T, B, d]``, stopping below the loss;
+        from the state's Adam moments, or new ones (``lstm_optimizer="fresh"``)."""
         grad_fn = jax.value_and_grad(self.loss)
         stop = self.cfg.ae_loss_stop
 
@@ -182,7 +201,10 @@ class LSTMNovelty(NoveltyTerm):
             )
             return i + jnp.where(keep, 0, 1), params, opt_state, loss
 
-        init = (jnp.int32(0), state.params, state.opt_state, jnp.float32(jnp.inf))
+        opt_state = state.opt_state
+        if self.cfg.lstm_optimizer == "fresh":
+            opt_state = self.optimizer.init(state.params)
+        init = (jnp.int32(0), state.params, opt_state, jnp.float32(jnp.inf))
         steps, params, opt_state, loss = jax.lax.while_loop(cond, body, init)
         metrics = {"lstm_loss": loss, "lstm_steps": steps.astype(jnp.float32)}
         return state.replace(params=params, opt_state=opt_state), metrics
