@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 from nsjax.config import LSTMConfig
+from nsjax.novelty import archive
 from nsjax.novelty.lstm import LSTMNovelty
 from nsjax.rollout import Transition
 
@@ -112,3 +113,49 @@ def test_a_fresh_optimizer_takes_adams_first_step_on_every_call():
     # its Adam state is a new one each call: one step counted, not two
     counts = [x for x in jax.tree.leaves(second.opt_state) if x.dtype == jnp.int32]
     assert counts and all(int(c) == 1 for c in counts)
+
+
+# --- --archive-windows -----------------------------------------------------------------------
+
+
+def test_stream_windows_run_across_episode_resets_and_lanes():
+    """5 steps x 2 lanes of one channel, state = 10 lane + t, lane 0's episode ending at t = 1:
+    the stream is 0 1 2 3 4 10 11 12 13 14, cut every 2 states (the stream's order, windows
+    across the reset at t = 1 | 2 and across the lanes at 4 | 10); episode-aligned, lane 0 gives
+    (0 1) (2 3) and lane 1 (10 11) (12 13), in the order they end."""
+    t_len, b = 5, 2
+    obs = (10.0 * jnp.arange(b)[None, :] + jnp.arange(t_len)[:, None])[..., None]
+    done = jnp.zeros((t_len, b)).at[1, 0].set(1.0)
+    tr = _transition(obs, done)._replace(next_obs=obs)
+    got, n_valid = archive.cut_windows(tr, 2, 6, stream=True)
+    assert int(n_valid) == 5
+    want = [[0, 1], [2, 3], [4, 10], [11, 12], [13, 14], [0, 1]]  # 6 asked: cycled
+    np.testing.assert_array_equal(got, want)
+    aligned, n_aligned = archive.cut_windows(tr, 2, 4)
+    assert int(n_aligned) == 4
+    np.testing.assert_array_equal(aligned, [[0, 1], [10, 11], [2, 3], [12, 13]])
+    with pytest.raises(ValueError, match="no window"):
+        archive.cut_windows(tr, 11, 1, stream=True)
+
+
+def test_the_archive_collects_stream_windows_when_asked(monkeypatch):
+    """``ArchiveConfig.archive_windows`` reaches the AE's collection: ``end_policy`` asks
+    ``collect_windows`` for stream windows under ``stream`` only."""
+    from types import SimpleNamespace
+
+    from nsjax.config import ArchiveConfig
+
+    asked = []
+
+    def collect(*args):
+        asked.append(args[-1])  # stream, collect_windows' last argument
+        return jnp.zeros((4, 8)), jnp.zeros((2,), jnp.int32)
+
+    monkeypatch.setattr(archive, "collect_windows", collect)
+    ctx = SimpleNamespace(env=None, nets=None, episode_length=8, lanes=None)
+    for windows, stream in (("episode", False), ("stream", True)):
+        cfg = ArchiveConfig(window=4, archive_hidden=(4,), archive_batches=1, archive_batch_size=4)
+        term = archive.ArchiveNovelty(dataclasses.replace(cfg, archive_windows=windows), 2, 2, 1)
+        monkeypatch.setattr(term, "add", lambda state, w, key: (state, {}))
+        term.end_policy(None, None, jax.random.key(0), ctx)
+        assert asked[-1] is stream

@@ -405,6 +405,7 @@ def collect_windows(
     lanes: int | None = None,
     channels: tuple[int, ...] = (),
     start_noise: float = 0.0,
+    stream: bool = False,
 ) -> tuple[jax.Array, jax.Array]:
     """Non-overlapping state windows of A actors (stacked parameters ``[A, ...]``), actions
     sampled (``sampled=False``: the mean action), for a linear AE's training (thesis section
@@ -423,7 +424,9 @@ def collect_windows(
     (``select_channels``; empty: all), so ``obs_dim`` above is their number. ``start_noise``
     > 0 (maze envs, ``--archive-start-noise``): each env's episodes start from the reset moved
     uniformly in ``[-start_noise, start_noise]^2`` (``nsjax.starts``; an early end restarts
-    from the same moved start).
+    from the same moved start). ``stream`` (``--archive-windows stream``, the thesis's
+    ``preprocess_states``): the windows are cut from each actor's states as one stream across
+    episode resets (``cut_windows``), so a window may span two episodes.
     """
     n_actors = jax.tree.leaves(actors)[0].shape[0]
     per_actor = -(-n_windows // n_actors)
@@ -446,7 +449,7 @@ def collect_windows(
         else:
             tr = rollout_in_passes(env, nets, params, start, key_roll, length, lanes, not sampled)
         states = select_channels(tr.next_obs, channels)
-        return cut_windows(tr._replace(next_obs=states), window, per_actor)
+        return cut_windows(tr._replace(next_obs=states), window, per_actor, stream)
 
     keys = jax.random.split(key, n_actors)
     windows, n_valid = jax.lax.map(one, (actors, keys))  # [A, per_actor, F], [A]
@@ -459,10 +462,27 @@ def select_channels(states: jax.Array, channels: tuple[int, ...]) -> jax.Array:
     return states[..., jnp.asarray(channels, jnp.int32)] if channels else states
 
 
-def cut_windows(tr: Transition, window: int, n: int) -> tuple[jax.Array, jax.Array]:
-    """The first ``n`` non-overlapping, episode-aligned windows of ``tr.next_obs [T, B, d]``
-    (cycled when fewer exist): ``([n, window * d], n_valid [])``."""
+def cut_windows(
+    tr: Transition, window: int, n: int, stream: bool = False
+) -> tuple[jax.Array, jax.Array]:
+    """The first ``n`` non-overlapping windows of ``tr.next_obs [T, B, d]`` (cycled when fewer
+    exist): ``([n, window * d], n_valid [])``.
+
+    By default episode-aligned: each episode is cut from its first step, a partial window at
+    its end dropped, the windows in the order they end (row ``t * B + env``). ``stream``: lane
+    0's T states, then lane 1's, ..., as one stream of ``B * T`` states across episode resets,
+    cut every ``window`` states (a window may span two episodes, or two lanes; a partial window
+    at the stream's end is dropped), as the thesis's ``preprocess_states`` cut its collected
+    states.
+    """
     t_len, b, d = tr.next_obs.shape
+    if stream:
+        n_valid = (t_len * b) // window
+        if n_valid == 0:
+            raise ValueError(f"{t_len * b} states make no window of {window}")
+        flat = jnp.swapaxes(tr.next_obs, 0, 1).reshape(t_len * b, d)[: n_valid * window]
+        windows = flat.reshape(n_valid, window * d)
+        return windows[jnp.arange(n) % n_valid], jnp.int32(n_valid)
 
     def count(prev, dn):
         c = prev + 1
@@ -694,6 +714,7 @@ class ArchiveNovelty(NoveltyTerm):
             ctx.lanes,
             self.channels,
             self.cfg.archive_start_noise,
+            self.cfg.archive_windows == "stream",
         )
         state, metrics = self.add(state, windows, key_train)
         metrics["ae_windows_valid"] = n_valid
