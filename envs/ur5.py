@@ -14,6 +14,21 @@ eq. 13) ``exp(-d) - 1.0 * o + 5 (d_prev - d)``, ``d`` the distance to the target
 ``o = 2 arccos |q . q_target|`` the angle between the EE and target orientations; success when
 ``d < 0.05`` and ``o < 0.2617`` rad: a bonus of 2000 and the episode ends. 512 steps per episode.
 Behaviour: the EE's (x, y). No ground plane (nothing to collide with; resets are exact).
+
+Two options give the thesis's code (docs/THESIS.md "The thesis's code as options"), the run
+config's ``ur5_base`` and ``ur5_collision_penalty`` (``UR5.config_options``):
+
+* ``base="thesis"``: the arm turned by pi about z in the world, so the UR controller's base
+  frame (this URDF's ``base``, which is ``base_link`` turned by pi) is the world's, as the
+  thesis loaded ``ur5e.urdf`` with base rpy 0. The same world poses are reached with the
+  shoulder pan turned by pi (the IK configuration of the joint angles does not change), and the
+  EE yaw of the neutral pose is pi, where PyBullet's Euler angles wrap to -pi: the yaw of the
+  observation jumps between +-pi near it (nsjax's neutral yaw is 0, far from the wrap);
+* ``collision_penalty=P > 0``: a table under the arm (``TABLE``: panda-gym's, the thesis's env's
+  ancestor, placed under the arm as PandaReach places it; its top the base's plane z = 0) and
+  the URDF's self-collision (adjacent links excepted); a step after which a link touches the
+  table (the base link, which stands on it, excepted) or another link gets the reward -P and
+  ends the episode (``info['collision']``), as the thesis's code gave -500.
 """
 
 from __future__ import annotations
@@ -43,6 +58,12 @@ JOINTS = (
     "wrist_3_joint",
 )
 EE_LINK = "tool0"
+#: the link fixed to the world that stands on the table (its contacts with it do not count)
+BASE_LINK = "base_link"
+#: the arm's base orientations (``UR5Reach(base=...)``): nsjax's, or turned by pi about z
+BASES = ("nsjax", "thesis")
+#: the table of ``collision_penalty``: half extents and centre (metres, world frame)
+TABLE = {"half_extents": (0.55, 0.35, 0.2), "centre": (0.3, 0.0, -0.2)}
 
 
 def ur5_urdf_path() -> tuple[str, str]:
@@ -100,7 +121,13 @@ class UR5Reach(gym.Env):
         success_bonus: float = 2000.0,
         orientation_weight: float = 1.0,
         progress_weight: float = 5.0,
+        base: str = "nsjax",
+        collision_penalty: float = 0.0,
     ):
+        if base not in BASES:
+            raise ValueError(f"base must be one of {', '.join(BASES)}, not {base!r}")
+        if not collision_penalty >= 0:
+            raise ValueError(f"collision_penalty must be 0 (off) or more, not {collision_penalty}")
         with _quiet_stdout():
             import pybullet
             from pybullet_utils import bullet_client
@@ -116,7 +143,24 @@ class UR5Reach(gym.Env):
         # DIRECT mode draws nothing (10x faster load without the visual meshes); the URDF's
         # inertia tensors, not ones recomputed from the collision meshes
         flags = self.p.URDF_IGNORE_VISUAL_SHAPES | self.p.URDF_USE_INERTIA_FROM_FILE
-        self.robot = self.p.loadURDF(urdf, useFixedBase=True, flags=flags)
+        self.collision_penalty = float(collision_penalty)
+        if self.collision_penalty > 0:
+            flags |= self.p.URDF_USE_SELF_COLLISION  # parent-child pairs excluded (PyBullet)
+        yaw = np.pi if base == "thesis" else 0.0
+        self.robot = self.p.loadURDF(
+            urdf,
+            baseOrientation=self.p.getQuaternionFromEuler([0.0, 0.0, yaw]),
+            useFixedBase=True,
+            flags=flags,
+        )
+        self.table = None
+        if self.collision_penalty > 0:
+            shape = self.p.createCollisionShape(
+                self.p.GEOM_BOX, halfExtents=list(TABLE["half_extents"])
+            )
+            self.table = self.p.createMultiBody(
+                baseMass=0.0, baseCollisionShapeIndex=shape, basePosition=list(TABLE["centre"])
+            )
         names = {}
         for j in range(self.p.getNumJoints(self.robot)):
             info = self.p.getJointInfo(self.robot, j)
@@ -124,6 +168,7 @@ class UR5Reach(gym.Env):
             names[info[12].decode()] = j  # child link name -> its joint index (= link index)
         self.joints = [names[n] for n in JOINTS]
         self.ee = names[EE_LINK]
+        self.base_link = names[BASE_LINK]
         self.forces = [self.p.getJointInfo(self.robot, j)[10] for j in self.joints]
         self.target_pos = np.asarray(target_pos, np.float64)
         self.target_quat = np.asarray(
@@ -159,6 +204,17 @@ class UR5Reach(gym.Env):
         euler = self.pb.getEulerFromQuaternion(self.quat, physicsClientId=self.cid)
         return np.concatenate([self.pos, euler, self.q]).astype(np.float32)
 
+    def collided(self) -> bool:
+        """Whether, after the last physics step, a link touches the table (the base link
+        excepted) or another link (False without ``collision_penalty``)."""
+        if self.table is None:
+            return False
+        pb, cid = self.pb, self.cid
+        table = pb.getContactPoints(self.robot, self.table, physicsClientId=cid)
+        if any(c[3] != self.base_link for c in table):
+            return True
+        return bool(pb.getContactPoints(self.robot, self.robot, physicsClientId=cid))
+
     def _drive(self, target) -> None:
         self.pb.setJointMotorControlArray(
             self.robot,
@@ -191,8 +247,13 @@ class UR5Reach(gym.Env):
         success = d < self.success_distance and o < self.success_angle
         if success:
             reward += self.success_bonus
+        collision = self.collided()
+        if collision:  # the thesis's code: -500, and the episode ends
+            success, reward = False, -self.collision_penalty
         info = {"success": success, "distance": d, "orientation_error": o}
-        return obs, float(reward), success, False, info
+        if self.table is not None:
+            info["collision"] = collision
+        return obs, float(reward), success or collision, False, info
 
     def close(self):
         if self.p is not None:
@@ -211,7 +272,9 @@ def reach_success(info: dict) -> bool:
 
 class UR5(HostEnv):
     """The UR5 reach task as an nsjax env; ``workers`` processes step it (0: this process).
-    Metrics: ``{'success'}``. ``overrides`` go to ``UR5Reach``."""
+    Metrics: ``{'success'}``. ``ur5_base`` and ``ur5_collision_penalty`` (the run config's
+    fields of the same names) are ``UR5Reach``'s ``base`` and ``collision_penalty``; other
+    ``overrides`` go to ``UR5Reach`` as they are."""
 
     episode_length = 512
     has_success = True
@@ -221,6 +284,8 @@ class UR5(HostEnv):
     default_iterations, default_n_steps = 250, 512
     #: the 8 analytic inverse-kinematics solutions of the final joint angles (Table 11)
     configurations = 8
+    #: the run config's fields its constructor takes (the thesis's base and collisions)
+    config_options = ("ur5_base", "ur5_collision_penalty")
 
     @classmethod
     def configuration(cls, obs) -> int:
@@ -229,6 +294,16 @@ class UR5(HostEnv):
 
         return int(ik_configuration(np.asarray(obs)[UR5_JOINTS]))
 
-    def __init__(self, workers: int | str = 0, **overrides):
+    def __init__(
+        self,
+        workers: int | str = 0,
+        ur5_base: str = "nsjax",
+        ur5_collision_penalty: float = 0.0,
+        **overrides,
+    ):
+        if ur5_base != "nsjax":
+            overrides["base"] = ur5_base
+        if ur5_collision_penalty:
+            overrides["collision_penalty"] = float(ur5_collision_penalty)
         spec = GymSpec(make=UR5Reach, behavior=ee_xy, kwargs=overrides, success=reach_success)
         super().__init__(spec, workers)

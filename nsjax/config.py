@@ -32,6 +32,8 @@ LSTM_KERNELS = ("auto", "jax", "numba")
 LSTM_SCORE_WINDOWS = ("nsjax", "thesis")
 LSTM_OPTIMIZERS = ("persistent", "fresh")
 ARCHIVE_WINDOWS = ("episode", "stream")
+#: the UR5's base orientations (envs.ur5.BASES)
+UR5_BASES = ("nsjax", "thesis")
 
 
 def _f(default: Any, help: str, **kw) -> Any:
@@ -242,6 +244,22 @@ class RunConfig:
     n_steps: int = _f(1024, "steps per env per rollout (Table 10 default per env)")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
+    ur5_base: str = _f(
+        "nsjax",
+        "ur5 only: the arm's base: nsjax (the URDF's base_link at the world's origin) or thesis "
+        "(turned by pi about z, the UR base frame the world's, as the thesis loaded ur5e.urdf "
+        "with base rpy 0; the neutral pose's EE yaw is then pi, where the observation's Euler "
+        "yaw wraps to -pi)",
+        choices=UR5_BASES,
+        env_option=True,
+    )
+    ur5_collision_penalty: float = _f(
+        0.0,
+        "ur5 only: P > 0 puts a table under the arm and turns on self-collision; a step that "
+        "leaves the arm touching the table or itself gets the reward -P and ends the episode "
+        "(the thesis's code: 500); 0: no table, no self-collision",
+        env_option=True,
+    )
     env_kwargs: str = _f(
         "",
         "gym:ID and module:attr envs: keyword arguments of gymnasium.make or of the factory, a "
@@ -425,6 +443,23 @@ def _start_noise_checks(
     )
 
 
+def _env_option_checks(cfg: RunConfig, facts: Any) -> list[tuple[bool, str]]:
+    """An env's own option (a field marked ``env_option``) set away from its default must be
+    one the env takes (its ``config_options``)."""
+    takes = getattr(facts, "config_options", ())
+    out = []
+    for f in dataclasses.fields(RunConfig):
+        if f.metadata.get("env_option") and getattr(cfg, f.name) != f.default:
+            out.append(
+                (
+                    f.name in takes,
+                    f"{_flag(f.name)} is an option of an env that takes it "
+                    f"({f.metadata['help'].split(':')[0]}), not --env {cfg.env}; drop it",
+                )
+            )
+    return out
+
+
 def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
     """``[(ok, one-line fix), ...]``: the checks of a run config that hold whatever its novelty
     mode (``nsjax.novelty.modes.validate`` adds the mode's own and raises)."""
@@ -441,6 +476,11 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             cfg.fitness or "fitness" in getattr(facts, "config_options", ()),
             f"--no-fitness applies to an env that takes it (the Open Maze), not --env {cfg.env}; "
             "drop it",
+        ),
+        *_env_option_checks(cfg, facts),
+        (
+            cfg.ur5_collision_penalty >= 0,
+            f"--ur5-collision-penalty must be 0 (off) or more, got {cfg.ur5_collision_penalty}",
         ),
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),

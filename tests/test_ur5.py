@@ -167,3 +167,61 @@ def test_identical_evaluation_episodes_run_once_with_the_same_numbers():
         np.testing.assert_array_equal(a, b)
     assert ev.ret.shape == (3,) and np.all(ev.ret == ev_ref.ret[0]) and np.ptp(tr.reward) > 0
     assert stepped == (2 + 1) * 8 and stepped_ref == (2 + 3) * 8
+
+
+def test_the_thesis_base_and_collisions(arm):
+    """``base="thesis"``: the arm turned by pi about z, so the neutral pose's EE is the
+    default's turned by pi (x, y negated) and its Euler yaw 0 + pi, at PyBullet's wrap (+-pi);
+    the joint angles' IK configuration is the same. ``collision_penalty=500``: at the neutral
+    pose nothing touches (the base link stands on the table), a pose with the forearm through
+    the table top gives -500 and ends the episode, as one folding the arm onto itself does."""
+    thesis = UR5Reach(base="thesis", collision_penalty=500.0)
+    try:
+        default_obs, _ = arm.reset()
+        obs, _ = thesis.reset()
+        np.testing.assert_allclose(obs[:2], -default_obs[:2], atol=1e-6)
+        np.testing.assert_allclose(obs[2], default_obs[2], atol=1e-6)
+        assert abs(default_obs[5]) < 1e-6 and abs(abs(obs[5]) - np.pi) < 1e-5
+        np.testing.assert_array_equal(obs[6:], default_obs[6:])  # the same joint angles
+        assert kin.ik_configuration(obs[6:]) == kin.ik_configuration(default_obs[6:])
+        obs, reward, term, _, info = thesis.step(np.zeros(6))
+        assert not term and not info["collision"] and reward > -10
+        # the upper arm level towards +x (the pan turned by pi on the turned base), the forearm
+        # down through the table top; then the elbow folded onto the upper arm
+        for q in ([np.pi, 0.0, np.pi / 2, 0.0, 0.0, 0.0], [0.0, -np.pi / 2, 2.8, 0.0, 0.0, 0.0]):
+            thesis.reset()
+            _set(thesis, q)
+            thesis.observe()
+            obs, reward, term, trunc, info = thesis.step(np.zeros(6))
+            assert info["collision"] and term and not trunc and not info["success"]
+            assert reward == -500.0
+        # the default has no table: the same pose is no collision, and no key says so
+        arm.reset()
+        _set(arm, [0.0, 0.0, np.pi / 2, 0.0, 0.0, 0.0])
+        arm.observe()
+        _, _, term, _, info = arm.step(np.zeros(6))
+        assert "collision" not in info and not term
+    finally:
+        thesis.close()
+    with pytest.raises(ValueError, match="base must be one of"):
+        UR5Reach(base="rotated")
+
+
+def test_the_ur5_options_reach_the_env_from_the_run_config():
+    """The run config's ``ur5_base`` and ``ur5_collision_penalty`` are the UR5's
+    ``config_options``; on another env they are refused in one line."""
+    from nsjax import config as config_lib
+    from nsjax.novelty import modes
+
+    assert envs.info("ur5").config_options == ("ur5_base", "ur5_collision_penalty")
+    cfg = config_lib.RunConfig.for_env("ur5", ur5_base="thesis", ur5_collision_penalty=500.0)
+    modes.validate(cfg)
+    env = config_lib.make_env(cfg, workers=0).unwrapped  # the UR5, nothing stepped yet
+    assert env.spec.kwargs == {"base": "thesis", "collision_penalty": 500.0}
+    default = config_lib.make_env(config_lib.RunConfig.for_env("ur5"), workers=0).unwrapped
+    assert default.spec.kwargs == {}  # the defaults: UR5Reach() as before
+    for bad in ({"ur5_base": "thesis"}, {"ur5_collision_penalty": 500.0}):
+        with pytest.raises(ValueError, match="drop it"):
+            modes.validate(config_lib.RunConfig.for_env("maze", **bad))
+    with pytest.raises(ValueError, match="0 \\(off\\) or more"):
+        modes.validate(config_lib.RunConfig.for_env("ur5", ur5_collision_penalty=-1.0))
