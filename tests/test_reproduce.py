@@ -453,3 +453,116 @@ def test_a_check_run_never_replaces_the_published_report(tmp_path, capsys):
     assert docblocks.REPORT.read_bytes() == before
     ns = reproduce.parse_args(["--quick", "--out", str(tmp_path / "o")])
     assert ns.report == "" and not ns.publish
+
+
+# --- the thesis-code arm (issue 36) ----------------------------------------------------------
+
+
+def test_the_thesis_code_arm_adds_the_differences_that_apply(tmp_path):
+    """``in_arm``: the default arm is the experiment itself; ``thesis-code`` puts in the code
+    arm and the options of the experiment's mode (archive, LSTM-AE) and env (the UR5), under a
+    name and run directory of its own, in every profile; fitness alone, and an experiment whose
+    thesis-code run is another's, have none."""
+    exps = {e.name: e for e in experiments.EXPERIMENTS}
+    arm = {n: experiments.in_arm(e, "thesis-code") for n, e in exps.items()}
+    assert arm["maze-none"] is None and arm["swimmer-none"] is None
+    assert arm["maze-ae-p5-code"] is None  # maze-ae-p5's thesis-code run has its flags
+    lstm, both, ur5 = arm["open-lstm-fit"], arm["open-both-fit-p10"], arm["ur5-ae-p8"]
+    assert lstm.name == "open-lstm-fit-thesis-code" and lstm.default == "open-lstm-fit"
+    assert lstm.arm == "thesis-code" and lstm.figures == exps["open-lstm-fit"].figures
+    flags = " ".join(lstm.flags)
+    assert "--lstm-score-window thesis --lstm-optimizer fresh" in flags
+    assert "--alpha-fitness" not in flags  # the archive's options: not the LSTM-AE's
+    flags = " ".join(both.flags)
+    assert "--lstm-optimizer fresh" in flags and "--archive-windows stream" in flags
+    assert "--alpha-reset code" in flags and "--no-archive-shuffle" in flags
+    assert "--ur5-base thesis --ur5-collision-penalty 500" in " ".join(ur5.flags)
+    code = experiments.override(exps["maze-ae-p5-code"].flags, ("--archive-windows", "stream"))
+    assert list(arm["maze-ae-p5"].flags) == code
+    assert experiments.in_arm(exps["maze-none"], "default") is exps["maze-none"]
+    with pytest.raises(ValueError, match="--arm"):
+        experiments.in_arm(exps["maze-none"], "literal")
+    names = [e.name for e in experiments.EXPERIMENTS] + [a.name for a in arm.values() if a]
+    assert len(names) == len(set(names))  # no two runs share a directory
+    for a in filter(None, arm.values()):
+        for profile in ("full", "quick", "tiny"):
+            got = reproduce.expected_config(
+                experiments.train_flags(a, profile, None, 0), tmp_path / a.name
+            )
+            base = reproduce.expected_config(
+                experiments.train_flags(exps[a.default], profile, None, 0), tmp_path / a.name
+            )
+            assert got != base and got["seeds"] == base["seeds"]
+            assert got["iterations"] == base["iterations"]  # the profile's sizes, both arms
+
+
+def test_list_names_both_arms_and_a_bad_arm_is_refused(tmp_path, capsys):
+    out = tmp_path / "never"
+    argv = ["--only", "maze-lstm", "--arm", "thesis-code", "--list", "--out", str(out)]
+    assert reproduce.main(argv) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert [line.split()[1] for line in listed] == [
+        "maze-none",
+        "maze-lstm",
+        "maze-lstm-thesis-code",
+    ]
+    assert "--lstm-score-window thesis" in listed[2] and "--lstm" not in listed[1]
+    with pytest.raises(SystemExit) as e:
+        reproduce.main(["--arm", "literal", "--out", str(out)])
+    assert e.value.code == 2 and "invalid choice" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_a_report_of_two_arms_puts_them_side_by_side(tmp_path):
+    """``write_report`` with ``arms``: one line per figure, each arm's mean, interval and
+    seeds in its own column; an experiment with no thesis-code run says so."""
+    rep = json.loads(docblocks.REPORT.read_text())
+    base = [r for r in rep["rows"] if r["table"] == "open-unique"]
+    rows = []
+    for r in base:
+        rows.append(dict(r, arm="default", default_experiment=r["experiment"]))
+        if r["experiment"] != "open-none-fit":
+            rows.append(
+                dict(
+                    r,
+                    arm="thesis-code",
+                    default_experiment=r["experiment"],
+                    experiment=r["experiment"] + "-thesis-code",
+                    mean=1.25,
+                    per_seed=[1.0, 1.5],
+                    run_dir=r["run_dir"] + "-thesis-code",
+                )
+            )
+    two = dict(rep, rows=rows, arms=["default", "thesis-code"], tables=["open-unique"])
+    report.write_report(two, tmp_path / "R.md")
+    md = (tmp_path / "R.md").read_text()
+    assert "| default: mean [95% interval]; per seed | thesis-code: mean" in md
+    lines = [x for x in md.splitlines() if x.startswith("| Open Maze")]
+    assert len(lines) == len(base)  # one line per figure, not per run
+    lstm = next(x for x in lines if x.startswith("| Open Maze, LSTM-AE + fitness |"))
+    assert f"**{report._fmt(base[2]['mean'])}**" in lstm and "**1.25**" in lstm
+    assert "1.00, 1.50" in lstm and "open-lstm-fit-thesis-code`" in lstm
+    none = next(x for x in lines if x.startswith("| Open Maze, fitness only |"))
+    assert "no difference applies" in none
+    # one arm: the report as before, a column of means
+    report.write_report(dict(rep, rows=base), tmp_path / "One.md")
+    assert "thesis-code" not in (tmp_path / "One.md").read_text()
+
+
+@pytest.mark.slow
+def test_the_thesis_code_arm_end_to_end(tmp_path):
+    """``--arm thesis-code`` on the tests' sizes: the default's run and the thesis-code run in
+    their own directories, the latter's config with the differences, both in the report."""
+    out, md = tmp_path / "runs", tmp_path / "R.md"
+    argv = ["--tiny", "--only", "open-lstm-fit", "--procs", "1", "--no-plots"]
+    assert (
+        reproduce.main(argv + ["--arm", "thesis-code", "--out", str(out), "--report", str(md)]) == 0
+    )
+    rep = _read(md)
+    assert rep["arms"] == ["default", "thesis-code"] and rep["runs_trained"] == 2
+    assert {r["arm"] for r in rep["rows"]} == {"default", "thesis-code"}
+    default = rundir.load(out / "open-lstm-fit").config.lstm
+    thesis = rundir.load(out / "open-lstm-fit-thesis-code").config.lstm
+    assert (default.lstm_score_window, default.lstm_optimizer) == ("nsjax", "persistent")
+    assert (thesis.lstm_score_window, thesis.lstm_optimizer) == ("thesis", "fresh")
+    assert "thesis-code: mean" in md.read_text()

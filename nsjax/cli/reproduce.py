@@ -12,7 +12,9 @@ suite's children (each resumable) and exits 143.
 
 Profiles: ``full`` (the thesis's sizes, hours on a 2-core CPU), ``--quick`` (smaller sizes,
 labelled as such in the report: checks that everything runs) and a hidden ``--tiny`` (the
-tests' sizes).
+tests' sizes). ``--arm thesis-code`` adds to each chosen experiment its thesis-code run
+(``experiments.in_arm``: the thesis's code's differences, in ``<out>/<name>-thesis-code``),
+in any profile; the report puts the two arms side by side.
 """
 
 from __future__ import annotations
@@ -30,7 +32,7 @@ from pathlib import Path
 from nsjax.driver.provenance import commit, machine
 from nsjax.driver.runtime import use_cache
 from nsjax.reproduction import docblocks
-from nsjax.reproduction.experiments import EXPERIMENTS, TABLES, train_flags
+from nsjax.reproduction.experiments import ARMS, EXPERIMENTS, TABLES, in_arm, train_flags
 from nsjax.reproduction.jobs import Job, comparable, move_aside, settle
 from nsjax.reproduction.report import ROOT, evaluate_job, figure_rows, write_report
 from nsjax.reproduction.schedule import train_all
@@ -104,6 +106,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "one per available core on a CPU, 1 on an accelerator; 1 trains in this "
         "process)",
     )
+    p.add_argument(
+        "--arm",
+        choices=ARMS,
+        default="default",
+        help="default: the experiments as listed; thesis-code: each also with the thesis's "
+        "code's differences (issue 20's code arm, --archive-windows stream, --lstm-score-window "
+        "thesis, --lstm-optimizer fresh, the UR5's --ur5-base thesis and "
+        "--ur5-collision-penalty 500; those that apply to its mode and env), in a run "
+        "directory of its own (<name>-thesis-code), the report showing the two arms side by "
+        "side (docs/THESIS.md)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip eval.py's PNG figures")
     p.add_argument("--list", action="store_true", help="print the experiments and exit")
     return p.parse_args(argv)
@@ -136,10 +149,13 @@ def main(argv: list[str] | None = None) -> int:
         return _bad("--quick and --tiny are two profiles: pick one")
     profile = "tiny" if ns.tiny else "quick" if ns.quick else "full"
     out = Path(ns.out or ("runs/reproduce" if profile == "full" else f"runs/reproduce-{profile}"))
-    exps = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]
+    chosen = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]
+    exps = list(chosen)
+    if ns.arm != "default":  # each experiment, then its run in the other arm where it has one
+        exps = [x for e in chosen for x in (e, in_arm(e, ns.arm)) if x is not None]
     published = docblocks.REPORT.with_suffix(".md")
     report_path = published if ns.publish else Path(ns.report or out / "REPRODUCTION.md")
-    partial = profile != "full" or len(exps) < len(EXPERIMENTS) or ns.seeds or ns.seed != 0
+    partial = profile != "full" or len(chosen) < len(EXPERIMENTS) or ns.seeds or ns.seed != 0
     if report_path.resolve() == published.resolve() and partial and not ns.list:
         return _bad(
             f"{published.relative_to(ROOT)} and the README's and RESULTS's tables hold the full "
@@ -150,7 +166,7 @@ def main(argv: list[str] | None = None) -> int:
     if ns.list:
         for e in exps:
             flags = " ".join(train_flags(e, profile, ns.seeds, ns.seed))
-            print(f"{e.table:13} {e.name:22} train.py {flags}")
+            print(f"{e.table:13} {e.name:34} train.py {flags}")
         return 0
     t0 = time.perf_counter()
     cache = (out / "xla-cache").absolute()
@@ -250,6 +266,7 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         "runs_reused": sum(j.state == "done" and not j.trained for j in jobs),
         "runs_failed": [j.exp.name for j in failed],
         "tables": sorted({j.exp.table for j in jobs}, key=list(TABLES).index),
+        "arms": sorted({j.exp.arm for j in jobs}, key=list(ARMS).index),
         "rows": rows,
     }
     js = write_report(report, Path(ns.report))

@@ -76,8 +76,10 @@ def block(report: dict, table: str) -> str:
         "|---|---|---|---|---|---:|",
     ]
     for r in rows:
+        arm = r.get("arm", "default")
+        title = r["title"] + ("" if arm == "default" else f" ({arm} arm)")
         lines.append(
-            f"| {r['title']} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {_ci(r)} "
+            f"| {title} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {_ci(r)} "
             f"| {r['seeds'][0]}-{r['seeds'][-1]} | {r['runs']} |"
         )
     if table != "all":

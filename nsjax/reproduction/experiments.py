@@ -4,10 +4,15 @@
 (``Figure``), the thesis's number and where it comes from. ``TABLES`` names the groups that
 ``--only`` picks; ``train_flags`` gives an experiment's train.py flags for a profile (``full``:
 the thesis's sizes, ``quick``: smaller, ``tiny``: the tests').
+
+``ARMS``: the default arm (the flags above) and ``thesis-code``, the same experiments with the
+thesis's code's differences (``in_arm``: issue 20's code arm plus issue 36's options, the ones
+that apply to the experiment's novelty mode and env), each in a run directory of its own.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -67,6 +72,11 @@ class Experiment:
     quick_seeds: int = 2
     ik_sampled: int = 0  # eval.py --ik-sampled (UR5)
     threshold: float = 2.5  # eval.py --threshold
+    #: whether the thesis-code arm has a run of its own (``in_arm``); False for an experiment
+    #: whose thesis-code run would be another's
+    thesis_code: bool = True
+    arm: str = "default"  # the arm it belongs to (ARMS)
+    default: str = ""  # in another arm: the default arm's experiment it mirrors
 
     def is_archive(self) -> bool:
         return any(m in self.flags for m in ("ae", "both"))
@@ -94,6 +104,24 @@ ARCHIVE_Q = ("--archive-batches", "15", "--archive-actors", "4")
 #: "The thesis's text, its code, and nsjax's options"): Table 12's recipe, not the default
 CODE_ARM = ("--alpha-fitness", "mixed", "--alpha-reset", "code", "--novelty-stats", "per-env")
 CODE_ARM += ("--no-archive-sampled", "--no-archive-shuffle")
+
+
+#: the arms of ``python -m nsjax.reproduce --arm`` (``in_arm``)
+ARMS = ("default", "thesis-code")
+#: a thesis-code run's directory and experiment name: the default's with this suffix
+ARM_SUFFIX = {"default": "", "thesis-code": "-thesis-code"}
+#: the thesis-code arm's flags (docs/THESIS.md "The thesis's code as options"), by the novelty
+#: mode whose term they change and by env: the archive's (the code arm and its stream windows)
+#: and the LSTM-AE's (the scored window, a fresh Adam per training call); the UR5's base and
+#: collisions. The counting rules are the evaluation's, in every arm's report
+THESIS_CODE_ARCHIVE = CODE_ARM + ("--archive-windows", "stream")
+THESIS_CODE_LSTM = ("--lstm-score-window", "thesis", "--lstm-optimizer", "fresh")
+THESIS_CODE_MODE = {
+    "ae": THESIS_CODE_ARCHIVE,
+    "lstm": THESIS_CODE_LSTM,
+    "both": THESIS_CODE_ARCHIVE + THESIS_CODE_LSTM,
+}
+THESIS_CODE_ENV = {"ur5": ("--ur5-base", "thesis", "--ur5-collision-penalty", "500")}
 
 
 #: the host envs' (ur5, walker) quick profile: 2 policies of 2 short iterations
@@ -277,6 +305,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         ("--env", "maze", "--novelty", "ae", "--policies", "5") + CODE_ARM,
         (TABLE12_THESIS_MODELS,),
         quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
+        thesis_code=False,  # its thesis-code run is maze-ae-p5's (the same flags)
     ),
     # -- Deceptive Maze, archive + LSTM-AE, 2 policies (section 8.2)
     Experiment(
@@ -453,6 +482,40 @@ def override(flags: Sequence[str], extra: Sequence[str]) -> list[str]:
         else:
             groups.append(g)
     return [f for g in groups for f in g]
+
+
+def _value(flags: Sequence[str], name: str) -> str | None:
+    """The value of flag ``name`` in ``flags`` (None when absent)."""
+    for g in _groups(flags):
+        if g[0] == name and len(g) > 1:
+            return g[1]
+    return None
+
+
+def thesis_code_flags(exp: Experiment) -> tuple[str, ...]:
+    """The thesis-code arm's flags that apply to ``exp``: its novelty mode's and its env's."""
+    mode, env = _value(exp.flags, "--novelty"), _value(exp.flags, "--env")
+    return THESIS_CODE_MODE.get(mode or "", ()) + THESIS_CODE_ENV.get(env or "", ())
+
+
+def in_arm(exp: Experiment, arm: str) -> Experiment | None:
+    """``exp`` in ``arm``: itself in the default arm; in ``thesis-code`` the same experiment
+    with ``thesis_code_flags`` put in, named (and stored) with ``ARM_SUFFIX``; None when none
+    applies (fitness alone) or its run would be another's (``Experiment.thesis_code``)."""
+    if arm not in ARMS:
+        raise ValueError(f"--arm {arm}: choose one of {', '.join(ARMS)}")
+    if arm == "default":
+        return exp
+    extra = thesis_code_flags(exp)
+    if not extra or not exp.thesis_code:
+        return None
+    return dataclasses.replace(
+        exp,
+        name=exp.name + ARM_SUFFIX[arm],
+        flags=tuple(override(exp.flags, extra)),
+        arm=arm,
+        default=exp.name,
+    )
 
 
 def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> list[str]:

@@ -3,7 +3,8 @@
 
 Each row of the report is one figure: the thesis's value, nsjax's mean over seeds with a 95%
 percentile bootstrap interval (``nsjax.analysis.stats``), the seeds, the number of runs, the
-run's wall time, the commit and machine, the run directory and its figures.
+run's wall time, the commit and machine, the run directory and its figures. A report of two
+arms (``--arm thesis-code``) puts each figure's two runs side by side in one line.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
             {
                 "table": job.exp.table,
                 "experiment": job.exp.name,
+                "arm": job.exp.arm,
+                "default_experiment": job.exp.default or job.exp.name,
                 "title": job.exp.title,
                 "figure": fig.label.format(k=result["aggregate"]["snapshots"]),
                 "metric": fig.metric,
@@ -87,6 +90,75 @@ def _fmt(x: Any) -> str:
     if isinstance(x, float):
         return f"{x:.2f}" if abs(x) < 1000 else f"{x:,.0f}"
     return str(x)
+
+
+def _ci(r: dict) -> str:
+    if r["mean"] is None:
+        return "-"
+    out = f"**{_fmt(r['mean'])}** [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]"
+    if r["values"] != r["runs"]:
+        out += f" ({r['values']} of {r['runs']} runs)"
+    return out
+
+
+def _seeds(r: dict) -> str:
+    return f"{r['seeds'][0]}-{r['seeds'][-1]} ({r['base_seed']})"
+
+
+def _one_arm(rows: list[dict]) -> list[str]:
+    """A table's lines: a row per figure."""
+    lines = [
+        "| experiment | figure | thesis (source) | nsjax mean "
+        "[95% interval] | per seed | seeds (base) | runs | wall s | run |",
+        "|---|---|---|---|---|---|---:|---:|---|",
+    ]
+    for r in rows:
+        per = ", ".join(_fmt(v) for v in r["per_seed"])
+        lines.append(
+            f"| {r['title']} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {_ci(r)} "
+            f"| {per} | {_seeds(r)} | {r['runs']} | {r['wall_s']:.0f} | `{r['run_dir']}` |"
+        )
+    return lines
+
+
+def _side_by_side(rows: list[dict], arms: list[str]) -> list[str]:
+    """A table's lines for a report of several arms: a row per figure of a default-arm
+    experiment, each arm's mean, interval and per-seed values side by side (an experiment that
+    has no run of its own in an arm, where none of its differences applies, says so)."""
+    by = {
+        (r.get("arm", "default"), r.get("default_experiment", r["experiment"]), r["figure"]): r
+        for r in rows
+    }
+    keys = list(
+        dict.fromkeys((r.get("default_experiment", r["experiment"]), r["figure"]) for r in rows)
+    )
+    head = " | ".join(f"{a}: mean [95% interval]; per seed" for a in arms)
+    lines = [
+        f"| experiment | figure | thesis (source) | {head} | seeds (base) | runs | wall s | runs |",
+        "|---|---|---|" + "---|" * len(arms) + "---|---:|---:|---|",
+    ]
+    for exp, figure in keys:
+        got = [by.get((a, exp, figure)) for a in arms]
+        first = next(r for r in got if r is not None)
+        cells = []
+        for a, r in zip(arms, got, strict=True):
+            if r is None:
+                cells.append(
+                    "(the default's run: no difference applies)" if a != "default" else "-"
+                )
+            else:
+                cells.append(f"{_ci(r)}; {', '.join(_fmt(v) for v in r['per_seed'])}")
+        present = [r for r in got if r is not None]
+        lines.append(
+            f"| {first['title']} | {figure} | {first['thesis_text']} ({first['source']}) | "
+            + " | ".join(cells)
+            + f" | {_seeds(first)} | {' / '.join(str(r['runs']) for r in present)} | "
+            + " / ".join(f"{r['wall_s']:.0f}" for r in present)
+            + " | "
+            + ", ".join(f"`{r['run_dir']}`" for r in present)
+            + " |"
+        )
+    return lines
 
 
 def write_report(report: dict, md_path: Path) -> Path:
@@ -136,31 +208,21 @@ def write_report(report: dict, md_path: Path) -> Path:
         "run's compile + training seconds (summary.json).",
         "",
     ]
+    if len(report.get("arms", ["default"])) > 1:
+        lines += [
+            "Arms side by side: `default` (the flags of each command without a suffix) and "
+            "`thesis-code` (`--arm thesis-code`: the same experiment with the thesis's code's "
+            'differences that apply to it, run `<name>-thesis-code`; docs/THESIS.md "The '
+            "thesis's code as options\"); runs and walls are given per arm.",
+            "",
+        ]
+    arms = report.get("arms", ["default"])
     for table, heading in TABLES.items():
         rows = [r for r in report["rows"] if r["table"] == table]
         if not rows:
             continue
-        lines += [
-            f"## {heading}",
-            "",
-            "| experiment | figure | thesis (source) | nsjax mean "
-            "[95% interval] | per seed | seeds (base) | runs | wall s | run |",
-            "|---|---|---|---|---|---|---:|---:|---|",
-        ]
-        for r in rows:
-            ci = (
-                f"**{_fmt(r['mean'])}** [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]"
-                if r["mean"] is not None
-                else "-"
-            )
-            if r["values"] != r["runs"]:
-                ci += f" ({r['values']} of {r['runs']} runs)"
-            seeds = f"{r['seeds'][0]}-{r['seeds'][-1]} ({r['base_seed']})"
-            per = ", ".join(_fmt(v) for v in r["per_seed"])
-            lines.append(
-                f"| {r['title']} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {ci} "
-                f"| {per} | {seeds} | {r['runs']} | {r['wall_s']:.0f} | `{r['run_dir']}` |"
-            )
+        lines += [f"## {heading}", ""]
+        lines += _side_by_side(rows, arms) if len(arms) > 1 else _one_arm(rows)
         lines.append("")
         for cmd in dict.fromkeys(r["command"] for r in rows):
             lines.append(f"    {cmd}")
