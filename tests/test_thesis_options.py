@@ -121,8 +121,8 @@ def test_a_fresh_optimizer_takes_adams_first_step_on_every_call():
 def test_stream_windows_run_across_episode_resets_and_lanes():
     """5 steps x 2 lanes of one channel, state = 10 lane + t, lane 0's episode ending at t = 1:
     the stream is 0 1 2 3 4 10 11 12 13 14, cut every 2 states (the stream's order, windows
-    across the reset at t = 1 | 2 and across the lanes at 4 | 10); episode-aligned, lane 0 gives
-    (0 1) (2 3) and lane 1 (10 11) (12 13), in the order they end."""
+    across the reset at t = 1 | 2 and across the lanes at 4 | 10), where the default's
+    episode-aligned cut (tests/test_archive.py) gives (0 1) (2 3) (10 11) (12 13)."""
     t_len, b = 5, 2
     obs = (10.0 * jnp.arange(b)[None, :] + jnp.arange(t_len)[:, None])[..., None]
     done = jnp.zeros((t_len, b)).at[1, 0].set(1.0)
@@ -131,9 +131,6 @@ def test_stream_windows_run_across_episode_resets_and_lanes():
     assert int(n_valid) == 5
     want = [[0, 1], [2, 3], [4, 10], [11, 12], [13, 14], [0, 1]]  # 6 asked: cycled
     np.testing.assert_array_equal(got, want)
-    aligned, n_aligned = archive.cut_windows(tr, 2, 4)
-    assert int(n_aligned) == 4
-    np.testing.assert_array_equal(aligned, [[0, 1], [10, 11], [2, 3], [12, 13]])
     with pytest.raises(ValueError, match="no window"):
         archive.cut_windows(tr, 11, 1, stream=True)
 
