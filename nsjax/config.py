@@ -27,6 +27,13 @@ ARCHIVE_PRECISIONS = ("auto", "float32", "bfloat16")
 BEST_BY = ("return", "success")
 #: the LSTM recurrence's implementations (nsjax.networks.LSTM_KERNELS)
 LSTM_KERNELS = ("auto", "jax", "numba")
+#: the thesis's code's differences (docs/THESIS.md "The thesis's code as options", issue 36):
+#: the LSTM-AE's scored window, its Adam state, the archive's AE windows
+LSTM_SCORE_WINDOWS = ("nsjax", "thesis")
+LSTM_OPTIMIZERS = ("persistent", "fresh")
+ARCHIVE_WINDOWS = ("episode", "stream")
+#: the UR5's base orientations (envs.ur5.BASES)
+UR5_BASES = ("nsjax", "thesis")
 
 
 def _f(default: Any, help: str, **kw) -> Any:
@@ -82,6 +89,21 @@ class LSTMConfig:
         "backend is a CPU, else jax); the same result to float32 rounding",
         choices=LSTM_KERNELS,
     )
+    lstm_score_window: str = _f(
+        "nsjax",
+        "the rollout the LSTM-AE scores and trains on: nsjax (its states as collected) or thesis "
+        "(the last step's state a row of zeros, as the thesis's SB3 callback read the rollout "
+        "buffer before the newest step was added: that row's error is in the rollout's "
+        "maximum)",
+        choices=LSTM_SCORE_WINDOWS,
+    )
+    lstm_optimizer: str = _f(
+        "persistent",
+        "the LSTM-AE's Adam state: persistent (carried from one training call to the next, "
+        "within a policy) or fresh (each training call, each env's with --ae-per-env, starts "
+        "a new Adam, as the thesis's combined_LSTM.py made its optimiser in the call)",
+        choices=LSTM_OPTIMIZERS,
+    )
 
 
 @dataclass(frozen=True)
@@ -134,6 +156,15 @@ class ArchiveConfig:
         "mean-action windows (--no-archive-sampled) still spread around each path "
         "(docs/notes/archive-maze.md); "
         "0: every collection episode from the start, as the thesis",
+    )
+    archive_windows: str = _f(
+        "episode",
+        "how the AE's training windows are cut from the collected states: episode (each "
+        "episode from its first step, a partial window at its end dropped) or stream (each "
+        "collection lane's states one stream across episode resets, the lanes one after "
+        "another, cut every window states: a window may span two episodes, as the thesis's "
+        "preprocess_states)",
+        choices=ARCHIVE_WINDOWS,
     )
     archive_shuffle: bool = _f(
         True,
@@ -217,6 +248,22 @@ class RunConfig:
     n_steps: int = _f(1024, "steps per env per rollout", per_env="default_n_steps")
     episode_length: int = _f(0, "env time limit; 0 means equal to n_steps")
     fitness: bool = _f(True, "open-maze only: reward 0.1 vx (True) or 0 (False)")
+    ur5_base: str = _f(
+        "nsjax",
+        "ur5 only: the arm's base: nsjax (the URDF's base_link at the world's origin) or thesis "
+        "(turned by pi about z, the UR base frame the world's, as the thesis loaded ur5e.urdf "
+        "with base rpy 0; the neutral pose's EE yaw is then pi, where the observation's Euler "
+        "yaw wraps to -pi)",
+        choices=UR5_BASES,
+        env_option=True,
+    )
+    ur5_collision_penalty: float = _f(
+        0.0,
+        "ur5 only: P > 0 puts a table under the arm and turns on self-collision; a step that "
+        "leaves the arm touching the table or itself gets the reward -P and ends the episode "
+        "(the thesis's code: 500); 0: no table, no self-collision",
+        env_option=True,
+    )
     env_kwargs: str = _f(
         "",
         "gym:ID and module:attr envs: keyword arguments of gymnasium.make or of the factory, a "
@@ -400,6 +447,23 @@ def _start_noise_checks(
     )
 
 
+def _env_option_checks(cfg: RunConfig, facts: Any) -> list[tuple[bool, str]]:
+    """An env's own option (a field marked ``env_option``) set away from its default must be
+    one the env takes (its ``config_options``)."""
+    takes = getattr(facts, "config_options", ())
+    out = []
+    for f in dataclasses.fields(RunConfig):
+        if f.metadata.get("env_option") and getattr(cfg, f.name) != f.default:
+            out.append(
+                (
+                    f.name in takes,
+                    f"{_flag(f.name)} is an option of an env that takes it "
+                    f"({f.metadata['help'].split(':')[0]}), not --env {cfg.env}; drop it",
+                )
+            )
+    return out
+
+
 def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
     """``[(ok, one-line fix), ...]``: the checks of a run config that hold whatever its novelty
     mode (``nsjax.novelty.modes.validate`` adds the mode's own and raises)."""
@@ -416,6 +480,11 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             cfg.fitness or "fitness" in getattr(facts, "config_options", ()),
             f"--no-fitness applies to an env that takes it (the Open Maze), not --env {cfg.env}; "
             "drop it",
+        ),
+        *_env_option_checks(cfg, facts),
+        (
+            cfg.ur5_collision_penalty >= 0,
+            f"--ur5-collision-penalty must be 0 (off) or more, got {cfg.ur5_collision_penalty}",
         ),
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),
@@ -489,6 +558,17 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
         (0 <= cfg.archive.both_lstm_weight <= 1, "--both-lstm-weight must be in [0, 1]"),
+        *(
+            (
+                value in allowed,
+                f"--{flag} must be one of {', '.join(allowed)}, not {value}",
+            )
+            for flag, value, allowed in (
+                ("lstm-score-window", cfg.lstm.lstm_score_window, LSTM_SCORE_WINDOWS),
+                ("lstm-optimizer", cfg.lstm.lstm_optimizer, LSTM_OPTIMIZERS),
+                ("archive-windows", cfg.archive.archive_windows, ARCHIVE_WINDOWS),
+            )
+        ),
         (
             cfg.lstm.lstm_kernel in LSTM_KERNELS,
             f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",

@@ -4,10 +4,15 @@
 (``Figure``), the thesis's number and where it comes from. ``TABLES`` names the groups that
 ``--only`` picks; ``train_flags`` gives an experiment's train.py flags for a profile (``full``:
 the thesis's sizes, ``quick``: smaller, ``tiny``: the tests').
+
+``ARMS``: the default arm (the flags above) and ``thesis-code``, the same experiments with the
+thesis's code's differences (``in_arm``: issue 20's code arm plus issue 36's options, the ones
+that apply to the experiment's novelty mode and env), each in a run directory of its own.
 """
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
@@ -95,6 +100,11 @@ class Experiment:
     ik_sampled: int = 0  # eval.py --ik-sampled (UR5)
     threshold: float = 2.5  # eval.py --threshold
     base_seed: int | None = None  # its own --seed, named before its runs (None: the command's)
+    #: whether the thesis-code arm has a run of its own (``in_arm``); False for an experiment
+    #: whose thesis-code run would be another's
+    thesis_code: bool = True
+    arm: str = "default"  # the arm it belongs to (ARMS)
+    default: str = ""  # in another arm: the default arm's experiment it mirrors
 
     def is_archive(self) -> bool:
         return any(m in self.flags for m in ("ae", "both"))
@@ -192,6 +202,7 @@ def _generality() -> tuple[Experiment, ...]:
             seeds=10,
             quick_seeds=2,
             base_seed=GENERALITY_SEED,
+            thesis_code=False,  # the thesis's settings on new tasks: one arm
         )
         for task, env, title in GENERALITY_TASKS
         for mode, extra in GENERALITY_MODES
@@ -199,6 +210,9 @@ def _generality() -> tuple[Experiment, ...]:
 
 
 UNIQUE_CONSEC = "per_seed[].unique_consecutive"
+
+
+UNIQUE_LATER = "per_seed[].unique_vs_later"
 
 
 UNIQUE_ALL = "per_seed[].unique_vs_all"
@@ -219,20 +233,47 @@ CODE_ARM = ("--alpha-fitness", "mixed", "--alpha-reset", "code", "--novelty-stat
 CODE_ARM += ("--no-archive-sampled", "--no-archive-shuffle")
 
 
+#: the arms of ``python -m nsjax.reproduce --arm`` (``in_arm``)
+ARMS = ("default", "thesis-code")
+#: a thesis-code run's directory and experiment name: the default's with this suffix
+ARM_SUFFIX = {"default": "", "thesis-code": "-thesis-code"}
+#: the thesis-code arm's flags (docs/THESIS.md "The thesis's code as options"), by the novelty
+#: mode whose term they change and by env: the archive's (the code arm and its stream windows)
+#: and the LSTM-AE's (the scored window, a fresh Adam per training call); the UR5's base and
+#: collisions. The counting rules are the evaluation's, in every arm's report
+THESIS_CODE_ARCHIVE = CODE_ARM + ("--archive-windows", "stream")
+THESIS_CODE_LSTM = ("--lstm-score-window", "thesis", "--lstm-optimizer", "fresh")
+THESIS_CODE_MODE = {
+    "ae": THESIS_CODE_ARCHIVE,
+    "lstm": THESIS_CODE_LSTM,
+    "both": THESIS_CODE_ARCHIVE + THESIS_CODE_LSTM,
+}
+THESIS_CODE_ENV = {"ur5": ("--ur5-base", "thesis", "--ur5-collision-penalty", "500")}
+
+
 #: the host envs' (ur5, walker) quick profile: 2 policies of 2 short iterations
 HOST_Q = ("--iterations", "2", "--chunk", "2", "--policies", "2", "--n-steps", "128")
 HOST_Q += ("--n-envs", "4", "--n-eval-episodes", "2", "--archive-batches", "4")
 HOST_Q += ("--archive-actors", "2", "--n-snapshots", "2")
 
 
-def _unique_row(thesis: float, text: str, source: str, of: str) -> Figure:
-    return Figure(
-        f"unique trajectories of {of}",
-        _key("unique_consecutive"),
-        thesis,
-        text,
-        source,
-        UNIQUE_CONSEC,
+#: Tables 13-15's three counts of unique trajectories (``nsjax.analysis.metrics``), each a row:
+#: the eval.json key, its label, the metric. Which rule produced each of the thesis's tables is
+#: not stated; its ``maze_test.py`` counts by the consecutive rule, with the later-only all-pairs
+#: rule commented out beside it (issue 36)
+UNIQUE_COUNTS = (
+    ("unique_consecutive", "consecutive", UNIQUE_CONSEC),
+    ("unique_vs_later", "vs later, all pairs", UNIQUE_LATER),
+    ("unique_vs_all", "vs all", UNIQUE_ALL),
+)
+
+
+def _unique_rows(label: str, thesis: float, text: str, source: str) -> tuple[Figure, ...]:
+    """The three counts' rows of a Tables 13-15 experiment, the same thesis number beside each:
+    ``label`` is "unique trajectories of {k} snapshots" or its policies' form."""
+    return tuple(
+        Figure(f"{label} ({rule})", _key(key), thesis, text, source, metric)
+        for key, rule, metric in UNIQUE_COUNTS
     )
 
 
@@ -246,6 +287,10 @@ TABLE12_THESIS_MODELS = Figure(
     "Table 12, the models the thesis's code saves",
     "per_seed[].distinct_paths_thesis",
 )
+
+
+SNAPSHOTS = "unique trajectories of {k} snapshots"
+POLICIES = "unique final trajectories of {k} policies"
 
 
 EXPERIMENTS: tuple[Experiment, ...] = (
@@ -314,7 +359,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "open-unique",
         "Open Maze, fitness only",
         ("--env", "open-maze", "--novelty", "none"),
-        (_unique_row(3.0, "3.0 of 10", "Tables 14, 15", "{k} snapshots"),),
+        _unique_rows(SNAPSHOTS, 3.0, "3.0 of 10", "Tables 14, 15"),
         quick=OPEN_Q,
     ),
     Experiment(
@@ -322,7 +367,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "open-unique",
         "Open Maze, LSTM-AE",
         ("--env", "open-maze", "--novelty", "lstm", "--no-fitness"),
-        (_unique_row(8.6, "8.6 of 10", "Tables 14, 15", "{k} snapshots"),),
+        _unique_rows(SNAPSHOTS, 8.6, "8.6 of 10", "Tables 14, 15"),
         quick=OPEN_Q,
     ),
     Experiment(
@@ -330,7 +375,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         "open-unique",
         "Open Maze, LSTM-AE + fitness",
         ("--env", "open-maze", "--novelty", "lstm"),
-        (_unique_row(5.4, "5.4 of 10", "Tables 14, 15", "{k} snapshots"),),
+        _unique_rows(SNAPSHOTS, 5.4, "5.4 of 10", "Tables 14, 15"),
         quick=OPEN_Q,
     ),
     # -- Open Maze with the archive, 10 policies (Tables 13, 15)
@@ -341,16 +386,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
             title,
             ("--env", "open-maze", "--novelty", mode, "--policies", "10")
             + (() if fit else ("--no-fitness",)),
-            (
-                Figure(
-                    "unique final trajectories of {k} policies (vs all)",
-                    _key("unique_vs_all"),
-                    thesis,
-                    f"{thesis} of 10",
-                    source,
-                    UNIQUE_ALL,
-                ),
-            ),
+            _unique_rows(POLICIES, thesis, f"{thesis} of 10", source),
             quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
         )
         for mode, fit, title, thesis, source in (
@@ -396,6 +432,7 @@ EXPERIMENTS: tuple[Experiment, ...] = (
         ("--env", "maze", "--novelty", "ae", "--policies", "5") + CODE_ARM,
         (TABLE12_THESIS_MODELS,),
         quick=("--iterations", "8", "--chunk", "4", "--policies", "3") + ARCHIVE_Q,
+        thesis_code=False,  # its thesis-code run is maze-ae-p5's (the same flags)
     ),
     # -- Deceptive Maze, archive + LSTM-AE, 2 policies (section 8.2)
     Experiment(
@@ -574,6 +611,40 @@ def override(flags: Sequence[str], extra: Sequence[str]) -> list[str]:
         else:
             groups.append(g)
     return [f for g in groups for f in g]
+
+
+def _value(flags: Sequence[str], name: str) -> str | None:
+    """The value of flag ``name`` in ``flags`` (None when absent)."""
+    for g in _groups(flags):
+        if g[0] == name and len(g) > 1:
+            return g[1]
+    return None
+
+
+def thesis_code_flags(exp: Experiment) -> tuple[str, ...]:
+    """The thesis-code arm's flags that apply to ``exp``: its novelty mode's and its env's."""
+    mode, env = _value(exp.flags, "--novelty"), _value(exp.flags, "--env")
+    return THESIS_CODE_MODE.get(mode or "", ()) + THESIS_CODE_ENV.get(env or "", ())
+
+
+def in_arm(exp: Experiment, arm: str) -> Experiment | None:
+    """``exp`` in ``arm``: itself in the default arm; in ``thesis-code`` the same experiment
+    with ``thesis_code_flags`` put in, named (and stored) with ``ARM_SUFFIX``; None when none
+    applies (fitness alone) or its run would be another's (``Experiment.thesis_code``)."""
+    if arm not in ARMS:
+        raise ValueError(f"--arm {arm}: choose one of {', '.join(ARMS)}")
+    if arm == "default":
+        return exp
+    extra = thesis_code_flags(exp)
+    if not extra or not exp.thesis_code:
+        return None
+    return dataclasses.replace(
+        exp,
+        name=exp.name + ARM_SUFFIX[arm],
+        flags=tuple(override(exp.flags, extra)),
+        arm=arm,
+        default=exp.name,
+    )
 
 
 def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> list[str]:
