@@ -14,7 +14,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from nsjax.reproduction.experiments import EXPERIMENTS, TABLES
+from nsjax.reproduction.experiments import ARM_SUFFIX, EXPERIMENTS, TABLES
 from nsjax.reproduction.jobs import Job
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -35,7 +35,6 @@ def evaluate_job(job: Job, plots: bool = True) -> dict:
 
 def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
     """The report's rows of ``job``: one per figure of its experiment."""
-    from nsjax.analysis import stats
     from nsjax.driver.summary import Summary
 
     summary = Summary.from_json(json.loads((job.path / "summary.json").read_text()))
@@ -43,12 +42,7 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
     rows = []
     for fig in job.exp.figures:
         per_seed = [fig.value(r) for r in result["per_seed"]]
-        if fig.rate:
-            ci = stats.rate_ci(per_seed)
-        elif fig.median:
-            ci = stats.median_ci(per_seed)
-        else:
-            ci = stats.mean_ci(per_seed)
+        ci = interval(fig, per_seed)
         rows.append(
             {
                 "table": job.exp.table,
@@ -87,6 +81,53 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
             }
         )
     return rows
+
+
+def interval(fig, per_seed: list) -> Any:
+    """The figure's value over the seeds with its 95% interval (``nsjax.analysis.stats``): a
+    rate's exact binomial interval, a median's or a mean's bootstrap one."""
+    from nsjax.analysis import stats
+
+    if fig.rate:
+        return stats.rate_ci(per_seed)
+    if fig.median:
+        return stats.median_ci(per_seed)
+    return stats.mean_ci(per_seed)
+
+
+def recompute_intervals(report: dict) -> int:
+    """Each row of ``report`` (a REPRODUCTION.json) given its interval anew from its per-seed
+    values by today's ``interval``, the runs not needed; returns the rows changed. A row whose
+    figure is no longer in ``EXPERIMENTS`` keeps its interval."""
+    import re
+
+    by_name = {e.name: e for e in EXPERIMENTS}
+    changed = 0
+    for row in report["rows"]:
+        exp = by_name.get(row["experiment"].removesuffix(ARM_SUFFIX["thesis-code"]))
+        figs = [
+            f
+            for f in (exp.figures if exp else ())
+            if re.fullmatch(re.escape(f.label).replace(re.escape("{k}"), r"\d+"), row["figure"])
+        ]
+        if not figs:
+            continue
+        ci = interval(figs[0], row["per_seed"])
+        new = {"mean": _num(ci.mean), "ci_low": _num(ci.low), "ci_high": _num(ci.high)}
+        changed += any(row.get(k) != v for k, v in new.items())
+        row.update(new, values=ci.n)
+    return changed
+
+
+def _recomputed(report: dict) -> str:
+    again = report.get("intervals_recomputed")
+    if not again:
+        return ""
+    return (
+        f" Intervals recomputed from the rows' per-seed values by `python -m nsjax.cli.docblocks "
+        f"--intervals` ({again['date']}, commit `{again['commit'][:12]}`); the runs and their "
+        "numbers are the ones above."
+    )
 
 
 def _num(x: float) -> float | None:
@@ -191,7 +232,8 @@ def write_report(report: dict, md_path: Path) -> Path:
         + f"; {m['cpu']}, {m['cores_available']} cores available, jax {m['jax']} on "
         f"{m['backend']}, load average {' / '.join(map(str, m['load_average']))} at the start. "
         f"Suite wall time {report['wall_s']:.0f} s ({report['runs_trained']} runs trained, "
-        f"{report['runs_reused']} reused). The JSON beside this file holds every row.",
+        f"{report['runs_reused']} reused). The JSON beside this file holds every row."
+        + _recomputed(report),
         "",
         "Tables in this report: "
         + (", ".join(f"`{t}`" for t in report.get("tables", [])) or "none")
