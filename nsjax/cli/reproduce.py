@@ -117,6 +117,30 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "directory of its own (<name>-thesis-code), the report showing the two arms side by "
         "side (docs/THESIS.md)",
     )
+    p.add_argument(
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="local: this machine's pool of pinned processes (--procs); ray: one Ray task per "
+        "run, each with 1 CPU (a GPU with --ray-gpus 1), results written where the local pool "
+        "writes them (a file system every node sees) and reused and resumed the same way; "
+        "--procs is then the runs submitted at a time (default all); needs nsjax's [ray] "
+        "extra",
+    )
+    p.add_argument(
+        "--address",
+        default="",
+        metavar="ADDR",
+        help="--executor ray: the cluster to join (ray.init(address=ADDR); 'auto': this "
+        "machine's); default: a local cluster of this machine's cores (or --procs)",
+    )
+    p.add_argument(
+        "--ray-gpus",
+        type=float,
+        default=0.0,
+        metavar="G",
+        help="--executor ray: GPUs each run's task asks for (default 0)",
+    )
     p.add_argument("--no-plots", action="store_true", help="skip eval.py's PNG figures")
     p.add_argument("--list", action="store_true", help="print the experiments and exit")
     return p.parse_args(argv)
@@ -174,8 +198,23 @@ def main(argv: list[str] | None = None) -> int:
 
     import jax
 
-    procs = ns.procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
-    procs = min(procs, len(exps))
+    make_pool = None
+    if ns.executor == "ray":
+        from nsjax.driver import ray_procs
+
+        try:
+            ray_procs.require_ray()
+        except ray_procs.MissingRay as e:
+            return _bad(str(e))
+        procs = min(ns.procs or len(exps), len(exps))
+
+        def make_pool():
+            return ray_procs.RayProcs(
+                cache, ns.address or None, num_cpus=ns.procs, gpus=ns.ray_gpus
+            )
+    else:
+        procs = ns.procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
+        procs = min(procs, len(exps))
 
     def say(line: str) -> None:
         print(f"reproduce: {line}", file=sys.stderr, flush=True)
@@ -192,7 +231,7 @@ def main(argv: list[str] | None = None) -> int:
     for job in jobs:
         settle(job, say)
     with _term_as_exit():
-        return _run(ns, argv, jobs, procs, profile, out, cache, t0, say)
+        return _run(ns, argv, jobs, procs, profile, out, cache, t0, say, make_pool)
 
 
 #: set once SIGTERM arrived (``_term_as_exit``)
@@ -232,9 +271,9 @@ def _term_as_exit():
         signal.signal(signal.SIGTERM, old)
 
 
-def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
+def _run(ns, argv, jobs, procs, profile, out, cache, t0, say, make_pool=None) -> int:
     """Train, evaluate and report the settled ``jobs``; the exit code."""
-    failed = train_all(jobs, procs, cache, out / "logs", say, _train_here)
+    failed = train_all(jobs, procs, cache, out / "logs", say, _train_here, make_pool)
     # a resume that failed (no whole checkpoint after all): the run is trained from the start
     retry = [j for j in failed if j.state == "resume"]
     for job in retry:
@@ -242,7 +281,7 @@ def _run(ns, argv, jobs, procs, profile, out, cache, t0, say) -> int:
         job.state = "new"
     if retry:
         failed = [j for j in failed if j not in retry] + train_all(
-            retry, procs, cache, out / "logs", say, _train_here
+            retry, procs, cache, out / "logs", say, _train_here, make_pool
         )
     rows, done = [], []
     for job in jobs:

@@ -17,6 +17,7 @@ import os
 import threading
 import time
 from collections.abc import Callable, Sequence
+from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -250,10 +251,13 @@ def train_all(
     logs: Path,
     say,
     train_here: Callable[[list[str]], int],
+    make_pool: Callable[[], Any] | None = None,
 ) -> list[Job]:
     """Train (or resume) every job that is not done: in this process one after another
     (``procs`` 1), else ``procs`` pinned ``train.py --procs 1`` processes at a time, the
-    longest first (``longest_first``). Returns the jobs that failed."""
+    longest first (``longest_first``); with ``make_pool`` (``nsjax.driver.ray_procs.RayProcs``)
+    ``procs`` at a time in the pool it makes, unpinned (its scheduler places them). Returns the
+    jobs that failed."""
     todo = [j for j in jobs if j.state != "done"]
     prog = Progress(len(jobs), todo, procs, say)
     failed = []
@@ -262,7 +266,7 @@ def train_all(
             f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time; "
             f"a line on each run in training every {prog.every_s:.0f} s)"
         )
-    if procs == 1:
+    if procs == 1 and make_pool is None:
         for job in todo:
             say(f"training {job.exp.name}: train.py {' '.join(train_argv(job))}")
             t = time.perf_counter()
@@ -281,16 +285,22 @@ def train_all(
     slots: dict[int, tuple[Job, float]] = {}  # slot -> (its job, when it started)
     queue = longest_first(todo, prog.expected)
     # the suite stopped (a kill, ^C): leaving the pool stops its children, resumable later
-    with procs_lib.TrainProcs(cache, grace_s=30.0) as running:
+    pool_cm = make_pool() if make_pool else procs_lib.TrainProcs(cache, grace_s=30.0)
+    with pool_cm as running:
         while queue or slots:
             for slot in range(procs):
                 if slot in slots or not queue:
                     continue
                 job = queue.pop(0)
                 log_path = logs / f"{job.exp.name}.log"
-                core = pool[slot % len(pool)]
-                say(f"training {job.exp.name} on core {core} (log {log_path})")
-                running.start(slot, [*train_argv(job), "--pin", str(core)], log_path, mode="a")
+                if make_pool is None:
+                    core = pool[slot % len(pool)]
+                    say(f"training {job.exp.name} on core {core} (log {log_path})")
+                    argv = [*train_argv(job), "--pin", str(core)]
+                else:
+                    say(f"training {job.exp.name} as a task of the pool (log {log_path})")
+                    argv = train_argv(job)
+                running.start(slot, argv, log_path, mode="a")
                 slots[slot] = (job, time.perf_counter())
                 prog.started(job)
             time.sleep(0.5)
