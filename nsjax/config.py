@@ -194,6 +194,49 @@ class KNNConfig:
 
 
 @dataclass(frozen=True)
+class SelectionConfig:
+    """Behaviour selection and mimicry (thesis section 9.3, docs/SELECTION.md): a run that starts
+    from the linear AEs an earlier run archived."""
+
+    block: str = _f(
+        "",
+        "RUN[:POLICY,...]: --novelty ae or both start the archive with the linear AEs of these "
+        "policies of the earlier run RUN (none given: every AE of its archive), so the archive's "
+        "novelty and alpha apply from policy 0 on and the new policies are pushed away from "
+        "them; the AEs are copied into the run (checkpoints/chosen)",
+    )
+    mimic: str = _f(
+        "",
+        "RUN:POLICY: --novelty mimic rewards the windows that the AE of policy POLICY of the "
+        "earlier run RUN reconstructs well (eq. 15 inverted); the AE is copied into the run",
+    )
+    mimic_weight: float = _f(
+        0.5,
+        "--novelty mimic: reward = (1 - w) r_task + w * r_mimic, r_mimic = -f_n(x) of eq. 15 "
+        "(x the chosen AE's error of the window, mu and sigma the running statistics of x), in "
+        "(-1, 1), positive where the window is reconstructed better than on average",
+    )
+    source_seed: int = _f(0, "the seed of the --block or --mimic run whose AEs are taken")
+    copied: str = _f(
+        "",
+        "the run directory whose checkpoints/chosen holds the chosen AEs already (a --procs "
+        "process: the sweep's); empty: read them from the runs --block and --mimic name",
+        cli=False,
+    )
+
+
+def parse_choice(spec: str) -> tuple[str, tuple[int, ...] | None]:
+    """``RUN[:POLICY,...]`` (``--block``, ``--mimic``) -> ``(RUN, (POLICY, ...))``, or
+    ``(RUN, None)`` without policies; a colon whose tail is not comma-separated integers
+    belongs to RUN."""
+    run, sep, tail = spec.rpartition(":")
+    parts = tail.split(",")
+    if sep and run and all(x.strip().isdigit() for x in parts):
+        return run, tuple(int(x) for x in parts)
+    return spec, None
+
+
+@dataclass(frozen=True)
 class RunConfig:
     """What to train, how long, how many seeds, and where the run directory goes."""
 
@@ -271,6 +314,7 @@ class RunConfig:
     lstm: LSTMConfig = field(default_factory=LSTMConfig)
     archive: ArchiveConfig = field(default_factory=ArchiveConfig)
     knn: KNNConfig = field(default_factory=KNNConfig)
+    selection: SelectionConfig = field(default_factory=SelectionConfig)
 
     @classmethod
     def for_env(cls, env: str, **overrides: Any) -> RunConfig:
@@ -356,9 +400,10 @@ def total_iterations(cfg: RunConfig) -> int:
     return cfg.policies * cfg.iterations
 
 
-def archive_capacity(cfg: RunConfig) -> int:
-    """Slots of the linear-AE archive: one per policy but the last (at least 1)."""
-    return max(cfg.policies - 1, 1)
+def archive_capacity(cfg: RunConfig, blocked: int = 0) -> int:
+    """Slots of the linear-AE archive: one per policy but the last, after the ``blocked`` AEs
+    of ``--block`` (at least 1)."""
+    return max(cfg.policies - 1 + blocked, 1)
 
 
 def archive_windows(cfg: RunConfig) -> int:
@@ -485,10 +530,37 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (0 <= cfg.archive.both_lstm_first <= 1, "--both-lstm-first must be in [0, 1]"),
         (0 <= cfg.archive.both_lstm_weight <= 1, "--both-lstm-weight must be in [0, 1]"),
+        *_selection_checks(cfg),
         (
             cfg.lstm.lstm_kernel in LSTM_KERNELS,
             f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",
         ),
+    ]
+
+
+def _selection_checks(cfg: RunConfig) -> list[tuple[bool, str]]:
+    """The form of ``--block`` and ``--mimic`` (what they name is checked when it is read:
+    ``nsjax.driver.selection``)."""
+    sel = cfg.selection
+    block_run, block_policies = parse_choice(sel.block)
+    mimic_run, mimic_policies = parse_choice(sel.mimic)
+    return [
+        (
+            not sel.block
+            or (bool(block_run) and len(set(block_policies or ())) == len(block_policies or ())),
+            f"--block {sel.block}: give RUN or RUN:POLICY,... with distinct policy indices, "
+            "e.g. runs/maze-ae:0,2",
+        ),
+        (
+            not sel.mimic
+            or (bool(mimic_run) and mimic_policies is not None and len(mimic_policies) == 1),
+            f"--mimic {sel.mimic}: give one policy of one run, RUN:POLICY, e.g. runs/maze-ae:0",
+        ),
+        (
+            math.isfinite(sel.mimic_weight) and 0 <= sel.mimic_weight <= 1,
+            f"--mimic-weight must be in [0, 1], got {sel.mimic_weight}",
+        ),
+        (sel.source_seed >= 0, f"--source-seed must be 0 or more, got {sel.source_seed}"),
     ]
 
 

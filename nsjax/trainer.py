@@ -54,6 +54,7 @@ from nsjax.networks import update_obs_stats
 
 __all__ = ["iteration_key", "make_train", "seed_keys", "step_keys"]  # the keys: nsjax.keys
 from nsjax.novelty import NoveltyTerm, PolicyEnd, mix_rewards, modes
+from nsjax.novelty.chosen import NONE, Chosen
 from nsjax.rollout import (
     Transition,
     evaluate_transitions,
@@ -175,13 +176,15 @@ def _first_end_xy(tr: Transition) -> jax.Array:
     return jnp.take_along_axis(tr.xy, idx[None, :, None], axis=0)[0]
 
 
-def make_train(cfg: RunConfig, env: Any) -> Trainer:
-    """Build the pure training functions for ``cfg`` on ``env`` (an ``envs.make`` env)."""
+def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
+    """Build the pure training functions for ``cfg`` on ``env`` (an ``envs.make`` env);
+    ``chosen``: the earlier run's AEs of ``--block`` and ``--mimic`` (``nsjax.novelty.chosen``,
+    read by ``nsjax.driver.selection``)."""
     modes.validate(cfg)
     obs_size, act_size = env.observation_size, env.action_size
     nets = ppo.make_networks(cfg.ppo, act_size)
     optimizer = ppo.make_optimizer(cfg.ppo)
-    terms = modes.terms(cfg, obs_size)
+    terms = modes.terms(cfg, obs_size, chosen)
     reset_batch = jax.vmap(env.reset)
     ep_len = config_lib.episode_length(cfg)
     fused_eval = ep_len <= cfg.n_steps  # evaluation episodes fit in the rollout's scan

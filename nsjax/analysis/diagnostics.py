@@ -16,7 +16,8 @@ def dead_end(run, result: dict[str, Any]) -> None:
     ``dead_end`` rows: for each seed and each policy p >= 1, its final actor's deterministic
     episode is re-run and cut into its windows (every step whose W latest states are of the
     episode); those whose W positions all lie in the dead end (the env's ``dead_end``) are
-    scored against the archive policy p trained with (AEs 0 .. p - 1): the lowest MSE x, its
+    scored against the archive policy p trained with (AEs 0 .. p - 1; after a ``--block`` run's
+    B blocked AEs, 0 .. B + p - 1, and policy 0 too): the lowest MSE x, its
     position (x, y) and velocity (vx, vy) parts (``archive.channel_errors``), and eq. 15's
     score of x with the mu and sigma of the policy's last rollout (metrics ``ae_mu``,
     ``ae_sigma``; pooled over envs), beside the score x_position alone would get (as if the
@@ -30,21 +31,25 @@ def dead_end(run, result: dict[str, Any]) -> None:
     from nsjax import ppo
     from nsjax.analysis import metrics
     from nsjax.analysis import policy as policy_lib
-    from nsjax.driver import rundir
+    from nsjax.driver import rundir, selection
     from nsjax.novelty import archive as ar
     from nsjax.rollout import first_episode, rollout
 
     cfg = run.config
     facts = policy_lib.run_facts(cfg)
     has_archive = (Path(run.path) / rundir.CHECKPOINTS / "archive").is_dir()
-    if facts.dead_end is None or not has_archive or cfg.policies < 2:
+    blocked = selection.blocked_count(run.path)  # --block: slots 0 .. B - 1, from policy 0 on
+    if facts.dead_end is None or not has_archive or cfg.policies + (blocked > 0) < 2:
         raise rundir.RunDirError(
             f"--dead-end takes a run with an archive (--novelty ae or both, --policies 2 or "
             f"more) of an env with a dead end (the Deceptive Maze); {run.path} is {cfg.env} / "
             f"{cfg.novelty} with {cfg.policies} policies"
         )
     archive = rundir.load_params(run.path, "archive")
-    finals = rundir.load_params(run.path, "policies")
+    if cfg.policies > 1:
+        finals = rundir.load_params(run.path, "policies")
+    else:  # a one-policy --block run: its final actor, as policy 0 of [S, 1, ...]
+        finals = jax.tree.map(lambda x: x[:, None], rundir.load_params(run.path, "final")["actor"])
     env = policy_lib.run_env(cfg)
     nets = ppo.make_networks(cfg.ppo, env.action_size)
     length = config_lib.episode_length(cfg)
@@ -79,9 +84,10 @@ def dead_end(run, result: dict[str, Any]) -> None:
     rows = []
     for s in range(cfg.seeds):
         params = jax.tree.map(lambda x, s=s: x[s], archive["params"])
-        for p in range(1, cfg.policies):
+        for p in range(0 if blocked else 1, cfg.policies):
             actor = jax.tree.map(lambda x, s=s, p=p: x[s, p], finals)
-            win, valid, x, parts = (np.asarray(a) for a in score(actor, params, jnp.int32(p)))
+            count = jnp.int32(blocked + p)
+            win, valid, x, parts = (np.asarray(a) for a in score(actor, params, count))
             at = valid & metrics.in_dead_end(win[..., :2], facts.dead_end).all(axis=1)
             last = (p + 1) * cfg.iterations - 1
             mu, sigma = float(mu_all[s, last]), float(sigma_all[s, last])

@@ -13,7 +13,10 @@ Thesis sections 5, 6.4 and 7.2, read off a run directory (``nsjax.driver.rundir.
   how many of the two paths the run found (Table 12: distinct successful paths among a run's
   policies: their final actors, and each policy's best-evaluated iteration);
 * UR5: the IK configuration (one of 8, ``nsjax.analysis.ur5_ik``) of each snapshot whose
-  deterministic episode reached the target, and how many distinct ones each run found (Table 11).
+  deterministic episode reached the target, and how many distinct ones each run found (Table 11);
+* a ``--block`` or ``--mimic`` run (thesis section 9.3): each policy's Frechet distance to the
+  chosen policies' trajectories and, where the env classifies, its outcome beside theirs
+  (``nsjax.analysis.selection``, under ``selection``).
 
 The best policy of each seed (the actor with the best deterministic evaluation return, kept by
 the training step) is reported beside the final one. ``rerun`` loads the saved best and
@@ -87,6 +90,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
 
     from nsjax.analysis import metrics
     from nsjax.analysis import policy as policy_lib
+    from nsjax.analysis.selection import selection
     from nsjax.analysis.ur5_ik import ur5_ik_configurations
     from nsjax.driver import rundir
 
@@ -130,6 +134,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
         agg.update(_outcome_aggregate(seeds))
     if facts.configurations:
         agg.update(_configuration_aggregate(seeds, ik[1], ik_sampled))
+    chosen = selection(run)  # --block, --mimic: against the chosen policies (else None)
     return {
         "run_dir": str(run.path),
         "env": cfg.env,
@@ -144,6 +149,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
             "steps_per_second": summary.steps_per_second,
             "compile_seconds": summary.compile_seconds,
         },
+        **({} if chosen is None else {"selection": chosen}),
     }
 
 

@@ -14,6 +14,10 @@ matrices), ``coupling.png`` (seed 0's first against last snapshot, thesis figure
 renders each seed's final and best policy for MuJoCo envs (``final_seed<s>.gif``,
 ``best_seed<s>.gif``).
 
+A ``--block`` or ``--mimic`` run (docs/SELECTION.md) gets the Frechet distance of each policy's
+final and best trajectory to the nearest chosen policy's, and its path beside theirs in the
+Deceptive Maze (``nsjax.analysis.selection``).
+
 The best policy of each seed (the actor with the best deterministic evaluation return, kept by
 the training step) is reported beside the final one: its iteration, return, success and, in the
 Deceptive Maze, the path it takes; ``best_vs_final.png`` draws both trajectories. ``--rerun``
@@ -123,6 +127,44 @@ def print_best(result: dict[str, Any]) -> None:
             f"the best policy reaches the goal in {best_ok} of {n} seeds, "
             f"the final one in {final_ok}"
         )
+
+
+def print_selection(result: dict[str, Any]) -> None:
+    """A ``--block`` or ``--mimic`` run against the chosen policies: per seed and policy the
+    Frechet distance of its final and best trajectory to the nearest chosen one, and its path
+    where the env classifies (``nsjax.analysis.selection``)."""
+    sel = result["selection"]
+    for group, g in sel["groups"].items():
+        flag = "--block" if group == "block" else "--mimic"
+        paths = "" if g["paths"] is None else f", paths {' '.join(g['paths'])}"
+        pols = ",".join("-" if p is None else str(p) for p in g["policies"])
+        print(f"{flag}: {g['run']} seed {g['seed']}, policies {pols}{paths}")
+        print("  the Frechet distance of each policy's trajectory to the nearest chosen one's")
+        classify = g["paths"] is not None
+        cols = [("seed", 4), ("policy", 6), ("Frechet final", 13), ("Frechet best", 12)]
+        if classify:
+            cols += [("final path", 10), ("best path", 9), ("a chosen path final/best", 24)]
+        print("  " + "  ".join(f"{n:>{w}}" for n, w in cols))
+        yn = lambda v: "yes" if v else "no"
+        for r in sel["per_seed"]:
+            d = r[group]
+            for p in range(len(d["final"])):
+                vals = [r["seed"], p, f"{min(d['final'][p]):.2f}", f"{min(d['best'][p]):.2f}"]
+                if classify:
+                    both = f"{yn(d['final_in_chosen'][p])}/{yn(d['best_in_chosen'][p])}"
+                    vals += [r["final_paths"][p], r["best_paths"][p], both]
+                print("  " + "  ".join(f"{v!s:>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
+        a = sel["aggregate"][group]
+        line = (
+            f"  mean Frechet distance to the nearest chosen policy: final {a['final_min_mean']:.2f}"
+            f", best {a['best_min_mean']:.2f} (over {a['policies']} policies)"
+        )
+        if a["final_in_chosen"] is not None:
+            line += (
+                f"; a chosen path: {a['final_in_chosen']} final, {a['best_in_chosen']} best of "
+                f"{a['policies']}"
+            )
+        print(line)
 
 
 def print_rerun(rows: list[dict[str, Any]]) -> None:
@@ -322,6 +364,8 @@ def main(argv: list[str] | None = None) -> int:
         result = evaluate(run, ns.threshold, ns.ik_sampled)
         print_table(result)
         print_best(result)
+        if "selection" in result:  # a --block or --mimic run
+            print_selection(result)
         if ns.rerun:
             result["rerun"] = rerun(run)
             print_rerun(result["rerun"])

@@ -8,6 +8,7 @@ write the run directory (``nsjax.driver.rundir``). All seeds train side by side 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import re
 import sys
@@ -161,7 +162,8 @@ def main(argv: list[str] | None = None) -> int:
 
         devices.initialize_distributed()
     from nsjax.cli import exits
-    from nsjax.driver import rundir
+    from nsjax.driver import rundir, selection
+    from nsjax.novelty.chosen import NONE
 
     if ns.resume:
         return _resume(ns, argv)
@@ -175,8 +177,11 @@ def main(argv: list[str] | None = None) -> int:
             devices.choose(cfg.seeds, ns.devices, envs.is_host(cfg.env, cfg.backend))
         env = None if procs > 1 else make_env(cfg)
         _check_spec_env(cfg, env)  # a gym: or module:attr env keeps the contract, or exit 2
+        record = _choose(cfg, env)  # --block, --mimic: read and checked, or exit 2
         if _writes_files(ns):
             run_path = rundir.create(cfg.out)
+            if record is not None:  # the run's own copy: it resumes and evaluates without
+                selection.write(run_path, record)
         else:  # a later process of a --distributed run: process 0 makes the directory
             run_path = Path(cfg.out)
     except Exception as e:  # bad input: exit 2 (nsjax.cli.exits)
@@ -187,7 +192,8 @@ def main(argv: list[str] | None = None) -> int:
         if procs > 1:
             result = _sweep(ns, cfg, run_path, procs)
         else:
-            result = train(cfg, env, run_path, **_loop_options(ns))
+            chosen = record.chosen if record is not None else NONE
+            result = train(cfg, env, run_path, chosen=chosen, **_loop_options(ns))
     except Exception as e:  # Diverged 4, SweepError 1, CheckpointError 2, host env 5
         return exits.report(e, run_path=run_path)
     if result:  # a later process of a --distributed run has nothing to print
@@ -257,6 +263,23 @@ def _check_spec_env(cfg, env) -> None:
             probe.close()
 
 
+def _choose(cfg, env):
+    """The AEs of ``--block`` and ``--mimic`` (``nsjax.driver.selection.choose``), checked
+    against the env's observation size (``env``: the run's, or None: a ``--procs`` parent
+    builds one in this process to read it); None when the run chooses none."""
+    from nsjax import config as config_lib
+    from nsjax.driver import selection
+
+    if not selection.wanted(cfg):
+        return None
+    probe = env if env is not None else config_lib.make_env(cfg, workers=0)
+    try:
+        return selection.choose(cfg, probe.observation_size)
+    finally:
+        if env is None and hasattr(probe, "close"):
+            probe.close()
+
+
 def make_env(cfg):
     """The env of ``cfg`` (``nsjax.config.make_env``)."""
     from nsjax import config as config_lib
@@ -315,11 +338,15 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
     """Train ``cfg`` in ``procs`` pinned processes (``nsjax.driver.sweep``) and merge their runs."""
     import shutil
 
-    from nsjax.driver import checkpoint, rundir, sweep
+    from nsjax.driver import checkpoint, rundir, selection, sweep
 
     if not resume:
         rundir.write_config(run_path, cfg)
-        sweep.prepare(cfg, run_path, procs)
+        parts_cfg = cfg
+        if selection.wanted(cfg):  # each process reads the sweep's copy of the chosen AEs
+            copied = dataclasses.replace(cfg.selection, copied=str(run_path.absolute()))
+            parts_cfg = dataclasses.replace(cfg, selection=copied)
+        sweep.prepare(parts_cfg, run_path, procs)
     args: dict[int, list[str]] = {}  # process i -> its train.py flags (those left to run)
     for i in range(procs):
         part_cfg = run_path / sweep.PROCS / f"p{i}.json"
@@ -353,7 +380,7 @@ def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool
 
 def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
     from nsjax.cli import exits
-    from nsjax.driver import checkpoint, rundir, sweep
+    from nsjax.driver import checkpoint, rundir, selection, sweep
 
     extra = [a for a in _config_flags(argv) if a != "--out"]
     if extra or "--out" in [a.split("=")[0] for a in argv]:
@@ -389,13 +416,14 @@ def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
                     f"{run_path} has no training checkpoint to resume from (it stopped before "
                     "its first one); train it again with a new --out"
                 )
+            chosen = selection.chosen_of(cfg, run_path)  # its own copy, not the source
     except Exception as e:  # bad input: exit 2 (nsjax.cli.exits)
         return exits.report(e, reading_input=True)
     try:
         if procs > 1:
             result = _sweep(ns, cfg, run_path, procs, resume=True)
         else:
-            result = train(cfg, env, run_path, resume=True, **_loop_options(ns))
+            result = train(cfg, env, run_path, resume=True, chosen=chosen, **_loop_options(ns))
     except Exception as e:  # Diverged 4, SweepError 1, CheckpointError 2, host env 5
         return exits.report(e, run_path=run_path)
     if result:  # a later process of a --distributed run has nothing to print
@@ -448,16 +476,19 @@ def train(
     checkpoint_every: int = 10,
     keep_checkpoints: int = 3,
     devices: int = 0,
+    chosen=None,
 ) -> dict:
     """Train ``cfg.seeds`` seeds in one vmapped program into ``run_path``
     (``nsjax.driver.runner.run``,
     with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
-    process (``nsjax.driver.watchdog``)."""
+    process (``nsjax.driver.watchdog``). ``chosen``: the AEs of ``--block`` and ``--mimic``
+    (``nsjax.novelty.chosen.Chosen``; None: none)."""
     from nsjax.cli import exits
     from nsjax.driver import devices as devices_lib
     from nsjax.driver import rundir
     from nsjax.driver import runner as loop
     from nsjax.driver.watchdog import Watchdog
+    from nsjax.novelty.chosen import NONE
 
     if not resume and devices_lib.writes_files():
         rundir.write_config(run_path, cfg)
@@ -485,6 +516,7 @@ def train(
                 kick=kick,
                 report=report,
                 phase=ticker,
+                chosen=NONE if chosen is None else chosen,
             )
     finally:
         ticker(None)

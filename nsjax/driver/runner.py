@@ -43,10 +43,11 @@ from envs.hooks import binds_simulators, release, simulator_counts
 from nsjax import config as config_lib
 from nsjax import keys as keys_lib
 from nsjax.config import RunConfig
-from nsjax.driver import checkpoint, provenance, rundir
+from nsjax.driver import checkpoint, provenance, rundir, selection
 from nsjax.driver import devices as devices_lib
 from nsjax.driver.summary import PolicyInfo, SeedSummary, Summary
 from nsjax.keys import seed_keys
+from nsjax.novelty.chosen import NONE, Chosen
 from nsjax.trainer import best_of_policies, make_train
 
 
@@ -524,6 +525,7 @@ def run(
     phase=lambda info: None,
     warn=lambda line: print(line, file=sys.stderr),
     trainer=None,
+    chosen: Chosen = NONE,
 ) -> dict:
     """Train ``cfg.seeds`` seeds of ``cfg`` on ``env`` into ``run_path`` (made by
     ``rundir.create``, or a run to continue with ``resume=True``) and return the summary.
@@ -534,15 +536,16 @@ def run(
     work completes (a watchdog's), ``report(Progress)`` after every chunk, ``phase(info)`` when
     the work between two policies (an archive's AE collection and training) starts (``info``:
     what ``rundir.write_phase`` writes to phase.json) and ``phase(None)`` when it ends,
-    ``warn(line)`` for a damaged checkpoint skipped. ``trainer`` replaces
-    ``make_train(cfg, env)`` (tests).
+    ``warn(line)`` for a damaged checkpoint skipped. ``chosen``: the earlier run's AEs of
+    ``--block`` and ``--mimic`` (``nsjax.driver.selection``; their copy in ``run_path`` is
+    named in summary.json). ``trainer`` replaces ``make_train(cfg, env, chosen)`` (tests).
     """
     from tensorboardX import SummaryWriter
 
     writer_proc = devices_lib.writes_files()
     host = binds_simulators(env)  # a host env: its simulators step on this process's CPU
     place = devices_lib.choose(cfg.seeds, devices, host_env=host)
-    trainer = trainer or make_train(cfg, env)
+    trainer = trainer or make_train(cfg, env, chosen)
     events = schedule(cfg)
     init_keys_h, run_keys_h = seed_keys(cfg.seed, cfg.seeds, cfg.first_seed)
     init_keys, run_keys = place.put((init_keys_h, run_keys_h))
@@ -649,6 +652,7 @@ def _write_results(
         ),
         saved=saved,
         provenance=provenance.record(),
+        chosen=selection.read_info(run_path),
     ).to_json()
     rundir.write_summary(run_path, summary)
     return summary

@@ -68,7 +68,7 @@ class PolicyInfo:
 
 
 #: the fields a summary.json leaves out when they are None (older runs have none of them)
-OPTIONAL = ("procs", "host_envs", "archive_precision", "saved", "provenance")
+OPTIONAL = ("procs", "host_envs", "archive_precision", "saved", "provenance", "chosen")
 
 
 @dataclass
@@ -99,6 +99,9 @@ class Summary:
     #: the code's commit and dirty flag, the libraries' versions, the machine
     #: (``nsjax.driver.provenance.record``)
     provenance: dict[str, Any] | None = None
+    #: ``--block`` and ``--mimic``: the AEs the run started from, by group (``"block"``,
+    #: ``"mimic"``: source run, seed, policies, archive slots; ``nsjax.driver.selection``)
+    chosen: dict[str, Any] | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {}
@@ -108,10 +111,7 @@ class Summary:
                 v = [dataclasses.asdict(s) for s in v]
             elif f.name == "policy_info":
                 v = [p.to_json() for p in v]
-            elif (
-                f.name in ("procs", "host_envs", "archive_precision", "saved", "provenance")
-                and v is None
-            ):
+            elif f.name in OPTIONAL and v is None:
                 continue
             out[f.name] = v
         return out

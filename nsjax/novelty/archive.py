@@ -502,7 +502,10 @@ class ArchiveNovelty(NoveltyTerm):
 
     ``share``: the part of the reward the alpha-weighted mix gets (1 for ``ae``, 2/3 for
     ``both``); the term's weight in ``mix_rewards`` is ``share * alpha`` once the archive holds
-    an AE, 0 before (policy 0 trains on fitness alone). At the end of a policy
+    an AE, 0 before (policy 0 trains on fitness alone). ``blocked`` (``--block``, thesis section
+    9.3's selection): AEs of an earlier run, stacked ``[B, ...]``, that fill slots 0 .. B - 1
+    from the start, so the novelty and alpha apply from policy 0 on and the policies' own AEs
+    follow from slot B (``capacity`` counts both). At the end of a policy
     (``end_policy``) it collects windows with the policy's last actors and adds an AE trained
     on them (``add``).
     """
@@ -517,6 +520,7 @@ class ArchiveNovelty(NoveltyTerm):
         n_envs: int,
         capacity: int,
         share: float = 1.0,
+        blocked: Any = None,
     ):
         if any(c >= obs_size for c in cfg.archive_channels):
             raise ValueError(
@@ -532,6 +536,26 @@ class ArchiveNovelty(NoveltyTerm):
         self.module = make_module(cfg.window * self.obs_size, cfg.archive_hidden)
         #: float32 or bfloat16: ``cfg.archive_precision`` resolved (``resolve_precision``)
         self.precision = resolve_precision(cfg.archive_precision)
+        #: the AEs slots 0 .. B - 1 start with (``--block``), leaves ``[B, ...]``; None: none
+        self.blocked = None
+        if blocked is not None:
+            want = jax.eval_shape(self.new_params, jax.random.key(0))
+            got = [tuple(np.shape(a)[1:]) for a in jax.tree.leaves(blocked)]
+            if jax.tree.structure(blocked) != jax.tree.structure(want) or got != [
+                tuple(a.shape) for a in jax.tree.leaves(want)
+            ]:
+                raise ValueError(
+                    "the blocked AEs do not fit this archive (another --window, "
+                    "--archive-channels or --archive-hidden): train with the source run's"
+                )
+            self.blocked = jax.tree.map(lambda a: np.asarray(a, np.float32), blocked)
+            if _n_slots(self.blocked) > capacity:
+                raise ValueError(f"{_n_slots(self.blocked)} blocked AEs exceed {capacity} slots")
+
+    @property
+    def n_blocked(self) -> int:
+        """B, the AEs of ``--block`` in slots 0 .. B - 1 (0 without)."""
+        return 0 if self.blocked is None else _n_slots(self.blocked)
 
     @property
     def per_env(self) -> bool:
@@ -558,10 +582,13 @@ class ArchiveNovelty(NoveltyTerm):
 
     def init(self, key: jax.Array) -> ArchiveState:
         params = jax.vmap(self.new_params)(jax.random.split(key, self.capacity))
+        b = self.n_blocked
+        if b:  # --block: slots 0 .. B - 1 hold the chosen AEs from the start
+            params = jax.tree.map(lambda p, c: p.at[:b].set(c), params, self.blocked)
         k = self.cfg.alpha_history
         return ArchiveState(
             params=params,
-            count=jnp.int32(0),
+            count=jnp.int32(b),
             buffer=jnp.zeros((self.cfg.window, self.n_envs, self.obs_size), jnp.float32),
             filled=jnp.zeros((self.n_envs,), jnp.int32),
             stats=jnp.zeros(self.stats_shape, jnp.float32),
@@ -812,6 +839,11 @@ def channel_errors(
     err = jnp.take_along_axis(sq, slot[None, :, None], axis=0)[0].reshape(m, f // d, d)
     parts = jnp.stack([err[:, :, jnp.asarray(g)].sum((1, 2)) / f for g in channels])
     return jnp.min(total, axis=0), parts, slot
+
+
+def _n_slots(params: Any) -> int:
+    """The AEs of stacked parameters ``[C, ...]``."""
+    return int(np.shape(jax.tree.leaves(params)[0])[0])
 
 
 def _input_size(params: Any) -> int:

@@ -1,0 +1,119 @@
+"""Whether selection and mimicry worked (thesis section 9.3): a ``--block`` or ``--mimic`` run's
+policies against the chosen ones.
+
+For each seed of the new run and each of its policies, the discrete Frechet distance
+(``nsjax.analysis.frechet``, thesis section 5) of the policy's trajectory to each chosen
+policy's: its final trajectory (``trajectories.npz``'s ``policy_xy``, the episode of the actor
+it ended with) and its best-evaluated iteration's (summary.json's ``policy_best_iteration``).
+A blocked run is pushed away from the chosen trajectories (larger distances than an unblocked
+run's), a mimic run toward its chosen one (smaller than a fitness-only run's). Where the env
+has an outcome classifier (``classify``/``outcomes``: the maze's path), each trajectory's label
+beside the chosen ones', and whether it is one of theirs.
+
+The chosen trajectories come from the run's own copy (``nsjax.driver.selection``): the source
+run need not exist any more.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+
+def frechet_to(xy: Any, lengths: Any, chosen_xy: Any, chosen_len: Any) -> Any:
+    """``[N, K]``: the Frechet distance of each of the trajectories ``xy [N, T, 2]`` (valid
+    ``lengths [N]``) to each of ``chosen_xy [K, T', 2]`` (``chosen_len [K]``)."""
+    import jax
+    import numpy as np
+
+    from nsjax.analysis.frechet import frechet
+
+    one_to_all = jax.vmap(frechet, in_axes=(None, 0, None, 0))
+    all_to_all = jax.jit(jax.vmap(one_to_all, in_axes=(0, None, 0, None)))
+    return np.asarray(
+        all_to_all(
+            np.asarray(xy, np.float32),
+            np.asarray(chosen_xy, np.float32),
+            np.asarray(lengths, np.int32),
+            np.asarray(chosen_len, np.int32),
+        ),
+        dtype=np.float64,
+    )
+
+
+def selection(run) -> dict[str, Any] | None:
+    """For a loaded ``rundir.Run`` made with ``--block`` or ``--mimic``: ``{"groups": {group:
+    the chosen source, seed, policies, slots and (where the env classifies) paths}, "per_seed":
+    [{"seed", "final_paths", "best_paths", group: {"final": [P][K], "best": [P][K] Frechet
+    distances, "final_in_chosen", "best_in_chosen": [P] bools or None}}], "aggregate": {group:
+    {"final_min_mean", "best_min_mean": each policy's distance to its nearest chosen one,
+    averaged over seeds and policies; "final_in_chosen", "best_in_chosen": how many
+    policies' path is a chosen one's, or None}}}``; None for a run that chose nothing."""
+    import numpy as np
+
+    from nsjax.analysis import policy as policy_lib
+    from nsjax.analysis.evaluation import read_summary
+    from nsjax.driver import selection as sel
+
+    if sel.read_info(run.path) is None:
+        return None
+    record = sel.read(run.path)
+    cfg, tr, summary = run.config, run.trajectories, read_summary(run)
+    facts = policy_lib.run_facts(cfg)
+    classify = bool(facts.outcomes)
+    xy = np.asarray(tr["policy_xy"], np.float32)  # [S, P, T, 2]
+    lengths = np.asarray(tr["policy_len"], np.int32)
+    s_n, p_n = xy.shape[:2]
+    best_its = np.asarray(
+        [
+            summary.seeds[s].policy_best_iteration or list(tr["policy_iterations"])
+            for s in range(s_n)
+        ],
+        int,
+    )  # [S, P]
+    seeds_idx = np.arange(s_n)[:, None]
+    best_xy = np.asarray(tr["eval_xy"], np.float32)[seeds_idx, best_its]
+    best_len = np.asarray(tr["eval_len"], np.int32)[seeds_idx, best_its]
+    label = lambda a, n: policy_lib.outcomes_of(facts, a, n) if classify else None
+    groups, dists = {}, {}
+    for group, tree in record.trees.items():
+        c_xy, c_len = np.asarray(tree["xy"]), np.asarray(tree["len"])
+        groups[group] = {**record.info[group], "paths": label(c_xy, c_len)}
+        flat = lambda a: a.reshape((s_n * p_n,) + a.shape[2:])
+        dists[group] = {
+            "final": frechet_to(flat(xy), flat(lengths), c_xy, c_len).reshape(s_n, p_n, -1),
+            "best": frechet_to(flat(best_xy), flat(best_len), c_xy, c_len).reshape(s_n, p_n, -1),
+        }
+    per_seed = []
+    for s in range(s_n):
+        row: dict[str, Any] = {
+            "seed": s,
+            "final_paths": label(xy[s], lengths[s]),
+            "best_paths": label(best_xy[s], best_len[s]),
+        }
+        for group, d in dists.items():
+            chosen_paths = set(groups[group]["paths"] or ()) - {"none"}
+            inside = lambda paths, chosen=chosen_paths: (
+                None if paths is None else [p in chosen for p in paths]
+            )
+            row[group] = {
+                "final": d["final"][s],
+                "best": d["best"][s],
+                "final_in_chosen": inside(row["final_paths"]),
+                "best_in_chosen": inside(row["best_paths"]),
+            }
+        per_seed.append(row)
+    count = lambda key, g: None if not classify else int(sum(sum(r[g][key]) for r in per_seed))
+    aggregate = {
+        g: {
+            "final_min_mean": float(d["final"].min(axis=-1).mean()),
+            "best_min_mean": float(d["best"].min(axis=-1).mean()),
+            "final_in_chosen": count("final_in_chosen", g),
+            "best_in_chosen": count("best_in_chosen", g),
+            "policies": s_n * p_n,
+        }
+        for g, d in dists.items()
+    }
+    return {"groups": groups, "per_seed": per_seed, "aggregate": aggregate}
+
+
+__all__ = ["frechet_to", "selection"]
