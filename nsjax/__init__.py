@@ -17,7 +17,8 @@ plain functions to call on your own arrays:
 Training: ``make_train(cfg, env)`` (``nsjax.trainer``), configs in ``nsjax.config``. A trained
 policy: ``load_policy(run_dir, seed=0, which="best")`` (``nsjax.analysis.policy``) gives its
 ``params``
-and a jitted deterministic ``act(obs) -> action``.
+and a jitted deterministic ``act(obs) -> action``. A ``--block`` or ``--mimic`` run against
+the policies it chose: ``selection(rundir.load(run_dir))`` (``nsjax.analysis.selection``).
 """
 
 from __future__ import annotations
@@ -35,6 +36,7 @@ _PUBLIC: dict[str, tuple[str, str, tuple[str, ...] | None]] = {
     "TrainState": ("nsjax.trainer", "TrainState", None),
     "load_policy": ("nsjax.analysis.policy", "load_policy", None),
     "make_train": ("nsjax.trainer", "make_train", None),
+    "selection": ("nsjax.analysis.selection", "selection", None),
     "lstm_novelty_score": (
         "nsjax.novelty.lstm",
         "lstm_novelty_score",

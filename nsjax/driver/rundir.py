@@ -24,7 +24,8 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
                            each policy's best in policy_best_*)
     checkpoints/policies   (P > 1) orbax: every policy's last evaluated actor (the one whose
                            episode is policy_xy, as snapshots are), [S, P, ...]
-    checkpoints/archive    (P > 1) orbax: the linear-AE archive, params [S, C, ...], count [S]
+    checkpoints/archive    (P > 1, or --block) orbax: the linear-AE archive, params [S, C, ...],
+                           count [S] (--block: its B blocked AEs first, C = P - 1 + B)
     checkpoints/knn_archive  (--novelty knn) orbax: the behaviour archive, behaviours
                            [S, knn_capacity, 2 knn_points], added [S] (behaviours ever added)
     checkpoints/models     orbax: each policy's best, fastest and last goal-reaching evaluated
@@ -32,6 +33,8 @@ A run directory of ``train.py`` (thesis sections 6.4 and 7.2 read their figures 
                            "last"} each [S, P, ...]; their iterations are summary.json's
                            policy_best_iteration, policy_fastest_goal_iteration and
                            policy_last_goal_iteration (-1: never reached the goal)
+    checkpoints/chosen  (--block, --mimic) orbax: the chosen AEs of an earlier run and their
+                       policies' trajectories; chosen.json says which (nsjax.driver.selection)
     checkpoints/train  the training checkpoints a run resumes from (nsjax.driver.checkpoint)
     tb/                TensorBoard scalars, tag seed<s>/<metric> (a --procs run: tb/p<i>/)
     procs/             (--procs P) each process's config p<i>.json, log p<i>.log and run p<i>/
