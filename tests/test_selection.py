@@ -19,8 +19,9 @@ from conftest import AE_TINY, TINY
 
 from nsjax.analysis import frechet
 from nsjax.analysis.evaluation import evaluate
+from nsjax.analysis.selection import selection as selection_of
 from nsjax.cli import train
-from nsjax.config import ArchiveConfig, RunConfig, SelectionConfig, parse_choice
+from nsjax.config import ArchiveConfig, LSTMConfig, RunConfig, SelectionConfig, parse_choice
 from nsjax.driver import rundir, selection
 from nsjax.novelty import archive as ar
 from nsjax.novelty.mimic import MimicNovelty, mimic_score
@@ -186,6 +187,63 @@ def test_the_mimic_score_is_higher_for_its_policys_own_windows():
     score = np.asarray(score)
     assert score[:, 0].mean() > 0 > score[:, 1].mean()
     assert np.all(np.abs(score) < 1) and float(m["mimic_mu"]) > 0
+
+
+def test_blocked_slots_and_both_modes_policy_0_weights():
+    """``both`` with 2 blocked AEs: the archive has P - 1 + 2 slots, starts with them (count 2),
+    and the LSTM-AE has its later weight from policy 0 on (its policy-0 weight stands in for an
+    empty archive); AEs of another shape are refused."""
+    from nsjax.novelty.chosen import Chosen
+    from nsjax.novelty.modes import terms
+
+    arch = ArchiveConfig(window=4, archive_hidden=(16, 8), archive_precision="float32")
+    lstm_cfg = LSTMConfig(lstm_kernel="jax")
+    cfg = RunConfig(env="probe", novelty="both", policies=2, n_envs=2, archive=arch, lstm=lstm_cfg)
+    module = ar.make_module(4 * 2, (16, 8))
+    keys = jax.random.split(jax.random.key(0), 2)
+    new = jax.jit(jax.vmap(lambda k: ar.torch_linear_params(module, k)))
+    blocked = jax.tree.map(np.asarray, new(keys))
+    ae, lstm = terms(cfg, 2, Chosen(blocked=blocked))
+    state = jax.jit(ae.init)(jax.random.key(1))
+    assert ae.capacity == 3 and ae.n_blocked == 2 and int(state.count) == 2
+    _leaves_equal(jax.tree.map(lambda x: x[:2], state.params), blocked)
+    first_weight = lambda t: float(jax.jit(lambda k: t.weight(t.init(k)))(jax.random.key(0)))
+    assert first_weight(lstm) == pytest.approx(1 / 3)
+    assert first_weight(terms(cfg, 2)[1]) == pytest.approx(0.5)
+    with pytest.raises(ValueError, match="do not fit this archive"):
+        terms(cfg, 3, Chosen(blocked=blocked))  # windows of 3 channels
+
+
+def test_the_evaluation_labels_paths_where_the_env_classifies(tmp_path):
+    """A Deceptive Maze run (test_eval's written run: seed 0 ends on the right path, its best
+    iteration takes the left one; seed 1 ends on the left path) that blocked a left-path
+    policy: the Frechet distance is 0 where a trajectory is the chosen one, and each path is
+    labelled beside the chosen one's."""
+    from test_eval import padded, write_run
+
+    run_path = write_run(tmp_path / "maze")
+    tr = rundir.read_trajectories(run_path)
+    last = np.asarray([tr["eval_xy"].shape[1] - 1])
+    rundir.write_trajectories(
+        run_path,
+        **tr,
+        policy_iterations=last,
+        policy_xy=tr["eval_xy"][:, last],
+        policy_len=tr["eval_len"][:, last],
+    )
+    xy, n = padded("left")
+    tree = {"params": {"w": np.zeros((1, 2))}, "xy": xy[None], "len": np.asarray([n], np.int32)}
+    info = {"block": {"run": "src", "seed": 0, "policies": [0], "slots": [0]}}
+    selection.write(run_path, selection.Record(None, {"block": tree}, info))
+    sel = selection_of(rundir.load(run_path))
+    assert sel["groups"]["block"]["paths"] == ["left"]
+    s0, s1 = sel["per_seed"]
+    assert (s0["final_paths"], s0["best_paths"]) == (["right"], ["left"])
+    assert s0["block"]["best_in_chosen"] == [True] and s0["block"]["final_in_chosen"] == [False]
+    assert s0["block"]["best"][0][0] == 0.0 and s0["block"]["final"][0][0] > 2.5
+    assert s1["final_paths"] == ["left"] and s1["block"]["final"][0][0] == 0.0
+    assert sel["aggregate"]["block"]["final_in_chosen"] == 1
+    assert sel["aggregate"]["block"]["best_in_chosen"] == 1  # seed 1's best is "none"
 
 
 def test_choices_parse():

@@ -16,21 +16,28 @@ run need not exist any more.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
+
+
+@functools.cache
+def _all_to_all():
+    """``frechet`` of every curve of one batch against every curve of another, jitted once."""
+    import jax
+
+    from nsjax.analysis.frechet import frechet
+
+    one_to_all = jax.vmap(frechet, in_axes=(None, 0, None, 0))
+    return jax.jit(jax.vmap(one_to_all, in_axes=(0, None, 0, None)))
 
 
 def frechet_to(xy: Any, lengths: Any, chosen_xy: Any, chosen_len: Any) -> Any:
     """``[N, K]``: the Frechet distance of each of the trajectories ``xy [N, T, 2]`` (valid
     ``lengths [N]``) to each of ``chosen_xy [K, T', 2]`` (``chosen_len [K]``)."""
-    import jax
     import numpy as np
 
-    from nsjax.analysis.frechet import frechet
-
-    one_to_all = jax.vmap(frechet, in_axes=(None, 0, None, 0))
-    all_to_all = jax.jit(jax.vmap(one_to_all, in_axes=(0, None, 0, None)))
     return np.asarray(
-        all_to_all(
+        _all_to_all()(
             np.asarray(xy, np.float32),
             np.asarray(chosen_xy, np.float32),
             np.asarray(lengths, np.int32),
