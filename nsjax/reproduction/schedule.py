@@ -17,9 +17,9 @@ import os
 import threading
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from nsjax.driver import procs as procs_lib
 from nsjax.reproduction.experiments import COMPILE_S, NOVELTY_US, STEP_US
