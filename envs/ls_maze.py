@@ -174,12 +174,14 @@ class SegmentMaze(Maze):
 
 
 class LSMediumMaze(SegmentMaze):
-    """Lehman and Stanley's medium maze (``ls-medium``): start bottom left, goal on the right.
-    Its shortest way (12.7 m, ``docs/ENVS.md``) takes 254 steps at the 5 m/s limit, a quarter
-    of the 1024-step episode."""
+    """Lehman and Stanley's medium maze (``ls-medium``): start top left, goal on the right.
+    Its shortest way (13.3 m, docs/ENVS.md) takes 266 steps at the 5 m/s limit, a quarter of
+    the 1024-step episode. 500 iterations: in a probe of ``knn`` (docs/RESULTS.md
+    "Generality") one seed's coverage grew until about iteration 500 and first reached the
+    goal at 398."""
 
     episode_length = 1024
-    default_iterations = 300
+    default_iterations = 500
     plot_map = MEDIUM_MAP
     coverage_grid = cell_grid(MEDIUM_MAP)
 
@@ -189,8 +191,9 @@ class LSMediumMaze(SegmentMaze):
 
 class LSHardMaze(SegmentMaze):
     """Lehman and Stanley's hard maze (``ls-hard``): start bottom left, goal top left behind the
-    deceptive dead end. Its shortest way (16.8 m, ``docs/ENVS.md``) takes 336 steps at the 5 m/s
-    limit, a third of the 1024-step episode."""
+    deceptive dead end. Its shortest way (21.7 m, docs/ENVS.md) takes 435 steps at the 5 m/s
+    limit, 42% of the 1024-step episode. 300 iterations: in a probe of ``knn`` (docs/RESULTS.md
+    "Generality") both seeds' coverage stopped growing by iteration 50."""
 
     episode_length = 1024
     default_iterations = 300

@@ -667,7 +667,7 @@ def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> 
 #: with the archive. ``tests/test_reproduce.py`` holds them to that report within 1.6x.
 STEP_US = {"maze": 22.0, "open-maze": 22.0, "swimmer": 100.0, "walker": 370.0, "ur5": 440.0}
 #: not measured yet by a full report: the Lehman-Stanley mazes step as the maze
-#: (docs/BENCHMARKS.md), MountainCar on the host adapter as a light gym env
-STEP_US.update({"ls-medium": 24.0, "ls-hard": 22.0, "gym:MountainCarContinuous-v0": 60.0})
+#: (docs/BENCHMARKS.md), MountainCar on the host adapter at its 6,600 steps/s (docs/ENVS.md)
+STEP_US.update({"ls-medium": 24.0, "ls-hard": 22.0, "gym:MountainCarContinuous-v0": 150.0})
 NOVELTY_US = {"none": 0.0, "knn": 5.0, "lstm": 23.0, "ae": 28.0, "both": 40.0}
 COMPILE_S = 10.0
