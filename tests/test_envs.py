@@ -138,7 +138,9 @@ def swim_run(swim_env):
 
 
 def test_make_unknown_name_raises():
-    with pytest.raises(ValueError, match="unknown env 'nope'.*known envs: maze, open-maze"):
+    with pytest.raises(
+        ValueError, match="unknown env 'nope'.*known envs: ls-hard, ls-medium, maze, open-maze"
+    ):
         envs.make("nope")
     with pytest.raises(ValueError, match="episode_length"):
         envs.make("open-maze", episode_length=0)

@@ -103,6 +103,7 @@ def steps(maze):
     return out
 
 
+@pytest.mark.slow  # its fixture trains twice (29 s); the moved starts: the test above
 def test_moved_starts_change_the_kept_actor_not_training(steps):
     """On: training (parameters, alpha, the archive's statistics, every metric of off) is off's
     bit for bit: alpha's fitness and the archive see episode 0, from the start; the kept actor

@@ -119,6 +119,7 @@ def test_render_gif_synthetic_qpos(tmp_path):
     assert first.std() > 0 and np.abs(first - other).mean() > 0  # the ball moved
 
 
+@pytest.mark.slow  # 17 s of MJX compile and rendering; the synthetic GIF test covers the writer
 def test_maze_gif_draws_ball_trail_and_goal(tmp_path):
     """The Deceptive Maze GIF (eval.py --gif): the ball at least 6 pixels across in yellow, its
     trail in blue and the goal ring in red, on the default top-down camera."""

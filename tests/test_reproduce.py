@@ -564,3 +564,18 @@ def test_the_thesis_code_arm_end_to_end(tmp_path):
     assert (default.lstm_score_window, default.lstm_optimizer) == ("nsjax", "persistent")
     assert (thesis.lstm_score_window, thesis.lstm_optimizer) == ("thesis", "fresh")
     assert "thesis-code: mean" in md.read_text()
+
+
+def test_the_suite_on_a_local_ray_cluster_gives_the_local_pool_s_rows(suite, tmp_path):
+    """``--executor ray``: a local Ray cluster (2 CPUs) trains the table's run as one Ray
+    task, in a train.py child like the local pool's (the compile cache shared), and the
+    report's rows are the local suite's."""
+    out, report = tmp_path / "runs", tmp_path / "R.md"
+    argv = ["--tiny", "--only", ONLY[0], "--executor", "ray", "--procs", "2", "--no-plots"]
+    assert reproduce.main(argv + ["--out", str(out), "--report", str(report)]) == 0
+    rep, local = _read(report), suite[2]
+    assert rep["runs_trained"] == 1 and rep["runs_failed"] == []
+    assert (out / "logs" / f"{ONLY[0]}.log").is_file()  # the task's train.py log, as local
+    rows = [r for r in local["rows"] if r["experiment"] == ONLY[0]]
+    assert [r["per_seed"] for r in rep["rows"]] == [r["per_seed"] for r in rows]
+    assert [r["mean"] for r in rep["rows"]] == [r["mean"] for r in rows]

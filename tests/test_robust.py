@@ -76,6 +76,7 @@ def test_gaussian_starts_and_bad_noise():
         robust.perturbed_starts(env, jax.random.key(0), 2, 1e-4, "cauchy")
 
 
+@pytest.mark.slow  # 12 s of MJX episodes; the counts' function: the test of the rates above
 def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
     """A 2-policy run: policy 0 reached the goal left (iterations 0, 2) and right (1); its best
     model (iteration 1, right) pushes to the goal from every start, its fastest and last

@@ -112,7 +112,8 @@ def test_orthogonal_init_matches_flax_without_lapack():
 _LAPACK = re.compile(r"lapack_\w+")
 
 
-@pytest.mark.parametrize("env_name", ["maze", "swimmer"])
+# the swimmer's check (20 s) runs with -m slow: the maze's covers the networks' init, the same
+@pytest.mark.parametrize("env_name", ["maze", pytest.param("swimmer", marks=pytest.mark.slow)])
 def test_no_lapack_kernel_in_the_vmapped_init_and_step(env_name):
     cfg = RunConfig.for_env(env_name, novelty="lstm", seeds=3, n_envs=2, n_steps=16)
     trainer = make_train(cfg, envs.make(env_name, episode_length=16))
