@@ -560,10 +560,7 @@ class ArchiveNovelty(NoveltyTerm):
         self.blocked = None
         if blocked is not None:
             want = jax.eval_shape(self.new_params, jax.random.key(0))
-            got = [tuple(np.shape(a)[1:]) for a in jax.tree.leaves(blocked)]
-            if jax.tree.structure(blocked) != jax.tree.structure(want) or got != [
-                tuple(a.shape) for a in jax.tree.leaves(want)
-            ]:
+            if not params_fit(blocked, want, leading=1):
                 raise ValueError(
                     "the blocked AEs do not fit this archive (another --window, "
                     "--archive-channels or --archive-hidden): train with the source run's"
@@ -860,6 +857,15 @@ def channel_errors(
     err = jnp.take_along_axis(sq, slot[None, :, None], axis=0)[0].reshape(m, f // d, d)
     parts = jnp.stack([err[:, :, jnp.asarray(g)].sum((1, 2)) / f for g in channels])
     return jnp.min(total, axis=0), parts, slot
+
+
+def params_fit(params: Any, want: Any, leading: int = 0) -> bool:
+    """Whether ``params`` (arrays) have ``want``'s tree and leaf shapes (shape structs), past
+    ``leading`` axes of their own (the archive's slot axis)."""
+    got = [tuple(np.shape(a)[leading:]) for a in jax.tree.leaves(params)]
+    return jax.tree.structure(params) == jax.tree.structure(want) and got == [
+        tuple(a.shape) for a in jax.tree.leaves(want)
+    ]
 
 
 def _n_slots(params: Any) -> int:

@@ -37,6 +37,7 @@ from nsjax.novelty.archive import (
     make_module,
     mu_sigma,
     novelty_fn,
+    params_fit,
     resolve_precision,
     running_stats,
     select_channels,
@@ -82,10 +83,7 @@ class MimicNovelty(NoveltyTerm):
         want = jax.eval_shape(
             self.module.init, jax.random.key(0), jnp.zeros((1, self.module.features))
         )
-        got = [tuple(np.shape(a)) for a in jax.tree.leaves(params)]
-        if jax.tree.structure(params) != jax.tree.structure(want) or got != [
-            tuple(a.shape) for a in jax.tree.leaves(want)
-        ]:
+        if not params_fit(params, want):
             raise ValueError(
                 "the --mimic AE does not fit this run (another --window, --archive-channels or "
                 "--archive-hidden): train with the source run's"
