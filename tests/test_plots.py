@@ -49,7 +49,14 @@ def test_figures_save(tmp_path):
         path=tmp_path / "curves.png",
     )
     plots.plot_learning_curves({}, path=tmp_path / "empty.png")
-    for name in ("open", "maze", "final", "dist", "ca", "curves", "empty"):
+    from envs.ls_maze import HARD_MAP
+
+    plots.plot_trajectories(xy[None], maze_map=HARD_MAP, path=tmp_path / "segments.png")
+    cells = np.maximum.accumulate(rng.integers(1, 9, size=(2, 6)), axis=1)
+    plots.plot_coverage({"end_points": cells, "trajectories": cells}, path=tmp_path / "cov.png")
+    plots.plot_coverage_comparison({"a": cells, "b": cells + 1}, path=tmp_path / "covs.png")
+    names = ("open", "maze", "final", "dist", "ca", "curves", "empty", "segments", "cov", "covs")
+    for name in names:
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
 
 

@@ -108,6 +108,25 @@ def plot_coverage(curves: dict[str, Any], path: str | Path | None = None) -> plt
     return _finish(fig, path)
 
 
+def plot_coverage_comparison(
+    curves: Mapping[str, Any], name: str = "trajectories", path: str | Path | None = None
+) -> plt.Figure:
+    """Coverage against iterations of several runs (a mode each): ``curves`` maps a label to its
+    ``[S, I]`` cells; the mean over seeds as a line, the range as a band."""
+    fig, ax = plt.subplots(figsize=(6, 3.8))
+    for label, c in curves.items():
+        c = np.asarray(c, dtype=float)
+        it = np.arange(c.shape[1])
+        ax.plot(it, c.mean(axis=0), lw=1.6, label=f"{label} ({c.shape[0]} seeds)")
+        ax.fill_between(it, c.min(axis=0), c.max(axis=0), alpha=0.2)
+    ax.set_xlabel("iteration")
+    ax.set_ylabel("cells visited (cumulative)")
+    ax.set_title(f"coverage: {name.replace('_', ' ')} (mean, range over seeds)")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    return _finish(fig, path)
+
+
 def _finish(fig: plt.Figure, path: str | Path | None) -> plt.Figure:
     if path is not None:
         fig.savefig(path, dpi=100, bbox_inches="tight")
