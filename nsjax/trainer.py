@@ -176,17 +176,119 @@ def _first_end_xy(tr: Transition) -> jax.Array:
     return jnp.take_along_axis(tr.xy, idx[None, :, None], axis=0)[0]
 
 
-def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
-    """Build the pure training functions for ``cfg`` on ``env`` (an ``envs.make`` env);
-    ``chosen``: the earlier run's AEs of ``--block`` and ``--mimic`` (``nsjax.novelty.chosen``,
-    read by ``nsjax.driver.selection``)."""
-    modes.validate(cfg)
-    obs_size, act_size = env.observation_size, env.action_size
-    nets = ppo.make_networks(cfg.ppo, act_size)
-    optimizer = ppo.make_optimizer(cfg.ppo)
-    terms = modes.terms(cfg, obs_size, chosen)
+def _score_terms(
+    terms: tuple[NoveltyTerm, ...], novelty: dict[str, Any], tr: Transition, iteration
+) -> tuple[dict[str, Any], list, dict[str, jax.Array]]:
+    """Step 2: every term scores the rollout ``tr`` -> (their states, ``[(score [T, N],
+    weight), ...]`` for ``mix_rewards``, their metrics)."""
+    metrics: dict[str, jax.Array] = {}
+    scored = []
+    novelty = dict(novelty)
+    for term in terms:
+        novelty[term.name], score, weight, m = term.score(novelty[term.name], tr, iteration)
+        scored.append((score, weight))
+        metrics.update(m)
+    return novelty, scored, metrics
+
+
+def _ppo_step(
+    cfg: RunConfig,
+    nets: ppo.Networks,
+    optimizer: Any,
+    state: TrainState,
+    tr: Transition,
+    reward: jax.Array,
+    key: jax.Array,
+) -> tuple[ppo.Params, Any, Any]:
+    """Step 3: GAE on the mixed ``reward [T, N]`` (bootstrap on truncation) and the PPO update
+    -> (params, optimiser state, the update's info)."""
+    value = nets.critic.apply(state.params.critic, tr.obs)
+    next_value = nets.critic.apply(state.params.critic, tr.next_obs)
+    adv, ret = ppo.gae(
+        reward, value, next_value, tr.terminated, tr.done, cfg.ppo.gamma, cfg.ppo.gae_lambda
+    )
+    flat = lambda x: x.reshape((-1,) + x.shape[2:])
+    batch = ppo.Batch(
+        obs=flat(tr.obs),
+        action=flat(tr.action),
+        log_prob=flat(tr.log_prob),
+        advantage=flat(adv),
+        ret=flat(ret),
+    )
+    params, opt_state, info = ppo.update(
+        state.params, state.opt_state, batch, key, nets, optimizer, cfg.ppo
+    )
+    if cfg.ppo.normalize_observations:  # the next rollout's statistics, this one's kept
+        params = ppo.Params(  # for the update above (its log-probs were taken under them)
+            actor=update_obs_stats(params.actor, tr.obs),
+            critic=update_obs_stats(params.critic, tr.obs),
+        )
+    return params, opt_state, info
+
+
+def _train_terms(
+    terms: tuple[NoveltyTerm, ...],
+    novelty: dict[str, Any],
+    tr: Transition,
+    ev_tr: Transition,
+    fitness: jax.Array,
+    key: jax.Array,
+    metrics: dict[str, jax.Array],
+) -> dict[str, Any]:
+    """Step 4: the terms train on the rollout they just scored (alpha: on the ``fitness []``);
+    their metrics go into ``metrics``."""
+    for term, k in zip(terms, jax.random.split(key, max(len(terms), 1)), strict=False):
+        novelty[term.name], f, m = term.score_evaluation(novelty[term.name], ev_tr, fitness)
+        metrics.update(m)
+        novelty[term.name], m = term.update(novelty[term.name], tr, k, f)
+        metrics.update(m)
+    return novelty
+
+
+def _finished_episodes(episode_return: jax.Array, tr: Transition) -> tuple[jax.Array, jax.Array]:
+    """Episode bookkeeping -> (each env's running task return ``[N]`` after the rollout, the
+    mean task return ``[]`` of the episodes that finished in it, NaN if none did)."""
+
+    def ep_body(running, inp):
+        r, d = inp
+        running = running + r
+        return running * (1.0 - d), (running * d, d)
+
+    episode_return, (finished, ends) = jax.lax.scan(ep_body, episode_return, (tr.reward, tr.done))
+    n_ends = ends.sum()
+    train_return = jnp.where(n_ends > 0, finished.sum() / jnp.maximum(n_ends, 1), jnp.nan)
+    return episode_return, train_return
+
+
+def _new_state(
+    state: TrainState, params, opt_state, env_state, episode_return, novelty, ev_all
+) -> TrainState:
+    """The state after one iteration; the best actor compared on every evaluation episode."""
+    return TrainState(
+        params=params,
+        opt_state=opt_state,
+        env_state=env_state,
+        episode_return=episode_return,
+        novelty=novelty,
+        iteration=state.iteration + 1,
+        best=update_best(
+            state.best,
+            state.params.actor,
+            ev_all.ret.mean(),
+            state.iteration,
+            ev_all.success.mean(),
+        ),
+    )
+
+
+def _make_collect(cfg: RunConfig, env: Any, nets: ppo.Networks, ep_len: int) -> Any:
+    """Step 1 as ``collect(state, key_reset, key_roll, key_eval) -> (env_state, tr [T, N],
+    ev_tr, ev, ev_all)``: the rollout (env state carried over; episodes that end restart from a
+    fresh state) and the deterministic evaluation of the same policy (the fitness of thesis
+    6.2, taken at the end of each rollout as the thesis's callback did), in one scan when the
+    evaluation episodes fit in it; ``ev``: what alpha, the terms and the record see, ``ev_all``:
+    what ``--best-by`` compares (every episode)."""
     reset_batch = jax.vmap(env.reset)
-    ep_len = config_lib.episode_length(cfg)
     fused_eval = ep_len <= cfg.n_steps  # evaluation episodes fit in the rollout's scan
     n_eval = cfg.ppo.n_eval_episodes
     start_noise = cfg.eval_start_noise
@@ -200,26 +302,7 @@ def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
             return evaluation_starts(env, key, n_eval, start_noise)
         return reset_batch(jax.random.split(key, n_eval))
 
-    def init(key: jax.Array) -> TrainState:
-        key_params, key_env, key_terms = jax.random.split(key, 3)
-        params = ppo.init_params(nets, key_params, obs_size)
-        term_keys = jax.random.split(key_terms, max(len(terms), 1))
-        return TrainState(
-            params=params,
-            opt_state=optimizer.init(params),
-            env_state=reset_batch(jax.random.split(key_env, cfg.n_envs)),
-            episode_return=jnp.zeros((cfg.n_envs,), jnp.float32),
-            novelty={t.name: t.init(k) for t, k in zip(terms, term_keys, strict=False)},
-            iteration=jnp.int32(0),
-            best=no_best(params.actor, cfg.best_by),
-        )
-
-    def step(state: TrainState, key: jax.Array) -> tuple[TrainState, StepInfo]:
-        key_reset, key_roll, key_update, key_terms, key_eval = step_keys(key)
-
-        # 1. rollout (env state carried over; episodes that end restart from a fresh state),
-        # and the deterministic evaluation of the same policy (the fitness of thesis 6.2,
-        # taken at the end of each rollout as the thesis's callback did), in one scan
+    def collect(state: TrainState, key_reset, key_roll, key_eval):
         if fused_eval:  # (first: a host env pool resets these on the free envs they bind)
             eval_state = eval_reset(key_eval)
         reset_state = reset_batch(jax.random.split(key_reset, cfg.n_envs))
@@ -252,62 +335,76 @@ def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
             ev = summarize_episodes(ev_tr)
         else:
             ev = ev_all
+        return env_state, tr, ev_tr, ev, ev_all
 
-        # 2. novelty scores, mixed into the rewards before GAE: the one place
-        metrics: dict[str, jax.Array] = {}
-        scored = []
-        novelty = dict(state.novelty)
-        for term in terms:
-            novelty[term.name], score, weight, m = term.score(
-                novelty[term.name], tr, state.iteration
-            )
-            scored.append((score, weight))
+    return collect
+
+
+def _make_end_policy(cfg: RunConfig, env: Any, nets, terms, ep_len: int) -> tuple[Any, bool]:
+    """``(end_policy(state, actors, key) -> (state, metrics), whether any term ends a
+    policy)``: each ending term's work with the policy's last actors."""
+    ending = [t for t in terms if t.ends_policy]
+    # an env whose lanes bind simulators (host envs): the AE's windows are collected in passes
+    # of as many lanes as the evaluation has, so no more of them live than training and
+    # evaluation use (MJX: all at once)
+    collect_lanes = cfg.ppo.n_eval_episodes if binds_simulators(env) else None
+    policy_end = PolicyEnd(env=env, nets=nets, episode_length=ep_len, lanes=collect_lanes)
+
+    def end_policy(
+        state: TrainState, actors: Any, key: jax.Array
+    ) -> tuple[TrainState, dict[str, jax.Array]]:
+        if not ending:
+            raise ValueError(f"--novelty {cfg.novelty} has no term with end-of-policy work")
+        # one ending term takes the key itself (the archive's numbers as before); several
+        # split it
+        keys = [key] if len(ending) == 1 else list(jax.random.split(key, len(ending)))
+        novelty, metrics = dict(state.novelty), {}
+        for term, k in zip(ending, keys, strict=True):
+            novelty[term.name], m = term.end_policy(novelty[term.name], actors, k, policy_end)
             metrics.update(m)
+        return state.replace(novelty=novelty), metrics
+
+    return end_policy, bool(ending)
+
+
+def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
+    """Build the pure training functions for ``cfg`` on ``env`` (an ``envs.make`` env);
+    ``chosen``: the earlier run's AEs of ``--block`` and ``--mimic`` (``nsjax.novelty.chosen``,
+    read by ``nsjax.driver.selection``)."""
+    modes.validate(cfg)
+    obs_size, act_size = env.observation_size, env.action_size
+    nets = ppo.make_networks(cfg.ppo, act_size)
+    optimizer = ppo.make_optimizer(cfg.ppo)
+    terms = modes.terms(cfg, obs_size, chosen)
+    reset_batch = jax.vmap(env.reset)
+    ep_len = config_lib.episode_length(cfg)
+    collect = _make_collect(cfg, env, nets, ep_len)
+
+    def init(key: jax.Array) -> TrainState:
+        key_params, key_env, key_terms = jax.random.split(key, 3)
+        params = ppo.init_params(nets, key_params, obs_size)
+        term_keys = jax.random.split(key_terms, max(len(terms), 1))
+        return TrainState(
+            params=params,
+            opt_state=optimizer.init(params),
+            env_state=reset_batch(jax.random.split(key_env, cfg.n_envs)),
+            episode_return=jnp.zeros((cfg.n_envs,), jnp.float32),
+            novelty={t.name: t.init(k) for t, k in zip(terms, term_keys, strict=False)},
+            iteration=jnp.int32(0),
+            best=no_best(params.actor, cfg.best_by),
+        )
+
+    def step(state: TrainState, key: jax.Array) -> tuple[TrainState, StepInfo]:
+        key_reset, key_roll, key_update, key_terms, key_eval = step_keys(key)
+        env_state, tr, ev_tr, ev, ev_all = collect(state, key_reset, key_roll, key_eval)
+        # novelty scores, mixed into the rewards before GAE: the one place
+        novelty, scored, metrics = _score_terms(terms, state.novelty, tr, state.iteration)
         reward = mix_rewards(tr.reward, scored)
-
-        # 3. GAE (bootstrap on truncation) and the PPO update
-        value = nets.critic.apply(state.params.critic, tr.obs)
-        next_value = nets.critic.apply(state.params.critic, tr.next_obs)
-        adv, ret = ppo.gae(
-            reward, value, next_value, tr.terminated, tr.done, cfg.ppo.gamma, cfg.ppo.gae_lambda
-        )
-        flat = lambda x: x.reshape((-1,) + x.shape[2:])
-        batch = ppo.Batch(
-            obs=flat(tr.obs),
-            action=flat(tr.action),
-            log_prob=flat(tr.log_prob),
-            advantage=flat(adv),
-            ret=flat(ret),
-        )
-        params, opt_state, info = ppo.update(
-            state.params, state.opt_state, batch, key_update, nets, optimizer, cfg.ppo
-        )
-        if cfg.ppo.normalize_observations:  # the next rollout's statistics, this one's kept
-            params = ppo.Params(  # for the update above (its log-probs were taken under them)
-                actor=update_obs_stats(params.actor, tr.obs),
-                critic=update_obs_stats(params.critic, tr.obs),
-            )
-
-        # 4. the novelty terms train on the rollout they just scored (alpha: on the fitness)
-        fitness = ev.ret.mean()
-        for term, k in zip(terms, jax.random.split(key_terms, max(len(terms), 1)), strict=False):
-            novelty[term.name], f, m = term.score_evaluation(novelty[term.name], ev_tr, fitness)
-            metrics.update(m)
-            novelty[term.name], m = term.update(novelty[term.name], tr, k, f)
-            metrics.update(m)
-
-        # episode bookkeeping: task return of the episodes that finished in this rollout
-        def ep_body(running, inp):
-            r, d = inp
-            running = running + r
-            return running * (1.0 - d), (running * d, d)
-
-        episode_return, (finished, ends) = jax.lax.scan(
-            ep_body, state.episode_return, (tr.reward, tr.done)
-        )
-        n_ends = ends.sum()
+        params, opt_state, info = _ppo_step(cfg, nets, optimizer, state, tr, reward, key_update)
+        novelty = _train_terms(terms, novelty, tr, ev_tr, ev.ret.mean(), key_terms, metrics)
+        episode_return, train_return = _finished_episodes(state.episode_return, tr)
         metrics.update(
-            train_return=jnp.where(n_ends > 0, finished.sum() / jnp.maximum(n_ends, 1), jnp.nan),
+            train_return=train_return,
             success_rate=jnp.mean(jnp.max(tr.success, axis=0)),
             eval_return=ev.ret.mean(),
             eval_success=ev.success.mean(),
@@ -315,25 +412,11 @@ def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
             task_reward_mean=tr.reward.mean(),
             **info._asdict(),
         )
-        if start_noise > 0:  # every evaluation episode, the moved starts included
+        if cfg.eval_start_noise > 0:  # every evaluation episode, the moved starts included
             metrics.update(
                 eval_starts_return=ev_all.ret.mean(), eval_starts_success=ev_all.success.mean()
             )
-        new_state = TrainState(
-            params=params,
-            opt_state=opt_state,
-            env_state=env_state,
-            episode_return=episode_return,
-            novelty=novelty,
-            iteration=state.iteration + 1,
-            best=update_best(
-                state.best,
-                state.params.actor,
-                ev_all.ret.mean(),
-                state.iteration,
-                ev_all.success.mean(),
-            ),
-        )
+        new_state = _new_state(state, params, opt_state, env_state, episode_return, novelty, ev_all)
         out = StepInfo(
             metrics=metrics,
             eval_xy=ev.xy,
@@ -357,27 +440,6 @@ def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
         }
         return fresh.replace(novelty=novelty)
 
-    ending = [t for t in terms if t.ends_policy]
-    # an env whose lanes bind simulators (host envs): the AE's windows are collected in passes
-    # of as many lanes as the evaluation has, so no more of them live than training and
-    # evaluation use (MJX: all at once)
-    collect_lanes = cfg.ppo.n_eval_episodes if binds_simulators(env) else None
-    policy_end = PolicyEnd(env=env, nets=nets, episode_length=ep_len, lanes=collect_lanes)
-
-    def end_policy(
-        state: TrainState, actors: Any, key: jax.Array
-    ) -> tuple[TrainState, dict[str, jax.Array]]:
-        if not ending:
-            raise ValueError(f"--novelty {cfg.novelty} has no term with end-of-policy work")
-        # one ending term takes the key itself (the archive's numbers as before); several
-        # split it
-        keys = [key] if len(ending) == 1 else list(jax.random.split(key, len(ending)))
-        novelty, metrics = dict(state.novelty), {}
-        for term, k in zip(ending, keys, strict=True):
-            novelty[term.name], m = term.end_policy(novelty[term.name], actors, k, policy_end)
-            metrics.update(m)
-        return state.replace(novelty=novelty), metrics
-
     def restart_envs(state: TrainState, key: jax.Array) -> TrainState:
         """Fresh training episodes (a resumed run on host envs, whose simulators' state is not
         part of the JAX state); the old training states are released."""
@@ -387,6 +449,7 @@ def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
             episode_return=jnp.zeros_like(state.episode_return),
         )
 
+    end_policy, ends_policy = _make_end_policy(cfg, env, nets, terms, ep_len)
     return Trainer(
         cfg=cfg,
         env=env,
@@ -398,5 +461,5 @@ def make_train(cfg: RunConfig, env: Any, chosen: Chosen = NONE) -> Trainer:
         start_policy=start_policy,
         end_policy=end_policy,
         restart_envs=restart_envs,
-        ends_policy=bool(ending),
+        ends_policy=ends_policy,
     )
