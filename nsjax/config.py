@@ -512,9 +512,25 @@ def _env_option_checks(cfg: RunConfig, facts: Any) -> list[tuple[bool, str]]:
 def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
     """``[(ok, one-line fix), ...]``: the checks of a run config that hold whatever its novelty
     mode (``nsjax.novelty.modes.validate`` adds the mode's own and raises)."""
+    facts = env_info(cfg.env, cfg.backend, **spec_options(cfg))  # None: an unknown env
+    return [
+        *_env_checks(cfg, facts),
+        *_size_checks(cfg),
+        *_evaluation_checks(cfg, facts),
+        *_ppo_checks(cfg),
+        *_term_checks(cfg),
+        *_selection_checks(cfg),
+        (
+            cfg.lstm.lstm_kernel in LSTM_KERNELS,
+            f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",
+        ),
+    ]
+
+
+def _env_checks(cfg: RunConfig, facts: Any) -> list[tuple[bool, str]]:
+    """The env's options: those of a spec env, the Open Maze's fitness, an env's own options."""
     import envs
 
-    facts = env_info(cfg.env, cfg.backend, **spec_options(cfg))  # None: an unknown env
     return [
         (
             envs.spec.is_spec(cfg.env) or not (cfg.env_kwargs or cfg.behavior or cfg.success),
@@ -531,6 +547,12 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             cfg.ur5_collision_penalty >= 0,
             f"--ur5-collision-penalty must be 0 (off) or more, got {cfg.ur5_collision_penalty}",
         ),
+    ]
+
+
+def _size_checks(cfg: RunConfig) -> list[tuple[bool, str]]:
+    """The run's sizes: seeds, iterations, envs, steps, chunk, host workers, the backend."""
+    return [
         (cfg.seeds >= 1, f"--seeds must be at least 1, got {cfg.seeds}"),
         (cfg.iterations >= 1, f"--iterations must be at least 1, got {cfg.iterations}"),
         (cfg.n_envs >= 1, f"--n-envs must be at least 1, got {cfg.n_envs}"),
@@ -543,6 +565,12 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (cfg.backend in ("mjx", "native"), f"--backend must be mjx or native, not {cfg.backend}"),
         (cfg.n_snapshots >= 1, f"--n-snapshots must be at least 1, got {cfg.n_snapshots}"),
+    ]
+
+
+def _evaluation_checks(cfg: RunConfig, facts: Any) -> list[tuple[bool, str]]:
+    """The evaluation's options: moved starts and the kept policy's rule."""
+    return [
         *_start_noise_checks(cfg, facts, "--eval-start-noise", cfg.eval_start_noise, "1e-4"),
         *_start_noise_checks(
             cfg, facts, "--archive-start-noise", cfg.archive.archive_start_noise, "0.25"
@@ -556,6 +584,12 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
             f"--best-by success needs an env with a goal (has_success); --env {cfg.env} has "
             "none: use --best-by return",
         ),
+    ]
+
+
+def _ppo_checks(cfg: RunConfig) -> list[tuple[bool, str]]:
+    """PPO's batch and epochs, the evaluation episodes."""
+    return [
         (cfg.ppo.minibatch_size >= 1, "--minibatch-size must be at least 1"),
         (
             cfg.n_envs * cfg.n_steps >= cfg.ppo.minibatch_size,
@@ -564,6 +598,12 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
         ),
         (cfg.ppo.n_epochs >= 1, "--n-epochs must be at least 1"),
         (cfg.ppo.n_eval_episodes >= 1, "--n-eval-episodes must be at least 1"),
+    ]
+
+
+def _term_checks(cfg: RunConfig) -> list[tuple[bool, str]]:
+    """The novelty terms' options (LSTM-AE, archive, alpha, both) and choices."""
+    return [
         (cfg.lstm.ae_train_steps >= 0, "--ae-train-steps must be 0 or more"),
         (cfg.policies >= 1, f"--policies must be at least 1, got {cfg.policies}"),
         (cfg.archive.window >= 1, "--window must be at least 1"),
@@ -613,11 +653,6 @@ def checks(cfg: RunConfig) -> list[tuple[bool, str]]:
                 ("lstm-optimizer", cfg.lstm.lstm_optimizer, LSTM_OPTIMIZERS),
                 ("archive-windows", cfg.archive.archive_windows, ARCHIVE_WINDOWS),
             )
-        ),
-        *_selection_checks(cfg),
-        (
-            cfg.lstm.lstm_kernel in LSTM_KERNELS,
-            f"--lstm-kernel must be one of {', '.join(LSTM_KERNELS)}, not {cfg.lstm.lstm_kernel}",
         ),
     ]
 

@@ -239,35 +239,67 @@ def print_table(result: dict[str, Any]) -> None:
     k = agg["snapshots"]
     what = "policy" if agg.get("compared") == "policies" else "snapshot"
     has_success = "runs_solved_train" in agg
-    is_maze = "distinct_paths_mean" in agg
-    cols = [("seed", 4), ("ret final", 10), ("ret best", 10)]
-    if has_success:
-        cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
-    cols += [(f"uniq consec/{k}", 14), (f"uniq later/{k}", 14), (f"uniq all/{k}", 11)]
-    if is_maze:
-        cols += [(f"{what} paths L/R", 18), ("all evals L/R", 13)]
+    has_paths = "distinct_paths_mean" in agg  # an env with outcomes (the maze's paths)
+    cols = _columns(k, what, has_success, has_paths)
     print(
         f"{result['env']} / {result['novelty']}: {result['run_dir']}  "
         f"(Frechet threshold {result['threshold']})"
     )
     print("  ".join(f"{name:>{w}}" for name, w in cols))
     for r in seeds:
-        vals = [str(r["seed"]), _fmt(r["eval_return_final"]), _fmt(r["eval_return_best"])]
-        if has_success:
-            vals += [
-                _fmt(r["eval_success_final"]),
-                _fmt(r["success_rate"]),
-                f"{_fmt(r['first_success_train'])}/{_fmt(r['first_success_eval'])}",
-            ]
-        vals += [str(r["unique_consecutive"]), str(r["unique_vs_later"]), str(r["unique_vs_all"])]
-        if is_maze:
-            p = r["snapshot_paths"]
-            e = r["eval_paths"]
-            vals += [
-                f"{p.count('left')}/{p.count('right')} ({r['distinct_paths']} of 2)",
-                f"{e['left']}/{e['right']} ({r['distinct_paths_over_training']} of 2)",
-            ]
+        vals = _seed_row(r, has_success, has_paths)
         print("  ".join(f"{v:>{w}}" for v, (_, w) in zip(vals, cols, strict=True)))
+    line = _means_line(result, k, has_success)
+    if "distinct_ik_configurations_mean" in agg:
+        _print_ik_configurations(seeds)
+        line += f"; distinct IK configurations {agg['distinct_ik_configurations_mean']:.1f} of 8"
+    if has_paths:
+        line += _paths_line(agg, what)
+    print(line)
+    if has_paths and "distinct_paths_thesis_mean" in agg:
+        print_thesis_paths(result)
+    sm = result["summary"]
+    if "steps_per_second" in sm:
+        print(
+            f"training: {sm['steps_per_second']:,.0f} steps/s, compile "
+            f"{sm.get('compile_seconds', math.nan):.1f} s"
+        )
+
+
+def _columns(k: int, what: str, has_success: bool, has_paths: bool) -> list[tuple[str, int]]:
+    """The per-seed table's ``(heading, width)``s."""
+    cols = [("seed", 4), ("ret final", 10), ("ret best", 10)]
+    if has_success:
+        cols += [("succ final", 10), ("succ mean", 9), ("1st succ tr/ev", 14)]
+    cols += [(f"uniq consec/{k}", 14), (f"uniq later/{k}", 14), (f"uniq all/{k}", 11)]
+    if has_paths:
+        cols += [(f"{what} paths L/R", 18), ("all evals L/R", 13)]
+    return cols
+
+
+def _seed_row(r: dict[str, Any], has_success: bool, has_paths: bool) -> list[str]:
+    """One seed's cells, in ``_columns``'s order."""
+    vals = [str(r["seed"]), _fmt(r["eval_return_final"]), _fmt(r["eval_return_best"])]
+    if has_success:
+        vals += [
+            _fmt(r["eval_success_final"]),
+            _fmt(r["success_rate"]),
+            f"{_fmt(r['first_success_train'])}/{_fmt(r['first_success_eval'])}",
+        ]
+    vals += [str(r["unique_consecutive"]), str(r["unique_vs_later"]), str(r["unique_vs_all"])]
+    if has_paths:
+        p = r["snapshot_paths"]
+        e = r["eval_paths"]
+        vals += [
+            f"{p.count('left')}/{p.count('right')} ({r['distinct_paths']} of 2)",
+            f"{e['left']}/{e['right']} ({r['distinct_paths_over_training']} of 2)",
+        ]
+    return vals
+
+
+def _means_line(result: dict[str, Any], k: int, has_success: bool) -> str:
+    """The means over seeds: uniqueness, runs that reached the goal, coverage."""
+    seeds, agg = result["per_seed"], result["aggregate"]
     line = (
         f"mean over {result['seeds']} seeds: unique consecutive "
         f"{agg['unique_consecutive_mean']:.1f}/{k}, unique vs later "
@@ -285,40 +317,36 @@ def print_table(result: dict[str, Any]) -> None:
             f"; cells visited (evaluation trajectories / episode ends) {per}, means "
             f"{agg['coverage_trajectories_mean']:.1f} / {agg['coverage_end_points_mean']:.1f}"
         )
-    if "distinct_ik_configurations_mean" in agg:
-        for r in seeds:
-            cfgs = ["-" if c is None else str(c) for c in r["ik_configurations"]]
-            line_s = (
-                f"seed {r['seed']}: snapshots' IK configurations {' '.join(cfgs)} "
-                f"({r['distinct_ik_configurations']} distinct of 8)"
-            )
-            if "ik_configurations_sampled" in r:
-                line_s += (
-                    f"; with sampled actions {r['ik_configurations_sampled']} "
-                    f"({r['distinct_ik_configurations_sampled']} of 8)"
-                )
-            print(line_s)
-        line += f"; distinct IK configurations {agg['distinct_ik_configurations_mean']:.1f} of 8"
-    if is_maze:
-        line += (
-            f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "
-            f"{'policies' if what == 'policy' else 'snapshots'}, "
-            f"{agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
-            "iterations' evaluation episodes"
+    return line
+
+
+def _print_ik_configurations(seeds: list[dict[str, Any]]) -> None:
+    """One line per seed: its snapshots' IK configurations (the UR5's)."""
+    for r in seeds:
+        cfgs = ["-" if c is None else str(c) for c in r["ik_configurations"]]
+        line_s = (
+            f"seed {r['seed']}: snapshots' IK configurations {' '.join(cfgs)} "
+            f"({r['distinct_ik_configurations']} distinct of 8)"
         )
-        if what == "policy" and "distinct_paths_best_mean" in agg:
-            line += (
-                f", {agg['distinct_paths_best_mean']:.1f} of 2 among the policies' best iterations"
+        if "ik_configurations_sampled" in r:
+            line_s += (
+                f"; with sampled actions {r['ik_configurations_sampled']} "
+                f"({r['distinct_ik_configurations_sampled']} of 8)"
             )
-    print(line)
-    if is_maze and "distinct_paths_thesis_mean" in agg:
-        print_thesis_paths(result)
-    sm = result["summary"]
-    if "steps_per_second" in sm:
-        print(
-            f"training: {sm['steps_per_second']:,.0f} steps/s, compile "
-            f"{sm.get('compile_seconds', math.nan):.1f} s"
-        )
+        print(line_s)
+
+
+def _paths_line(agg: dict[str, Any], what: str) -> str:
+    """The distinct successful paths' means, to append to the means line."""
+    line = (
+        f"; distinct successful paths {agg['distinct_paths_mean']:.1f} of 2 among the "
+        f"{'policies' if what == 'policy' else 'snapshots'}, "
+        f"{agg['distinct_paths_over_training_mean']:.1f} of 2 among all "
+        "iterations' evaluation episodes"
+    )
+    if what == "policy" and "distinct_paths_best_mean" in agg:
+        line += f", {agg['distinct_paths_best_mean']:.1f} of 2 among the policies' best iterations"
+    return line
 
 
 def print_thesis_paths(result: dict[str, Any]) -> None:

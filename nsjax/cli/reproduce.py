@@ -28,6 +28,7 @@ import threading
 import time
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 from nsjax.driver.provenance import commit, machine
 from nsjax.driver.runtime import use_cache
@@ -57,6 +58,15 @@ def _train_here(argv: list[str]) -> int:
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    _add_what_arguments(p)
+    _add_executor_arguments(p)
+    p.add_argument("--no-plots", action="store_true", help="skip eval.py's PNG figures")
+    p.add_argument("--list", action="store_true", help="print the experiments and exit")
+    return p.parse_args(argv)
+
+
+def _add_what_arguments(p: argparse.ArgumentParser) -> None:
+    """What is reproduced and where it goes: tables, seeds, sizes, the run and report paths."""
     p.add_argument(
         "--only",
         nargs="+",
@@ -97,6 +107,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="write the report to docs/REPRODUCTION.md and fill the README's and RESULTS's "
         "tables from it (a full run of every table only)",
     )
+
+
+def _add_executor_arguments(p: argparse.ArgumentParser) -> None:
+    """How the runs are trained: --procs, --arm, the local pool or Ray."""
     p.add_argument(
         "--procs",
         type=int,
@@ -141,9 +155,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="G",
         help="--executor ray: GPUs each run's task asks for (default 0)",
     )
-    p.add_argument("--no-plots", action="store_true", help="skip eval.py's PNG figures")
-    p.add_argument("--list", action="store_true", help="print the experiments and exit")
-    return p.parse_args(argv)
 
 
 def _bad(msg: str) -> int:
@@ -158,35 +169,18 @@ def main(argv: list[str] | None = None) -> int:
 
     if versions.check():  # a release outside the tested range: one line, exit 2
         return 2
-    names = {e.name for e in EXPERIMENTS}
-    unknown = [t for t in ns.only or [] if t not in TABLES and t not in names]
-    if unknown:
-        return _bad(
-            f"--only {unknown[0]}: no such table; choose tables from {', '.join(TABLES)} (or "
-            "experiments: python -m nsjax.reproduce --list)"
-        )
-    if ns.seeds is not None and ns.seeds < 1:
-        return _bad(f"--seeds {ns.seeds}: give at least 1 seed per experiment")
-    if ns.procs is not None and ns.procs < 1:
-        return _bad(f"--procs {ns.procs}: give at least 1")
-    if ns.quick and ns.tiny:
-        return _bad("--quick and --tiny are two profiles: pick one")
+    bad = _bad_args(ns)
+    if bad:
+        return _bad(bad)
     profile = "tiny" if ns.tiny else "quick" if ns.quick else "full"
     out = Path(ns.out or ("runs/reproduce" if profile == "full" else f"runs/reproduce-{profile}"))
     chosen = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]
     exps = list(chosen)
     if ns.arm != "default":  # each experiment, then its run in the other arm where it has one
         exps = [x for e in chosen for x in (e, in_arm(e, ns.arm)) if x is not None]
-    published = docblocks.REPORT.with_suffix(".md")
-    report_path = published if ns.publish else Path(ns.report or out / "REPRODUCTION.md")
-    partial = profile != "full" or len(chosen) < len(EXPERIMENTS) or ns.seeds or ns.seed != 0
-    if report_path.resolve() == published.resolve() and partial and not ns.list:
-        return _bad(
-            f"{published.relative_to(ROOT)} and the README's and RESULTS's tables hold the full "
-            "report: --publish (or --report there) takes a full run of every table (no --quick, "
-            "--seeds or --seed, every table); drop it to write the report beside the runs"
-        )
-    ns.report = str(report_path)
+    bad = _set_report(ns, out, profile, chosen)
+    if bad:
+        return _bad(bad)
     if ns.list:
         for e in exps:
             flags = " ".join(train_flags(e, profile, ns.seeds, ns.seed))
@@ -195,26 +189,10 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     cache = (out / "xla-cache").absolute()
     use_cache(cache)
-
-    import jax
-
-    make_pool = None
-    if ns.executor == "ray":
-        from nsjax.driver import ray_procs
-
-        try:
-            ray_procs.require_ray()
-        except ray_procs.MissingRay as e:
-            return _bad(str(e))
-        procs = min(ns.procs or len(exps), len(exps))
-
-        def make_pool():
-            return ray_procs.RayProcs(
-                cache, ns.address or None, num_cpus=ns.procs, gpus=ns.ray_gpus
-            )
-    else:
-        procs = ns.procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
-        procs = min(procs, len(exps))
+    pool = _pool(ns, len(exps), cache)
+    if isinstance(pool, str):
+        return _bad(pool)
+    procs, make_pool = pool
 
     def say(line: str) -> None:
         print(f"reproduce: {line}", file=sys.stderr, flush=True)
@@ -232,6 +210,64 @@ def main(argv: list[str] | None = None) -> int:
         settle(job, say)
     with _term_as_exit():
         return _run(ns, argv, jobs, procs, profile, out, cache, t0, say, make_pool)
+
+
+def _bad_args(ns: argparse.Namespace) -> str | None:
+    """The one-line fix for the first bad flag, or None."""
+    names = {e.name for e in EXPERIMENTS}
+    unknown = [t for t in ns.only or [] if t not in TABLES and t not in names]
+    if unknown:
+        return (
+            f"--only {unknown[0]}: no such table; choose tables from {', '.join(TABLES)} (or "
+            "experiments: python -m nsjax.reproduce --list)"
+        )
+    if ns.seeds is not None and ns.seeds < 1:
+        return f"--seeds {ns.seeds}: give at least 1 seed per experiment"
+    if ns.procs is not None and ns.procs < 1:
+        return f"--procs {ns.procs}: give at least 1"
+    if ns.quick and ns.tiny:
+        return "--quick and --tiny are two profiles: pick one"
+    return None
+
+
+def _set_report(ns: argparse.Namespace, out: Path, profile: str, chosen: list) -> str | None:
+    """``ns.report`` set to the report's path; the fix when a partial run would publish."""
+    published = docblocks.REPORT.with_suffix(".md")
+    report_path = published if ns.publish else Path(ns.report or out / "REPRODUCTION.md")
+    partial = profile != "full" or len(chosen) < len(EXPERIMENTS) or ns.seeds or ns.seed != 0
+    if report_path.resolve() == published.resolve() and partial and not ns.list:
+        return (
+            f"{published.relative_to(ROOT)} and the README's and RESULTS's tables hold the full "
+            "report: --publish (or --report there) takes a full run of every table (no --quick, "
+            "--seeds or --seed, every table); drop it to write the report beside the runs"
+        )
+    ns.report = str(report_path)
+    return None
+
+
+def _pool(ns: argparse.Namespace, n_exps: int, cache: Path) -> tuple[int, Any] | str:
+    """``(runs at a time, make_pool)`` (``make_pool`` None: the local pool), or the fix when
+    ``--executor ray`` has no Ray."""
+    import jax
+
+    make_pool = None
+    if ns.executor == "ray":
+        from nsjax.driver import ray_procs
+
+        try:
+            ray_procs.require_ray()
+        except ray_procs.MissingRay as e:
+            return str(e)
+        procs = min(ns.procs or n_exps, n_exps)
+
+        def make_pool():
+            return ray_procs.RayProcs(
+                cache, ns.address or None, num_cpus=ns.procs, gpus=ns.ray_gpus
+            )
+    else:
+        procs = ns.procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
+        procs = min(procs, n_exps)
+    return procs, make_pool
 
 
 #: set once SIGTERM arrived (``_term_as_exit``)

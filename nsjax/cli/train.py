@@ -20,14 +20,24 @@ from nsjax.driver.progress import PhaseTicker, SweepPhases
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    import envs
     from nsjax import config as config_lib
-    from nsjax.novelty import modes
 
     # every help text states its own default, once (the config fields' come from config.py)
     p = argparse.ArgumentParser(
         description=__doc__.splitlines()[0], formatter_class=config_lib.HelpFormatter
     )
+    _add_run_arguments(p)
+    _add_control_arguments(p)
+    _add_parallel_arguments(p)
+    config_lib.add_arguments(p)
+    return p.parse_args(argv)
+
+
+def _add_run_arguments(p: argparse.ArgumentParser) -> None:
+    """What is trained and where it is written: --env, --novelty, --out, --quiet."""
+    import envs
+    from nsjax.novelty import modes
+
     p.add_argument(
         "--env",
         default="maze",
@@ -46,6 +56,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         help="run directory, which must not exist yet (default runs/<env>-<novelty>-<time>)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _add_control_arguments(p: argparse.ArgumentParser) -> None:
+    """How a run goes: pinning, the watchdog, --resume, --config, checkpoints."""
     p.add_argument(
         "--pin",
         type=int,
@@ -93,6 +107,10 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         metavar="N",
         help="keep the newest N training checkpoints (default 3)",
     )
+
+
+def _add_parallel_arguments(p: argparse.ArgumentParser) -> None:
+    """Where the seeds run: --procs, --devices, --distributed."""
     p.add_argument(
         "--procs",
         type=int,
@@ -117,8 +135,6 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "NSJAX_COORDINATOR, NSJAX_NUM_PROCESSES, NSJAX_PROCESS_ID, or let JAX detect the "
         "cluster); the seeds are sharded over every process's devices (README)",
     )
-    config_lib.add_arguments(p)
-    return p.parse_args(argv)
 
 
 #: flags that --resume and --config accept: they change how a run goes, not what it trains
