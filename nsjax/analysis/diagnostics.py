@@ -27,13 +27,8 @@ def dead_end(run, result: dict[str, Any]) -> None:
     import jax.numpy as jnp
     import numpy as np
 
-    from nsjax import config as config_lib
-    from nsjax import ppo
-    from nsjax.analysis import metrics
     from nsjax.analysis import policy as policy_lib
     from nsjax.driver import rundir, selection
-    from nsjax.novelty import archive as ar
-    from nsjax.rollout import first_episode, rollout
 
     cfg = run.config
     facts = policy_lib.run_facts(cfg)
@@ -50,6 +45,36 @@ def dead_end(run, result: dict[str, Any]) -> None:
         finals = rundir.load_params(run.path, "policies")
     else:  # a one-policy --block run: its final actor, as policy 0 of [S, 1, ...]
         finals = jax.tree.map(lambda x: x[:, None], rundir.load_params(run.path, "final")["actor"])
+    score = _make_score(cfg)
+    mu_all, sigma_all = run.metric("ae_mu"), run.metric("ae_sigma")
+    rows = []
+    for s in range(cfg.seeds):
+        params = jax.tree.map(lambda x, s=s: x[s], archive["params"])
+        for p in range(0 if blocked else 1, cfg.policies):
+            actor = jax.tree.map(lambda x, s=s, p=p: x[s, p], finals)
+            count = jnp.int32(blocked + p)
+            scored = [np.asarray(a) for a in score(actor, params, count)]
+            last = (p + 1) * cfg.iterations - 1
+            mu, sigma = float(mu_all[s, last]), float(sigma_all[s, last])
+            rows.append({"seed": s, "policy": p, **_row(facts, *scored, mu, sigma)})
+    result["dead_end"] = rows
+
+
+def _make_score(cfg) -> Any:
+    """``score(actor, archive params, AE count) -> (windows [T, W, D], valid [T], x [T],
+    parts [2, T])`` (jitted): the actor's deterministic episode cut into its windows (all
+    channels, for the dead-end test), which of them are whole windows of the first episode,
+    each window's lowest MSE x over the archive's first ``count`` AEs and its position and
+    velocity parts."""
+    import jax
+    import jax.numpy as jnp
+
+    from nsjax import config as config_lib
+    from nsjax import ppo
+    from nsjax.analysis import policy as policy_lib
+    from nsjax.novelty import archive as ar
+    from nsjax.rollout import first_episode, rollout
+
     env = policy_lib.run_env(cfg)
     nets = ppo.make_networks(cfg.ppo, env.action_size)
     length = config_lib.episode_length(cfg)
@@ -80,33 +105,29 @@ def dead_end(run, result: dict[str, Any]) -> None:
         parts = jnp.stack([next(it) if g else jnp.zeros_like(x) for g in groups])
         return full[:, 0].reshape(length, w, d), valid, x, parts
 
-    mu_all, sigma_all = run.metric("ae_mu"), run.metric("ae_sigma")
-    rows = []
-    for s in range(cfg.seeds):
-        params = jax.tree.map(lambda x, s=s: x[s], archive["params"])
-        for p in range(0 if blocked else 1, cfg.policies):
-            actor = jax.tree.map(lambda x, s=s, p=p: x[s, p], finals)
-            count = jnp.int32(blocked + p)
-            win, valid, x, parts = (np.asarray(a) for a in score(actor, params, count))
-            at = valid & metrics.in_dead_end(win[..., :2], facts.dead_end).all(axis=1)
-            last = (p + 1) * cfg.iterations - 1
-            mu, sigma = float(mu_all[s, last]), float(sigma_all[s, last])
-            f_n = lambda v, mu=mu, sigma=sigma: np.asarray(ar.novelty_fn(v, mu, sigma))  # eq. 15
-            mean = lambda v, m: float(v[m].mean()) if m.any() else None
-            rows.append(
-                {
-                    "seed": s,
-                    "policy": p,
-                    "windows": int(valid.sum()),
-                    "dead_end_windows": int(at.sum()),
-                    "x": mean(x, at),
-                    "x_position": mean(parts[0], at),
-                    "x_velocity": mean(parts[1], at),
-                    "mu": mu,
-                    "sigma": sigma,
-                    "score": mean(f_n(x), at),
-                    "score_position_only": mean(f_n(parts[0]), at),
-                    "score_elsewhere": mean(f_n(x), valid & ~at),
-                }
-            )
-    result["dead_end"] = rows
+    return score
+
+
+def _row(facts: Any, win, valid, x, parts, mu: float, sigma: float) -> dict[str, Any]:
+    """One policy's dead-end row from its scored windows (NumPy) and its last rollout's mu and
+    sigma: the means over the windows in the dead end, eq. 15's scores."""
+    import numpy as np
+
+    from nsjax.analysis import metrics
+    from nsjax.novelty import archive as ar
+
+    at = valid & metrics.in_dead_end(win[..., :2], facts.dead_end).all(axis=1)
+    f_n = lambda v: np.asarray(ar.novelty_fn(v, mu, sigma))  # eq. 15
+    mean = lambda v, m: float(v[m].mean()) if m.any() else None
+    return {
+        "windows": int(valid.sum()),
+        "dead_end_windows": int(at.sum()),
+        "x": mean(x, at),
+        "x_position": mean(parts[0], at),
+        "x_velocity": mean(parts[1], at),
+        "mu": mu,
+        "sigma": sigma,
+        "score": mean(f_n(x), at),
+        "score_position_only": mean(f_n(parts[0]), at),
+        "score_elsewhere": mean(f_n(x), valid & ~at),
+    }

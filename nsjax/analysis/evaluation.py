@@ -87,26 +87,16 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
     """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
     ``ik_sampled``: an env with final configurations (the UR5), sampled-action episodes per
     snapshot besides the deterministic one whose configurations are counted too."""
-    import numpy as np
 
-    from nsjax.analysis import coverage, metrics
+    from nsjax.analysis import coverage
     from nsjax.analysis import policy as policy_lib
     from nsjax.analysis.selection import selection
     from nsjax.analysis.ur5_ik import ur5_ik_configurations
-    from nsjax.driver import rundir
 
     cfg, tr, summary = run.config, run.trajectories, read_summary(run)
     facts = policy_lib.run_facts(cfg)  # the env's outcome classes and configurations
     has_success = summary.has_success  # train.py records whether the env has a goal
-    compared = "policies" if cfg.policies > 1 else "snapshots"
-    prefix = "policy" if cfg.policies > 1 else "snapshot"
-    if f"{prefix}_xy" not in tr:
-        raise rundir.RunDirError(f"{run.path} has no {prefix}_xy: train it again")
-    snap = _Compared(
-        iterations=np.asarray(tr[f"{prefix}_iterations"], dtype=int),
-        xy=np.asarray(tr[f"{prefix}_xy"], dtype=np.float32),
-        lengths=np.asarray(tr[f"{prefix}_len"], dtype=np.int32),
-    )
+    snap = _compared(run)
     dist = snapshot_distances(snap.xy, snap.lengths)
     ret, ev_succ = run.metric("eval_return"), run.metric("eval_success")
     ik = ur5_ik_configurations(run, ik_sampled) if facts.configurations else (None, None)
@@ -127,25 +117,7 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 row[f"coverage_{name}"] = int(curve[s, -1])
                 row[f"coverage_{name}_curve"] = curve[s]
         seeds.append(row)
-    agg: dict[str, Any] = {
-        "snapshots": snap.xy.shape[1],
-        "compared": compared,
-        "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
-        "unique_vs_later_mean": float(np.mean([r["unique_vs_later"] for r in seeds])),
-        "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
-        "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
-    }
-    if has_success:
-        agg["runs_solved_train"] = metrics.runs_solved(run.metric("success_rate"))
-        agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
-    if facts.outcomes:
-        agg.update(_outcome_aggregate(seeds))
-    if facts.configurations:
-        agg.update(_configuration_aggregate(seeds, ik[1], ik_sampled))
-    if cover is not None:
-        agg["coverage_grid"] = list(grid)
-        for name in cover:
-            agg[f"coverage_{name}_mean"] = float(np.mean([r[f"coverage_{name}"] for r in seeds]))
+    agg = _aggregate(run, seeds, snap, ret, ev_succ, has_success, facts, ik, ik_sampled, cover)
     chosen = selection(run)  # --block, --mimic: against the chosen policies (else None)
     return {
         "run_dir": str(run.path),
@@ -171,6 +143,57 @@ class _Compared(NamedTuple):
     iterations: Any  # [K]
     xy: Any  # [S, K, T, 2]
     lengths: Any  # [S, K]
+
+
+def _compared(run) -> _Compared:
+    """The trajectories the uniqueness counts compare: the policies of a multi-policy run,
+    else the snapshots."""
+    import numpy as np
+
+    from nsjax.driver import rundir
+
+    tr = run.trajectories
+    prefix = "policy" if run.config.policies > 1 else "snapshot"
+    if f"{prefix}_xy" not in tr:
+        raise rundir.RunDirError(f"{run.path} has no {prefix}_xy: train it again")
+    return _Compared(
+        iterations=np.asarray(tr[f"{prefix}_iterations"], dtype=int),
+        xy=np.asarray(tr[f"{prefix}_xy"], dtype=np.float32),
+        lengths=np.asarray(tr[f"{prefix}_len"], dtype=np.int32),
+    )
+
+
+def _aggregate(
+    run, seeds, snap, ret, ev_succ, has_success: bool, facts, ik, ik_sampled: int, cover
+) -> dict[str, Any]:
+    """The means over seeds of ``evaluate``'s rows, the runs that reached the goal, the env's
+    outcomes and configurations, coverage."""
+    import numpy as np
+
+    from nsjax.analysis import metrics
+
+    compared = "policies" if run.config.policies > 1 else "snapshots"
+    grid = facts.coverage_grid
+    agg: dict[str, Any] = {
+        "snapshots": snap.xy.shape[1],
+        "compared": compared,
+        "unique_consecutive_mean": float(np.mean([r["unique_consecutive"] for r in seeds])),
+        "unique_vs_later_mean": float(np.mean([r["unique_vs_later"] for r in seeds])),
+        "unique_vs_all_mean": float(np.mean([r["unique_vs_all"] for r in seeds])),
+        "eval_return_final_mean": float(np.nanmean(ret[:, -1])) if _has(ret[:, -1]) else None,
+    }
+    if has_success:
+        agg["runs_solved_train"] = metrics.runs_solved(run.metric("success_rate"))
+        agg["runs_solved_eval"] = metrics.runs_solved(ev_succ)
+    if facts.outcomes:
+        agg.update(_outcome_aggregate(seeds))
+    if facts.configurations:
+        agg.update(_configuration_aggregate(seeds, ik[1], ik_sampled))
+    if cover is not None:
+        agg["coverage_grid"] = list(grid)
+        for name in cover:
+            agg[f"coverage_{name}_mean"] = float(np.mean([r[f"coverage_{name}"] for r in seeds]))
+    return agg
 
 
 def _seed_row(run, s: int, snap: _Compared, dist: Any, threshold: float) -> dict[str, Any]:
@@ -348,8 +371,6 @@ def rerun(run) -> list[dict[str, Any]]:
     ``--eval-start-noise``: also from the moved starts, beside ``eval_starts_return``)."""
     import jax
 
-    from nsjax import config as config_lib
-    from nsjax import ppo, rollout, starts
     from nsjax.analysis import policy as policy_lib
     from nsjax.driver import rundir
     from nsjax.keys import iteration_key, seed_keys, step_keys
@@ -359,20 +380,8 @@ def rerun(run) -> list[dict[str, Any]]:
         raise rundir.RunDirError(
             f"--rerun takes a single-policy run; {run.path} trained {cfg.policies} policies"
         )
-    env = policy_lib.run_env(cfg)
-    nets = ppo.make_networks(cfg.ppo, env.action_size)
-    n, length = cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
-    evaluate = jax.jit(
-        lambda actor, key: rollout.evaluate(env, nets, ppo.Params(actor, None), key, n, length)
-    )
+    evaluate, evaluate_moved = _evaluators(cfg)
     noise = cfg.eval_start_noise
-
-    @jax.jit
-    def evaluate_moved(actor, key):  # the trainer's moved evaluation starts (nsjax.starts)
-        start = starts.evaluation_starts(env, key, n, noise)
-        tr = rollout.evaluate_transitions(env, nets, ppo.Params(actor, None), key, n, length, start)
-        return rollout.summarize_episodes(tr)
-
     _, run_keys = seed_keys(cfg.seed, cfg.seeds)
     last = cfg.iterations - 1
     ret = run.metric("eval_return")
@@ -404,6 +413,33 @@ def rerun(run) -> list[dict[str, Any]]:
                 )
             out.append(row)
     return out
+
+
+def _evaluators(cfg) -> tuple[Any, Any]:
+    """``(evaluate, evaluate_moved)``, jitted, ``(actor, key) -> the summarised evaluation
+    episodes``: from the starts training drew, and from the trainer's moved starts
+    (``nsjax.starts``)."""
+    import jax
+
+    from nsjax import config as config_lib
+    from nsjax import ppo, rollout, starts
+    from nsjax.analysis import policy as policy_lib
+
+    env = policy_lib.run_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    n, length = cfg.ppo.n_eval_episodes, config_lib.episode_length(cfg)
+    evaluate = jax.jit(
+        lambda actor, key: rollout.evaluate(env, nets, ppo.Params(actor, None), key, n, length)
+    )
+    noise = cfg.eval_start_noise
+
+    @jax.jit
+    def evaluate_moved(actor, key):  # the trainer's moved evaluation starts (nsjax.starts)
+        start = starts.evaluation_starts(env, key, n, noise)
+        tr = rollout.evaluate_transitions(env, nets, ppo.Params(actor, None), key, n, length, start)
+        return rollout.summarize_episodes(tr)
+
+    return evaluate, evaluate_moved
 
 
 def write_json(result: dict[str, Any], out: Path) -> Path:

@@ -37,25 +37,14 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
     """The PNG figures of a run (the walker's gait.png too); returns their file names."""
     import numpy as np
 
-    from nsjax import config as config_lib
-    from nsjax.analysis import frechet, plots
+    from nsjax.analysis import plots
     from nsjax.analysis import policy as policy_lib
 
     cfg, tr = run.config, run.trajectories
     facts = policy_lib.run_facts(cfg)
     maze_map = facts.plot_map  # the walls under the trajectories, where the env has some
-    prefix = "policy" if cfg.policies > 1 else "snapshot"
-    snap_iters = [int(i) for i in tr[f"{prefix}_iterations"]]
-    if cfg.policies > 1:
-        labels = [f"policy {n}" for n in range(len(snap_iters))]
-    else:
-        labels = [f"{n + 1}: it {i}" for n, i in enumerate(snap_iters)]
+    prefix, snap_iters, labels, titles = _snapshot_labels(cfg, tr, result["per_seed"])
     per_seed = result["per_seed"]
-    rule = "unique_vs_all" if cfg.policies > 1 else "unique_consecutive"
-    titles = [
-        f"seed {r['seed']}: {r[rule]}/{len(snap_iters)} unique ({rule.split('_', 1)[1]})"
-        for r in per_seed
-    ]
     written = []
 
     def save(name, fn, *a, **kw):
@@ -91,20 +80,55 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
         threshold=result["threshold"],
     )
     if all(r["best"] is not None for r in per_seed):
-        last = config_lib.total_iterations(cfg) - 1
-        its = np.array([[last, r["best"]["iteration"]] for r in per_seed])
-        rows = np.arange(len(per_seed))[:, None]
-        save(
-            "best_vs_final.png",
-            plots.plot_trajectories,
-            tr["eval_xy"][rows, its],
-            tr["eval_len"][rows, its],
-            labels=["final", "best"],
-            maze_map=maze_map,
-            titles=[
-                f"seed {r['seed']}: best at iteration {r['best']['iteration']}" for r in per_seed
-            ],
-        )
+        _save_best_vs_final(save, cfg, tr, per_seed, maze_map)
+    _save_coupling(save, tr, prefix, snap_iters)
+    if facts.gait_joints:  # the final policies' gaits (eval.py and the reproduction suite)
+        written += write_gaits(run, out)
+    return written
+
+
+def _snapshot_labels(cfg, tr, per_seed: list[dict[str, Any]]) -> tuple[str, list[int], list, list]:
+    """``(prefix, iterations, labels, titles)`` of the compared actors: the policies of a
+    multi-policy run, else the snapshots; a title per seed with its unique count."""
+    prefix = "policy" if cfg.policies > 1 else "snapshot"
+    snap_iters = [int(i) for i in tr[f"{prefix}_iterations"]]
+    if cfg.policies > 1:
+        labels = [f"policy {n}" for n in range(len(snap_iters))]
+    else:
+        labels = [f"{n + 1}: it {i}" for n, i in enumerate(snap_iters)]
+    rule = "unique_vs_all" if cfg.policies > 1 else "unique_consecutive"
+    titles = [
+        f"seed {r['seed']}: {r[rule]}/{len(snap_iters)} unique ({rule.split('_', 1)[1]})"
+        for r in per_seed
+    ]
+    return prefix, snap_iters, labels, titles
+
+
+def _save_best_vs_final(save, cfg, tr, per_seed: list[dict[str, Any]], maze_map) -> None:
+    """``best_vs_final.png``: each seed's final and best evaluation episodes."""
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax.analysis import plots
+
+    last = config_lib.total_iterations(cfg) - 1
+    its = np.array([[last, r["best"]["iteration"]] for r in per_seed])
+    rows = np.arange(len(per_seed))[:, None]
+    save(
+        "best_vs_final.png",
+        plots.plot_trajectories,
+        tr["eval_xy"][rows, its],
+        tr["eval_len"][rows, its],
+        labels=["final", "best"],
+        maze_map=maze_map,
+        titles=[f"seed {r['seed']}: best at iteration {r['best']['iteration']}" for r in per_seed],
+    )
+
+
+def _save_coupling(save, tr, prefix: str, snap_iters: list[int]) -> None:
+    """``coupling.png``: seed 0's first against last compared actor (thesis figure 8)."""
+    from nsjax.analysis import frechet, plots
+
     xy, ln = tr[f"{prefix}_xy"][0], tr[f"{prefix}_len"][0]
     last = len(snap_iters) - 1
     ca = frechet.coupling_matrix(xy[0], xy[last], ln[0], ln[last])
@@ -115,9 +139,6 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
         title=f"seed 0: {prefix} at iteration {snap_iters[0]} vs {snap_iters[last]}",
         labels=(f"iteration {snap_iters[0]}", f"iteration {snap_iters[last]}"),
     )
-    if facts.gait_joints:  # the final policies' gaits (eval.py and the reproduction suite)
-        written += write_gaits(run, out)
-    return written
 
 
 def _gif_options(env, qpos) -> dict[str, Any]:

@@ -398,6 +398,20 @@ def _draw_overlay(scene, trail, t, goal, metres, marker_px) -> None:
         add(mujoco.mjtGeom.mjGEOM_SPHERE, (radius, 0, 0), (*trail[t], z + 0.01), (1, 0.8, 0, 1))
 
 
+def _renderer(mj_model: Any, width: int, height: int) -> Any:
+    """A ``mujoco.Renderer``, or ``RenderError`` saying which ``MUJOCO_GL`` to set."""
+    import mujoco
+
+    try:
+        return mujoco.Renderer(mj_model, height=height, width=width)
+    except Exception as e:  # FatalError, AttributeError, ImportError: no usable GL library
+        gl = os.environ.get("MUJOCO_GL", "unset")
+        raise RenderError(
+            f"MuJoCo cannot render (MUJOCO_GL={gl}: {type(e).__name__}: "
+            f"{str(e).splitlines()[0] if str(e) else ''}); {GL_HINT}"
+        ) from e
+
+
 def render_gif(
     mj_model: Any,
     qpos,
@@ -431,14 +445,7 @@ def render_gif(
     qpos = np.asarray(qpos, dtype=np.float64)
     if qpos.ndim != 2 or qpos.shape[1] != mj_model.nq:
         raise ValueError(f"qpos must be [T, nq={mj_model.nq}], got shape {qpos.shape}")
-    try:
-        renderer = mujoco.Renderer(mj_model, height=height, width=width)
-    except Exception as e:  # FatalError, AttributeError, ImportError: no usable GL library
-        gl = os.environ.get("MUJOCO_GL", "unset")
-        raise RenderError(
-            f"MuJoCo cannot render (MUJOCO_GL={gl}: {type(e).__name__}: "
-            f"{str(e).splitlines()[0] if str(e) else ''}); {GL_HINT}"
-        ) from e
+    renderer = _renderer(mj_model, width, height)
     data = mujoco.MjData(mj_model)
     camera = default_camera(mj_model, width / height) if camera is None else camera
     if trail is not None:

@@ -138,13 +138,7 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
     ``distinct_paths_robust`` (final policies) and ``distinct_paths_thesis_robust`` (any saved
     model of a policy), a model counting for ``counted_path``; means with bootstrap intervals
     in the aggregate."""
-    import jax
-    import numpy as np
-
-    from nsjax import config as config_lib
-    from nsjax import ppo
     from nsjax.analysis import policy as policy_lib
-    from nsjax.analysis import robust as robust_lib
     from nsjax.analysis import stats
     from nsjax.driver import rundir
 
@@ -156,51 +150,11 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
             f"move (the Deceptive Maze); {run.path} is {cfg.env}"
         )
     models = _robust_models(run)
-    # every (seed, policy, model) with an actor, in one stacked batch
-    picks = [
-        (s, p, name, its[s][p])
-        for name, (_, its) in models.items()
-        for s in range(cfg.seeds)
-        for p in range(cfg.policies)
-        if its[s][p] >= 0
-    ]
-    actors = jax.tree.map(
-        lambda *xs: np.stack(xs),
-        *[jax.tree.map(lambda x, s=s, p=p: x[s, p], models[n][0]) for s, p, n, _ in picks],
-    )
-    env = policy_lib.run_env(cfg)
-    nets = ppo.make_networks(cfg.ppo, env.action_size)
-    length = config_lib.episode_length(cfg)
-    key_starts, key_roll = jax.random.split(jax.random.key(0))
-
-    @jax.jit
-    def run_all(actors):
-        starts = robust_lib.perturbed_starts(env, key_starts, n_starts, scale, noise)
-        return robust_lib.robust_episodes(env, nets, actors, starts, length, key_roll)
-
-    episodes = jax.device_get(run_all(actors))
-    rates = np.asarray(episodes.success).mean(axis=1)  # [M]
-    # the path each model takes from the moved starts (--best-by success may keep an actor
-    # whose recorded episode, from the exact start, missed the goal)
-    moved_paths = [
-        robust_path(policy_lib.outcomes_of(facts, np.swapaxes(xy, 0, 1), lens), facts.outcomes)
-        for xy, lens in zip(episodes.xy, episodes.length, strict=True)
-    ]
-    level = robust_lib.ROBUST_LEVEL
+    picks, actors = _picks(models, cfg.seeds, cfg.policies)
+    rates, moved_paths = _from_moved_starts(cfg, facts, actors, n_starts, scale, noise)
     for r in result["per_seed"]:
-        s = r["seed"]
-        tr = run.trajectories
-        paths = policy_lib.outcomes_of(facts, tr["eval_xy"][s], tr["eval_len"][s])
-        table: list[dict[str, Any]] = [{} for _ in range(cfg.policies)]
-        for (ps, p, name, it), rate, moved in zip(picks, rates, moved_paths, strict=True):
-            if ps == s:
-                table[p][name] = {
-                    "iteration": it,
-                    "path": paths[it],
-                    "robust_path": moved,
-                    "success": float(rate),
-                }
-        ok = lambda m: m["success"] >= level
+        table = _seed_models(run, facts, r["seed"], picks, rates, moved_paths)
+        ok = lambda m: m["success"] >= ROBUST_LEVEL
         finals = [counted_path(m["final"]) for m in table if ok(m["final"])]
         anys = [counted_path(m) for t in table for m in t.values() if ok(m)]
         r.update(
@@ -213,8 +167,80 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
         "starts": n_starts,
         "scale": scale,
         "noise": noise,
-        "level": level,
+        "level": ROBUST_LEVEL,
         "models": sorted(models),
     }
     for name in ("distinct_paths_robust", "distinct_paths_thesis_robust"):
         agg["intervals"][name] = stats.as_dict(stats.mean_ci([r[name] for r in result["per_seed"]]))
+
+
+def _picks(models: dict[str, tuple[Any, list[list[int]]]], n_s: int, n_p: int) -> tuple[list, Any]:
+    """Every (seed, policy, model name, iteration) with an actor, and their actors stacked
+    ``[M, ...]`` in that order."""
+    import numpy as np
+
+    picks = [
+        (s, p, name, its[s][p])
+        for name, (_, its) in models.items()
+        for s in range(n_s)
+        for p in range(n_p)
+        if its[s][p] >= 0
+    ]
+    actors = jax.tree.map(
+        lambda *xs: np.stack(xs),
+        *[jax.tree.map(lambda x, s=s, p=p: x[s, p], models[n][0]) for s, p, n, _ in picks],
+    )
+    return picks, actors
+
+
+def _from_moved_starts(
+    cfg, facts: Any, actors: Any, n_starts: int, scale: float, noise: str
+) -> tuple[Any, list[str]]:
+    """The M actors' episodes from ``n_starts`` moved starts: (success rates ``[M]``, the path
+    each takes from them, ``robust_path``)."""
+    import numpy as np
+
+    from nsjax import config as config_lib
+    from nsjax import ppo
+    from nsjax.analysis import policy as policy_lib
+
+    env = policy_lib.run_env(cfg)
+    nets = ppo.make_networks(cfg.ppo, env.action_size)
+    length = config_lib.episode_length(cfg)
+    key_starts, key_roll = jax.random.split(jax.random.key(0))
+
+    @jax.jit
+    def run_all(actors):
+        starts = perturbed_starts(env, key_starts, n_starts, scale, noise)
+        return robust_episodes(env, nets, actors, starts, length, key_roll)
+
+    episodes = jax.device_get(run_all(actors))
+    rates = np.asarray(episodes.success).mean(axis=1)  # [M]
+    # the path each model takes from the moved starts (--best-by success may keep an actor
+    # whose recorded episode, from the exact start, missed the goal)
+    moved_paths = [
+        robust_path(policy_lib.outcomes_of(facts, np.swapaxes(xy, 0, 1), lens), facts.outcomes)
+        for xy, lens in zip(episodes.xy, episodes.length, strict=True)
+    ]
+    return rates, moved_paths
+
+
+def _seed_models(
+    run, facts: Any, s: int, picks: list, rates: Any, moved_paths: list[str]
+) -> list[dict[str, Any]]:
+    """Seed ``s``'s ``robust_models``: per policy, model name -> iteration, recorded path,
+    the path from the moved starts, success rate."""
+    from nsjax.analysis import policy as policy_lib
+
+    tr = run.trajectories
+    paths = policy_lib.outcomes_of(facts, tr["eval_xy"][s], tr["eval_len"][s])
+    table: list[dict[str, Any]] = [{} for _ in range(run.config.policies)]
+    for (ps, p, name, it), rate, moved in zip(picks, rates, moved_paths, strict=True):
+        if ps == s:
+            table[p][name] = {
+                "iteration": it,
+                "path": paths[it],
+                "robust_path": moved,
+                "success": float(rate),
+            }
+    return table

@@ -70,16 +70,7 @@ def selection(run) -> dict[str, Any] | None:
     xy = np.asarray(tr["policy_xy"], np.float32)  # [S, P, T, 2]
     lengths = np.asarray(tr["policy_len"], np.int32)
     s_n, p_n = xy.shape[:2]
-    best_its = np.asarray(
-        [
-            summary.seeds[s].policy_best_iteration or list(tr["policy_iterations"])
-            for s in range(s_n)
-        ],
-        int,
-    )  # [S, P]
-    seeds_idx = np.arange(s_n)[:, None]
-    best_xy = np.asarray(tr["eval_xy"], np.float32)[seeds_idx, best_its]
-    best_len = np.asarray(tr["eval_len"], np.int32)[seeds_idx, best_its]
+    best_xy, best_len = _best_episodes(tr, summary, s_n)
     label = lambda a, n: policy_lib.outcomes_of(facts, a, n) if classify else None
     groups, dists = {}, {}
     for group, tree in record.trees.items():
@@ -90,25 +81,10 @@ def selection(run) -> dict[str, Any] | None:
             "final": frechet_to(flat(xy), flat(lengths), c_xy, c_len).reshape(s_n, p_n, -1),
             "best": frechet_to(flat(best_xy), flat(best_len), c_xy, c_len).reshape(s_n, p_n, -1),
         }
-    per_seed = []
-    for s in range(s_n):
-        row: dict[str, Any] = {
-            "seed": s,
-            "final_paths": label(xy[s], lengths[s]),
-            "best_paths": label(best_xy[s], best_len[s]),
-        }
-        for group, d in dists.items():
-            chosen_paths = set(groups[group]["paths"] or ()) - {"none"}
-            inside = lambda paths, chosen=chosen_paths: (
-                None if paths is None else [p in chosen for p in paths]
-            )
-            row[group] = {
-                "final": d["final"][s],
-                "best": d["best"][s],
-                "final_in_chosen": inside(row["final_paths"]),
-                "best_in_chosen": inside(row["best_paths"]),
-            }
-        per_seed.append(row)
+    per_seed = [
+        _seed_row(s, label(xy[s], lengths[s]), label(best_xy[s], best_len[s]), groups, dists)
+        for s in range(s_n)
+    ]
     count = lambda key, g: None if not classify else int(sum(sum(r[g][key]) for r in per_seed))
     aggregate = {
         g: {
@@ -121,6 +97,42 @@ def selection(run) -> dict[str, Any] | None:
         for g, d in dists.items()
     }
     return {"groups": groups, "per_seed": per_seed, "aggregate": aggregate}
+
+
+def _best_episodes(tr, summary, s_n: int) -> tuple[Any, Any]:
+    """Each policy's best iteration's evaluation episode: ``(xy [S, P, T, 2], lengths [S, P])``
+    (a run that recorded no best iterations: the policies' last)."""
+    import numpy as np
+
+    best_its = np.asarray(
+        [
+            summary.seeds[s].policy_best_iteration or list(tr["policy_iterations"])
+            for s in range(s_n)
+        ],
+        int,
+    )  # [S, P]
+    seeds_idx = np.arange(s_n)[:, None]
+    best_xy = np.asarray(tr["eval_xy"], np.float32)[seeds_idx, best_its]
+    best_len = np.asarray(tr["eval_len"], np.int32)[seeds_idx, best_its]
+    return best_xy, best_len
+
+
+def _seed_row(s: int, final_paths, best_paths, groups, dists) -> dict[str, Any]:
+    """Seed ``s``'s row: its policies' paths, and per group their distances to the chosen
+    policies and whether each path is a chosen one's."""
+    row: dict[str, Any] = {"seed": s, "final_paths": final_paths, "best_paths": best_paths}
+    for group, d in dists.items():
+        chosen_paths = set(groups[group]["paths"] or ()) - {"none"}
+        inside = lambda paths, chosen=chosen_paths: (
+            None if paths is None else [p in chosen for p in paths]
+        )
+        row[group] = {
+            "final": d["final"][s],
+            "best": d["best"][s],
+            "final_in_chosen": inside(row["final_paths"]),
+            "best_in_chosen": inside(row["best_paths"]),
+        }
+    return row
 
 
 __all__ = ["frechet_to", "selection"]
