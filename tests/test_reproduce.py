@@ -579,3 +579,45 @@ def test_the_suite_on_a_local_ray_cluster_gives_the_local_pool_s_rows(suite, tmp
     rows = [r for r in local["rows"] if r["experiment"] == ONLY[0]]
     assert [r["per_seed"] for r in rep["rows"]] == [r["per_seed"] for r in rows]
     assert [r["mean"] for r in rep["rows"]] == [r["mean"] for r in rows]
+
+
+def test_a_pool_trains_every_job_procs_at_a_time_and_returns_the_failed(tmp_path):
+    """``train_all``'s pool path (the interface of TrainProcs and RayProcs; a fake pool here):
+    every job started once, never more than ``procs`` at a time, unpinned, the failed one
+    returned and named in a line."""
+    from nsjax.cli.reproduce import expected_config
+
+    made = []
+    for e in [e for e in experiments.EXPERIMENTS if e.name in ONLY]:
+        flags = experiments.train_flags(e, "tiny", None, 0)
+        made.append(jobs.Job(e, tmp_path / e.name, flags, expected_config(flags, tmp_path)))
+
+    class Pool:
+        def __init__(self):
+            self.live, self.started, self.most = {}, [], 0
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            return False
+
+        def start(self, slot, argv, log, mode="w"):
+            self.live[slot] = argv
+            self.started.append(argv)
+            self.most = max(self.most, len(self.live))
+
+        def poll(self, slot):
+            return 3 if str(tmp_path / ONLY[1]) in self.live[slot] else 0
+
+        def finish(self, slot):
+            del self.live[slot]
+
+    pool, lines = Pool(), []
+    failed = schedule.train_all(
+        made, 1, tmp_path, tmp_path / "logs", lines.append, None, make_pool=lambda: pool
+    )
+    assert [j.exp.name for j in failed] == [ONLY[1]] and pool.most == 1
+    assert len(pool.started) == 2 and not any("--pin" in a for a in pool.started)
+    assert [j.trained for j in made] == [True, False]
+    assert any(f"{ONLY[1]}: train.py exited with 3" in line for line in lines)

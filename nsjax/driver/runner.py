@@ -540,8 +540,53 @@ def run(
     ``--block`` and ``--mimic`` (``nsjax.driver.selection``; their copy in ``run_path`` is
     named in summary.json). ``trainer`` replaces ``make_train(cfg, env, chosen)`` (tests).
     """
-    from tensorboardX import SummaryWriter
+    hooks = _Hooks(kick=kick, report=report, phase=phase)
+    loop = _prepare(
+        cfg,
+        env,
+        run_path,
+        resume,
+        devices,
+        trainer,
+        chosen,
+        warn,
+        hooks,
+        checkpoint_every,
+        keep_checkpoints,
+    )
+    if resume and loop.fns.restart is not None:  # the simulators' state is not in the checkpoint
+        fold = keys_lib.restart_envs_fold(loop.rec.meta["iteration"])
+        loop.state = loop.fns.restart(loop.state, loop.fold(loop.run_keys_h, fold))
+    loop.run_events()
+    if loop.writer is not None:
+        loop.writer.close()
+    if binds_simulators(env):  # over: the last training episodes' simulators back to the pool
+        jax.jit(lambda env_state: release(env, env_state))(loop.state.env_state)
+        jax.effects_barrier()  # (the release is an ordered host callback: done before counting)
+    final_state = loop.place.fetch(loop.state)
+    if not loop.writer_proc:
+        return {}
+    return _write_results(
+        cfg, env, loop.trainer, run_path, loop.rec, final_state, loop.snap_iters, loop.fns.seconds
+    )
 
+
+def _prepare(
+    cfg: RunConfig,
+    env: Any,
+    run_path: Path,
+    resume: bool,
+    devices: int,
+    trainer: Any,
+    chosen: Chosen,
+    warn,
+    hooks: _Hooks,
+    checkpoint_every: int,
+    keep_checkpoints: int,
+) -> _Loop:
+    """The run's loop before its first event: the seeds placed, everything compiled once
+    (nothing recompiles between chunks or policies), the record (restored from the newest whole
+    checkpoint with ``resume``), the TensorBoard writer on the process that writes files."""
     writer_proc = devices_lib.writes_files()
     host = binds_simulators(env)  # a host env: its simulators step on this process's CPU
     place = devices_lib.choose(cfg.seeds, devices, host_env=host)
@@ -549,9 +594,8 @@ def run(
     events = schedule(cfg)
     init_keys_h, run_keys_h = seed_keys(cfg.seed, cfg.seeds, cfg.first_seed)
     init_keys, run_keys = place.put((init_keys_h, run_keys_h))
-    # compile everything once (nothing recompiles between chunks or policies)
     fns = _compile(cfg, trainer, events, place, init_keys, run_keys, host and resume)
-    kick()
+    hooks.kick()
     # the host-side record of the run so far (fixed shapes: checkpointed as is)
     snap_iters = [
         p * cfg.iterations + i
@@ -566,11 +610,7 @@ def run(
         rec = rec.restored(got, got_meta)
         if writer_proc:
             rundir.truncate_metrics(run_path, rec.meta["iteration"])
-    writer = None
-    if writer_proc:
-        purge = rec.meta["iteration"] if resume else None
-        writer = SummaryWriter(str(run_path / "tb"), purge_step=purge)
-    loop = _Loop(
+    return _Loop(
         cfg=cfg,
         env=env,
         run_path=run_path,
@@ -584,27 +624,20 @@ def run(
         init_keys_h=init_keys_h,
         run_keys_h=run_keys_h,
         run_keys=run_keys,
-        hooks=_Hooks(kick=kick, report=report, phase=phase),
-        writer=writer,
+        hooks=hooks,
+        writer=_writer(run_path, rec, resume) if writer_proc else None,
         writer_proc=writer_proc,
         checkpoint_every=checkpoint_every,
         keep_checkpoints=keep_checkpoints,
     )
-    if resume and fns.restart is not None:  # the simulators' state is not in the checkpoint
-        fold = keys_lib.restart_envs_fold(rec.meta["iteration"])
-        loop.state = fns.restart(loop.state, loop.fold(run_keys_h, fold))
-    loop.run_events()
-    if writer is not None:
-        writer.close()
-    if host:  # the run is over: its last training episodes' simulators go back to the pool
-        jax.jit(lambda env_state: release(env, env_state))(loop.state.env_state)
-        jax.effects_barrier()  # (the release is an ordered host callback: done before counting)
-    final_state = place.fetch(loop.state)
-    if not writer_proc:
-        return {}
-    return _write_results(
-        cfg, env, trainer, run_path, loop.rec, final_state, snap_iters, fns.seconds
-    )
+
+
+def _writer(run_path: Path, rec: RunRecord, resume: bool) -> Any:
+    """The run's TensorBoard writer (a resumed run's later steps purged)."""
+    from tensorboardX import SummaryWriter
+
+    purge = rec.meta["iteration"] if resume else None
+    return SummaryWriter(str(run_path / "tb"), purge_step=purge)
 
 
 def _write_results(

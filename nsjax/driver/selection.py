@@ -107,6 +107,27 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
     run_s, policies = config_lib.parse_choice(spec)
     path = Path(run_s)
     where = f"{flag} {spec}"
+    src = _source_run(cfg, path, where)
+    seed = cfg.selection.source_seed
+    archive = rundir.load_params(path, "archive")
+    count = int(np.asarray(archive["count"])[seed])
+    inherited = blocked_count(path)  # slots its own --block filled, before its policies' AEs
+    slots = _slots(policies, count, inherited, where, path, src.config.policies)
+    params = jax.tree.map(lambda x: np.asarray(x)[seed][np.asarray(slots, int)], archive["params"])
+    check_fits(cfg, params, obs_size, f"{where} (seed {seed})")
+    xy, length = _trajectories(path, src.trajectories, seed, slots, inherited)
+    info = {
+        "run": str(path.resolve()),
+        "seed": seed,
+        "policies": [s - inherited if s >= inherited else None for s in slots],
+        "slots": slots,
+    }
+    return {"params": params, "xy": xy, "len": length}, info
+
+
+def _source_run(cfg: RunConfig, path: Path, where: str) -> Any:
+    """The run a flag names, loaded, checked to be a finished archive run of this run's env,
+    window and with its ``--source-seed``; ``RunDirError`` with the fix if not."""
     if not (path / rundir.SUMMARY).is_file():
         raise RunDirError(
             f"{where}: {path} is not a finished train.py run (no {rundir.SUMMARY}); name the "
@@ -138,9 +159,14 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
         raise RunDirError(
             f"--source-seed {seed}: {path} trained seeds 0..{scfg.seeds - 1}; choose one of them"
         )
-    archive = rundir.load_params(path, "archive")
-    count = int(np.asarray(archive["count"])[seed])
-    inherited = blocked_count(path)  # slots its own --block filled, before its policies' AEs
+    return src
+
+
+def _slots(
+    policies: list[int] | None, count: int, inherited: int, where: str, path: Path, n_pol: int
+) -> list[int]:
+    """The archive slots of the chosen policies (None: every AE of the archive; a policy's AE
+    after the ``inherited`` slots the source's own ``--block`` filled)."""
     own = count - inherited
     if policies is None:  # every AE of its archive
         slots = list(range(count))
@@ -150,12 +176,15 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
             have = f"policies 0..{own - 1}" if own > 0 else "no policy"
             raise RunDirError(
                 f"{where}: policy {bad[0]} is out of range: {path} archived the AEs of {have} "
-                f"(the last of its {scfg.policies} policies has none)"
+                f"(the last of its {n_pol} policies has none)"
             )
         slots = [inherited + p for p in policies]
-    params = jax.tree.map(lambda x: np.asarray(x)[seed][np.asarray(slots, int)], archive["params"])
-    check_fits(cfg, params, obs_size, f"{where} (seed {seed})")
-    tr = src.trajectories
+    return slots
+
+
+def _trajectories(path: Path, tr: Any, seed: int, slots: list[int], inherited: int) -> tuple:
+    """The chosen policies' evaluation trajectories ``(xy [K, T, 2], lengths [K])``: a policy's
+    of the source's seed, an inherited slot's the source's own ``--block`` copied."""
     xy = np.zeros((len(slots),) + tr["policy_xy"].shape[2:], np.float32)
     length = np.zeros((len(slots),), np.int32)
     if inherited:  # the trajectories its own --block copied
@@ -170,13 +199,7 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
         else:
             xy[k] = tr["policy_xy"][seed, slot - inherited]
             length[k] = tr["policy_len"][seed, slot - inherited]
-    info = {
-        "run": str(path.resolve()),
-        "seed": seed,
-        "policies": [s - inherited if s >= inherited else None for s in slots],
-        "slots": slots,
-    }
-    return {"params": params, "xy": xy, "len": length}, info
+    return xy, length
 
 
 def choose(cfg: RunConfig, obs_size: int) -> Record | None:

@@ -162,11 +162,7 @@ def launch(
         running.start(i, argv, logs_dir / f"p{i}.log", **{COMPILED_ENV: str(marker[i])})
 
     waiting = sorted(waits)
-    # SIGTERM (a kill, a scheduler) ends the sweep through the ``finally`` below, which stops
-    # the processes (each resumable), instead of leaving them to train on unseen
-    term = None
-    if threading.current_thread() is threading.main_thread():
-        term = signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    term = _exit_on_term()
     try:
         for i in ids:
             if i not in waits:
@@ -178,16 +174,7 @@ def launch(
                     start(i)
                     waiting.remove(i)
             codes = {i: running.poll(i) for i in ids}
-            for i, code in codes.items():
-                if code not in (None, 0):
-                    c = cfgs[i]
-                    last = _last_line(logs_dir / f"p{i}.log")
-                    raise SweepError(
-                        f"process {i} (seeds {c['first_seed']}..{c['first_seed'] + c['seeds'] - 1}"
-                        f") failed with exit code {code}: {last} (its log: {logs_dir}/p{i}.log); "
-                        f"mend the cause, then `python train.py --resume {run_path}` continues "
-                        "every process from its last checkpoint"
-                    )
+            _raise_on_failure(codes, cfgs, logs_dir, run_path)
             done = min(_rows(Path(c["out"])) // c["seeds"] for c in cfgs.values())
             report(done, total)
             if not waiting and all(code == 0 for code in codes.values()):
@@ -197,6 +184,32 @@ def launch(
         running.stop()
         if term is not None:
             signal.signal(signal.SIGTERM, term)
+
+
+def _exit_on_term() -> object:
+    """SIGTERM (a kill, a scheduler) ends the sweep through ``launch``'s ``finally``, which
+    stops the processes (each resumable), instead of leaving them to train on unseen; returns
+    the previous handler (None off the main thread: nothing installed)."""
+    if threading.current_thread() is threading.main_thread():
+        return signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    return None
+
+
+def _raise_on_failure(
+    codes: dict[int, int | None], cfgs: dict[int, dict], logs_dir: Path, run_path: Path
+) -> None:
+    """``SweepError`` (one line: its seeds, its log's last line, how to resume) for the first
+    process that exited with an error."""
+    for i, code in codes.items():
+        if code not in (None, 0):
+            c = cfgs[i]
+            last = _last_line(logs_dir / f"p{i}.log")
+            raise SweepError(
+                f"process {i} (seeds {c['first_seed']}..{c['first_seed'] + c['seeds'] - 1}"
+                f") failed with exit code {code}: {last} (its log: {logs_dir}/p{i}.log); "
+                f"mend the cause, then `python train.py --resume {run_path}` continues "
+                "every process from its last checkpoint"
+            )
 
 
 def _rows(part: Path) -> int:

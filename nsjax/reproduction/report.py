@@ -216,6 +216,13 @@ def write_report(report: dict, md_path: Path) -> Path:
     md_path.parent.mkdir(parents=True, exist_ok=True)
     js = md_path.with_suffix(".json")
     js.write_text(json.dumps(report, indent=1) + "\n")
+    lines = _header(report) + _missing(report) + _notes(report) + _tables(report)
+    md_path.write_text("\n".join(lines).rstrip() + "\n")
+    return js
+
+
+def _header(report: dict) -> list[str]:
+    """The title, the profile's warning, the command, commit, machine and tables run."""
     prof = report["profile"]
     lines = ["# Reproduction of the thesis's tables", ""]
     if prof != "full":
@@ -242,6 +249,12 @@ def write_report(report: dict, md_path: Path) -> Path:
         + " (`--only`).",
         "",
     ]
+    return lines
+
+
+def _missing(report: dict) -> list[str]:
+    """The experiments of the report's tables it lacks (an ``--only`` of names, failures)."""
+    lines: list[str] = []
     ran = {r["experiment"] for r in report["rows"]}
     left = [
         e.name for e in EXPERIMENTS if e.table in report.get("tables", []) and e.name not in ran
@@ -253,6 +266,12 @@ def write_report(report: dict, md_path: Path) -> Path:
             + " (not run by this command, or they failed: see its output).",
             "",
         ]
+    return lines
+
+
+def _notes(report: dict) -> list[str]:
+    """How the intervals and walls are given; the arms, where there are two."""
+    lines: list[str] = []
     lines += [
         "nsjax: over the seeds, a rate (runs solved, runs that found both paths) with its exact "
         "(Clopper-Pearson) 95% binomial interval, any other figure the mean with its 95% BCa "
@@ -268,6 +287,12 @@ def write_report(report: dict, md_path: Path) -> Path:
             "thesis's code as options\"); runs and walls are given per arm.",
             "",
         ]
+    return lines
+
+
+def _tables(report: dict) -> list[str]:
+    """Each table's rows, commands and run directories."""
+    lines: list[str] = []
     arms = report.get("arms", ["default"])
     for table, heading in TABLES.items():
         rows = [r for r in report["rows"] if r["table"] == table]
@@ -285,5 +310,4 @@ def write_report(report: dict, md_path: Path) -> Path:
             names = ", ".join(Path(f).name for f in figs) or "none (--no-plots)"
             lines.append(f"- `{exp}`: `{path}/eval.json`; figures: {names}")
         lines.append("")
-    md_path.write_text("\n".join(lines).rstrip() + "\n")
-    return js
+    return lines

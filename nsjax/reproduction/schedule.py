@@ -260,61 +260,82 @@ def train_all(
     jobs that failed."""
     todo = [j for j in jobs if j.state != "done"]
     prog = Progress(len(jobs), todo, procs, say)
-    failed = []
     if todo:
         say(
             f"{len(jobs) - len(todo)} runs reused, {len(todo)} to train ({procs} at a time; "
             f"a line on each run in training every {prog.every_s:.0f} s)"
         )
     if procs == 1 and make_pool is None:
-        for job in todo:
-            say(f"training {job.exp.name}: train.py {' '.join(train_argv(job))}")
-            t = time.perf_counter()
-            prog.started(job, t)
-            with prog.ticking():
-                code = train_here(train_argv(job))
-            job.wall_s, job.trained = time.perf_counter() - t, code == 0
-            if code:
-                failed.append(job)
-            prog.finished(job, code == 0)
-        return failed
+        return _train_here_in_turn(todo, prog, say, train_here)
     from nsjax.driver import sweep
 
-    pool = sweep.cores()
+    cores = sweep.cores() if make_pool is None else None  # the local pool: a core per slot
     logs.mkdir(parents=True, exist_ok=True)
-    slots: dict[int, tuple[Job, float]] = {}  # slot -> (its job, when it started)
     queue = longest_first(todo, prog.expected)
     # the suite stopped (a kill, ^C): leaving the pool stops its children, resumable later
     pool_cm = make_pool() if make_pool else procs_lib.TrainProcs(cache, grace_s=30.0)
+    failed: list[Job] = []
+    slots: dict[int, tuple[Job, float]] = {}  # slot -> (its job, when it started)
     with pool_cm as running:
         while queue or slots:
-            for slot in range(procs):
-                if slot in slots or not queue:
-                    continue
-                job = queue.pop(0)
-                log_path = logs / f"{job.exp.name}.log"
-                if make_pool is None:
-                    core = pool[slot % len(pool)]
-                    say(f"training {job.exp.name} on core {core} (log {log_path})")
-                    argv = [*train_argv(job), "--pin", str(core)]
-                else:
-                    say(f"training {job.exp.name} as a task of the pool (log {log_path})")
-                    argv = train_argv(job)
-                running.start(slot, argv, log_path, mode="a")
-                slots[slot] = (job, time.perf_counter())
-                prog.started(job)
+            _start_free_slots(running, slots, queue, procs, logs, say, prog, cores)
             time.sleep(0.5)
             prog.tick()
-            for slot, (job, t) in list(slots.items()):
-                code = running.poll(slot)
-                if code is None:
-                    continue
-                running.finish(slot)
-                del slots[slot]
-                job.wall_s, job.trained = time.perf_counter() - t, code == 0
-                if code:
-                    failed.append(job)
-                    log_path = logs / f"{job.exp.name}.log"
-                    say(f"{job.exp.name}: train.py exited with {code}; see {log_path}")
-                prog.finished(job, code == 0)
+            failed += _collect_ended(running, slots, logs, say, prog)
+    return failed
+
+
+def _train_here_in_turn(todo: list[Job], prog: Progress, say, train_here) -> list[Job]:
+    """``procs`` 1: each job in this process, one after another; returns those that failed."""
+    failed = []
+    for job in todo:
+        say(f"training {job.exp.name}: train.py {' '.join(train_argv(job))}")
+        t = time.perf_counter()
+        prog.started(job, t)
+        with prog.ticking():
+            code = train_here(train_argv(job))
+        job.wall_s, job.trained = time.perf_counter() - t, code == 0
+        if code:
+            failed.append(job)
+        prog.finished(job, code == 0)
+    return failed
+
+
+def _start_free_slots(
+    running, slots: dict, queue: list[Job], procs: int, logs: Path, say, prog, cores
+) -> None:
+    """The next queued jobs started in the free slots (``cores``: the local pool's, a core per
+    slot; None: a task of the pool, placed by its scheduler)."""
+    for slot in range(procs):
+        if slot in slots or not queue:
+            continue
+        job = queue.pop(0)
+        log_path = logs / f"{job.exp.name}.log"
+        if cores is not None:
+            core = cores[slot % len(cores)]
+            say(f"training {job.exp.name} on core {core} (log {log_path})")
+            argv = [*train_argv(job), "--pin", str(core)]
+        else:
+            say(f"training {job.exp.name} as a task of the pool (log {log_path})")
+            argv = train_argv(job)
+        running.start(slot, argv, log_path, mode="a")
+        slots[slot] = (job, time.perf_counter())
+        prog.started(job)
+
+
+def _collect_ended(running, slots: dict, logs: Path, say, prog) -> list[Job]:
+    """The slots whose run ended freed, their jobs' walls recorded; returns those that failed."""
+    failed = []
+    for slot, (job, t) in list(slots.items()):
+        code = running.poll(slot)
+        if code is None:
+            continue
+        running.finish(slot)
+        del slots[slot]
+        job.wall_s, job.trained = time.perf_counter() - t, code == 0
+        if code:
+            failed.append(job)
+            log_path = logs / f"{job.exp.name}.log"
+            say(f"{job.exp.name}: train.py exited with {code}; see {log_path}")
+        prog.finished(job, code == 0)
     return failed
