@@ -38,9 +38,6 @@ def check_env(env: Any, name: str | None = None) -> None:
     contract of the module docstring; returns None when it does."""
     import jax
     import jax.numpy as jnp
-    import numpy as np
-
-    from envs.hooks import release
 
     name = name or type(getattr(env, "unwrapped", env)).__name__
     keys = jax.random.split(jax.random.key(0), 2)
@@ -56,6 +53,22 @@ def check_env(env: Any, name: str | None = None) -> None:
         _fail(
             name, f"step(state, action) does not trace under jit and vmap ({type(e).__name__}: {e})"
         )
+    _check_states(env, name, obs_size, s0, s1)
+    try:
+        xy = jax.eval_shape(jax.vmap(env.behavior), s1)
+    except Exception as e:
+        _fail(name, f"behavior(state) does not trace ({type(e).__name__}: {e})")
+    if xy.shape != (2, 2):
+        _fail(name, f"behavior(state) is {list(xy.shape[1:])}, not [2]; give --behavior")
+    _check_values(env, name, keys, actions)
+
+
+def _check_states(env: Any, name: str, obs_size: int, s0: Any, s1: Any) -> None:
+    """The traced states after reset (``s0``) and a step (``s1``) of 2 lanes: observation,
+    reward and done shapes, metrics, info, the state's leaves."""
+    import jax
+    import jax.numpy as jnp
+
     for when, s in (("reset", s0), ("step", s1)):
         if s.obs.shape != (2, obs_size) or s.obs.dtype != jnp.float32:
             _fail(
@@ -81,12 +94,14 @@ def check_env(env: Any, name: str | None = None) -> None:
     b = jax.tree.map(lambda x: (x.shape, x.dtype), s1.pipeline_state)
     if a != b:
         _fail(name, "the state's leaves change shape or dtype between reset and step")
-    try:
-        xy = jax.eval_shape(jax.vmap(env.behavior), s1)
-    except Exception as e:
-        _fail(name, f"behavior(state) does not trace ({type(e).__name__}: {e})")
-    if xy.shape != (2, 2):
-        _fail(name, f"behavior(state) is {list(xy.shape[1:])}, not [2]; give --behavior")
+
+
+def _check_values(env: Any, name: str, keys: Any, actions: Any) -> None:
+    """Two resets and a step, run: finite values, a reset that is a function of its key."""
+    import jax
+    import numpy as np
+
+    from envs.hooks import release
 
     @jax.jit
     def run(keys):

@@ -448,6 +448,15 @@ class HostPool:
         self._start_workers()
         key_data = np.ascontiguousarray(key_data)
         handles, ts = np.asarray(env).tolist(), np.asarray(t).tolist()
+        ids, resets, checks, jobs = self._bind_lanes(key_data, handles, ts, action)
+        results = self._step_jobs(jobs, len(handles))
+        return self._collect(handles, ts, obs, t, results, ids, resets, checks)
+
+    def _bind_lanes(self, key_data, handles: list[int], ts: list[int], action) -> tuple:
+        """``step``'s first part: each lane to step bound to its env (``handles`` updated in
+        place) and checked -> ``(ids, resets, checks, jobs)``: each lane's episode name (its
+        reset key), lane -> seed of the reset before its step, lane -> (seed, reset obs) of an
+        env bound reset, worker -> ``[(lane, job)]``."""
         owner, where = self.owner, self.where
         width = key_data.shape[1] * key_data.itemsize
         raw = key_data.tobytes()
@@ -488,8 +497,12 @@ class HostPool:
         if len({handles[i] for i in live}) != len(live):
             raise HostEnvError("two lanes of one call hold the same host env state")
         self.lanes_stepped += len(live)
+        return ids, resets, checks, jobs
 
-        results: list[Any] = [None] * len(handles)
+    def _step_jobs(self, jobs: dict[int, list], m: int) -> list[Any]:
+        """The jobs stepped: the workers' while this process steps its share; each lane's
+        result (None for a lane not stepped)."""
+        results: list[Any] = [None] * m
         remote = [(w, lanes) for w, lanes in jobs.items() if w < self.n_workers]
         for w, lanes in remote:  # the workers step while this process steps its share
             self.workers[w].send([job for _, job in lanes])
@@ -502,7 +515,12 @@ class HostPool:
             for w, lanes in remote:
                 for (i, _), r in zip(lanes, self.workers[w].recv(), strict=True):
                     results[i] = r
+        return results
 
+    def _collect(self, handles, ts, obs, t, results, ids, resets, checks) -> tuple:
+        """``step``'s outputs from the lanes' results; a reset checked against the first with
+        its seed; an env whose episode ended goes back to the free list."""
+        owner = self.owner
         out_obs = np.array(obs, np.float32)  # a parked lane keeps its observation
         m = len(handles)
         reward, done = np.zeros(m, np.float32), np.zeros(m, np.float32)

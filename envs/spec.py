@@ -94,25 +94,14 @@ def _info_success(info: dict) -> bool:
     return bool(info.get("is_success", info.get("success", False)))
 
 
-def gym_env(
-    spec: str,
-    env_kwargs: str | dict | None = None,
-    behavior: str = "",
-    success: str = "",
-    workers: int | str = 0,
-    env_path: Sequence[str] = (),
-) -> Any:
-    """The nsjax env of ``gym:[module:]ID`` on the host adapter (see the module docstring)."""
+def _probe(spec: str, env_id: str, kwargs: dict, behavior: str, success: str) -> tuple:
+    """One env of ``env_id`` made, its spaces checked (Box actions, Box or Dict of Boxes
+    observations) and a step taken -> ``(its time limit or None, the coverage grid of its
+    observation box or None, whether a step's info says whether the goal was reached)``;
+    ``SpecError`` with the fix otherwise."""
     import gymnasium as gym
     import numpy as np
 
-    from envs.host import GymSpec, HostEnv
-
-    add_path(env_path)
-    env_id = spec[len(GYM) :]
-    kwargs = parse_kwargs(env_kwargs)
-    if success not in SUCCESS:
-        raise SpecError(f"--success must be empty or 'terminated', not {success!r}")
     try:
         probe = gym.make(env_id, **kwargs)
     except gym.error.Error as e:
@@ -143,6 +132,26 @@ def gym_env(
             has_info_success = "is_success" in info or "success" in info
     finally:
         probe.close()
+    return limit, grid, has_info_success
+
+
+def gym_env(
+    spec: str,
+    env_kwargs: str | dict | None = None,
+    behavior: str = "",
+    success: str = "",
+    workers: int | str = 0,
+    env_path: Sequence[str] = (),
+) -> Any:
+    """The nsjax env of ``gym:[module:]ID`` on the host adapter (see the module docstring)."""
+    from envs.host import GymSpec, HostEnv
+
+    add_path(env_path)
+    env_id = spec[len(GYM) :]
+    kwargs = parse_kwargs(env_kwargs)
+    if success not in SUCCESS:
+        raise SpecError(f"--success must be empty or 'terminated', not {success!r}")
+    limit, grid, has_info_success = _probe(spec, env_id, kwargs, behavior, success)
     gspec = GymSpec(
         make=env_id,
         behavior=import_attr(behavior, "--behavior") if behavior else None,
@@ -208,6 +217,22 @@ def factory_env(
     return UserEnv(env, fn)
 
 
+#: the facts a user's env declares where it has them (``envs.base.NSEnv``'s defaults elsewhere)
+USER_FACTS = (
+    "episode_length",
+    "has_success",
+    "deterministic_reset",
+    "mj_model",
+    "default_iterations",
+    "default_n_steps",
+    "outcomes",
+    "configurations",
+    "plot_map",
+    "coverage_grid",
+    "dead_end",
+)
+
+
 @functools.cache
 def _user_env_class():
     from envs.base import NSEnv
@@ -218,19 +243,7 @@ def _user_env_class():
         ``envs.base.NSEnv`` elsewhere; its behaviour the ``behavior`` function's, the env's
         own ``behavior(state)``, or the first two observation components."""
 
-        FACTS = (
-            "episode_length",
-            "has_success",
-            "deterministic_reset",
-            "mj_model",
-            "default_iterations",
-            "default_n_steps",
-            "outcomes",
-            "configurations",
-            "plot_map",
-            "coverage_grid",
-            "dead_end",
-        )
+        FACTS = USER_FACTS
 
         def __init__(self, env: Any, behavior: Any = None):
             self.env, self._behavior = env, behavior

@@ -128,6 +128,24 @@ class UR5Reach(gym.Env):
             raise ValueError(f"base must be one of {', '.join(BASES)}, not {base!r}")
         if not collision_penalty >= 0:
             raise ValueError(f"collision_penalty must be 0 (off) or more, not {collision_penalty}")
+        self.collision_penalty = float(collision_penalty)
+        self._load(timestep, base)
+        self.target_pos = np.asarray(target_pos, np.float64)
+        self.target_quat = np.asarray(
+            self.p.getQuaternionFromEuler(np.deg2rad(np.asarray(target_euler_deg)))
+        )
+        self.action_scale, self.substeps = action_scale, substeps
+        self.success_distance, self.success_angle = success_distance, success_angle
+        self.success_bonus = success_bonus
+        self.orientation_weight, self.progress_weight = orientation_weight, progress_weight
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12,), np.float32)
+        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
+        self.d_prev = 0.0
+        self.q, self.pos, self.quat = NEUTRAL.copy(), np.zeros(3), np.array([0.0, 0, 0, 1])
+
+    def _load(self, timestep: float, base: str) -> None:
+        """The PyBullet DIRECT client, the robot (turned by ``base``), the table with collision
+        penalties, the joints and links by name."""
         with _quiet_stdout():
             import pybullet
             from pybullet_utils import bullet_client
@@ -143,7 +161,6 @@ class UR5Reach(gym.Env):
         # DIRECT mode draws nothing (10x faster load without the visual meshes); the URDF's
         # inertia tensors, not ones recomputed from the collision meshes
         flags = self.p.URDF_IGNORE_VISUAL_SHAPES | self.p.URDF_USE_INERTIA_FROM_FILE
-        self.collision_penalty = float(collision_penalty)
         if self.collision_penalty > 0:
             flags |= self.p.URDF_USE_SELF_COLLISION  # parent-child pairs excluded (PyBullet)
         yaw = np.pi if base == "thesis" else 0.0
@@ -170,18 +187,6 @@ class UR5Reach(gym.Env):
         self.ee = names[EE_LINK]
         self.base_link = names[BASE_LINK]
         self.forces = [self.p.getJointInfo(self.robot, j)[10] for j in self.joints]
-        self.target_pos = np.asarray(target_pos, np.float64)
-        self.target_quat = np.asarray(
-            self.p.getQuaternionFromEuler(np.deg2rad(np.asarray(target_euler_deg)))
-        )
-        self.action_scale, self.substeps = action_scale, substeps
-        self.success_distance, self.success_angle = success_distance, success_angle
-        self.success_bonus = success_bonus
-        self.orientation_weight, self.progress_weight = orientation_weight, progress_weight
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (12,), np.float32)
-        self.action_space = gym.spaces.Box(-1.0, 1.0, (6,), np.float32)
-        self.d_prev = 0.0
-        self.q, self.pos, self.quat = NEUTRAL.copy(), np.zeros(3), np.array([0.0, 0, 0, 1])
 
     def joint_angles(self) -> np.ndarray:
         """The six joint angles ``[6]`` (read from PyBullet)."""

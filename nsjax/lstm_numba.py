@@ -49,9 +49,8 @@ _FFI_API = (0, 3)
 
 
 @functools.cache
-def _compiled():
-    """The numba backward loop and the FFI handler around it (numba imported here)."""
-    import numba
+def _as_ptr():
+    """The numba intrinsic ``as_ptr(int64) -> void*`` (for ``numba.carray``)."""
     from numba import types
     from numba.core import cgutils
     from numba.extending import intrinsic
@@ -64,6 +63,14 @@ def _compiled():
             return builder.inttoptr(args[0], cgutils.voidptr_t)
 
         return types.voidptr(types.int64), codegen
+
+    return as_ptr
+
+
+@functools.cache
+def _backward_loop():
+    """The numba backward loop (numba imported here)."""
+    import numba
 
     @numba.njit(cache=True, nogil=True)
     def backward(dys, dc_from_dy, dz_coef, carry_f, keep, w_t, dz):
@@ -95,6 +102,18 @@ def _compiled():
                 k = keep[b, t]
                 for m in range(h):
                     dy_next[m] *= k
+
+    return backward
+
+
+@functools.cache
+def _compiled():
+    """The numba backward loop and the FFI handler around it (numba imported here)."""
+    import numba
+    from numba import types
+
+    as_ptr = _as_ptr()
+    backward = _backward_loop()
 
     @numba.njit(inline="always")
     def buffer(addr, n_b, t_len, width):

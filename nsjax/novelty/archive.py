@@ -393,6 +393,17 @@ def train_autoencoder(
     return params, losses
 
 
+def _window_starts(env: Any, key: jax.Array, n_envs: int, start_noise: float) -> Any:
+    """``collect_windows``'s episode starts ``[n_envs]``: the env's resets, with ``start_noise``
+    > 0 moved uniformly in ``[-start_noise, start_noise]^2`` (``nsjax.starts``)."""
+    if start_noise > 0:  # its own key: with no noise the windows are those of before
+        key, key_move = jax.random.split(key)
+    start = jax.vmap(env.reset)(jax.random.split(key, n_envs))
+    if start_noise > 0:
+        start = moved_starts(start, start_deltas(key_move, n_envs, start_noise))
+    return start
+
+
 def collect_windows(
     env: Any,
     nets: Any,
@@ -432,16 +443,11 @@ def collect_windows(
     per_actor = -(-n_windows // n_actors)
     per_env = max(length // window, 1)
     n_envs = -(-per_actor // per_env)
-    reset = jax.vmap(env.reset)
 
     def one(args):
         actor, k = args
         key_reset, key_roll = jax.random.split(k)
-        if start_noise > 0:  # its own key: with no noise the windows are those of before
-            key_reset, key_move = jax.random.split(key_reset)
-        start = reset(jax.random.split(key_reset, n_envs))
-        if start_noise > 0:
-            start = moved_starts(start, start_deltas(key_move, n_envs, start_noise))
+        start = _window_starts(env, key_reset, n_envs, start_noise)
         params = Params(actor, None)
         if lanes is None:
             final, tr = rollout(env, nets, params, start, start, key_roll, length, not sampled)
