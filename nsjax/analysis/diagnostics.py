@@ -29,10 +29,11 @@ def dead_end(run, result: dict[str, Any]) -> None:
 
     from nsjax.analysis import policy as policy_lib
     from nsjax.driver import rundir, selection
+    from nsjax.novelty.archive import SAVED
 
     cfg = run.config
     facts = policy_lib.run_facts(cfg)
-    has_archive = (Path(run.path) / rundir.CHECKPOINTS / "archive").is_dir()
+    has_archive = (Path(run.path) / rundir.CHECKPOINTS / SAVED).is_dir()
     blocked = selection.blocked_count(run.path)  # --block: slots 0 .. B - 1, from policy 0 on
     if facts.dead_end is None or not has_archive or cfg.policies + (blocked > 0) < 2:
         raise rundir.RunDirError(
@@ -40,7 +41,7 @@ def dead_end(run, result: dict[str, Any]) -> None:
             f"more) of an env with a dead end (the Deceptive Maze); {run.path} is {cfg.env} / "
             f"{cfg.novelty} with {cfg.policies} policies"
         )
-    archive = rundir.load_params(run.path, "archive")
+    archive = rundir.load_params(run.path, SAVED)
     if cfg.policies > 1:
         finals = rundir.load_params(run.path, "policies")
     else:  # a one-policy --block run: its final actor, as policy 0 of [S, 1, ...]

@@ -34,6 +34,7 @@ from nsjax import config as config_lib
 from nsjax.config import RunConfig
 from nsjax.driver import rundir
 from nsjax.driver.rundir import RunDirError
+from nsjax.novelty.archive import SAVED as ARCHIVE
 from nsjax.novelty.chosen import NONE, Chosen
 
 CHOSEN = "chosen"  # checkpoints/chosen
@@ -109,7 +110,7 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
     where = f"{flag} {spec}"
     src = _source_run(cfg, path, where)
     seed = cfg.selection.source_seed
-    archive = rundir.load_params(path, "archive")
+    archive = rundir.load_params(path, ARCHIVE)
     count = int(np.asarray(archive["count"])[seed])
     inherited = blocked_count(path)  # slots its own --block filled, before its policies' AEs
     slots = _slots(policies, count, inherited, where, path, src.config.policies)
@@ -135,7 +136,7 @@ def _source_run(cfg: RunConfig, path: Path, where: str) -> Any:
         )
     src = rundir.load(path)
     scfg = src.config
-    if not (path / rundir.CHECKPOINTS / "archive").is_dir():
+    if not (path / rundir.CHECKPOINTS / ARCHIVE).is_dir():
         raise RunDirError(
             f"{where}: {path} saved no linear AEs (a --novelty {scfg.novelty} run of "
             f"{scfg.policies} polic{'y' if scfg.policies == 1 else 'ies'}; an archive keeps the "

@@ -51,6 +51,9 @@ def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) ->
     return 2.0 * jax.nn.sigmoid((x - mu) / (sigma + 1e-8)) - 1.0
 
 
+#: the name the archive is saved under (``checkpoints/archive``, ``ArchiveNovelty.saved``):
+#: what ``--block``, ``--mimic`` and ``eval.py --dead-end`` read of an earlier run
+SAVED = "archive"
 #: the archive's scoring precisions (``ArchiveConfig.archive_precision`` once resolved)
 PRECISIONS = ("float32", "bfloat16")
 #: the CPU flags of a native bfloat16 multiply (/proc/cpuinfo): AVX512-BF16, AMX
@@ -767,7 +770,7 @@ class ArchiveNovelty(NoveltyTerm):
         holds an AE (a run of one policy keeps none)."""
         if not np.any(np.asarray(state.count) > 0):
             return {}
-        return {"archive": {"params": state.params, "count": state.count}}
+        return {SAVED: {"params": state.params, "count": state.count}}
 
     def status(self, metrics: dict[str, np.ndarray]) -> dict[str, str]:
         return {"alpha": f"{np.mean(metrics['alpha']):.2f}"}
