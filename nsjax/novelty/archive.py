@@ -465,6 +465,27 @@ def collect_windows(
     return windows.reshape(-1, windows.shape[-1])[:n_windows], n_valid
 
 
+def rollout_windows(
+    buffer: jax.Array, filled: jax.Array, tr: Transition, channels: tuple[int, ...]
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The windows a term scores, of the ``channels`` of the rollout ``tr``'s states
+    (``sliding_windows``): ``(flat [T * N, W * d], valid [T, N], buffer, filled)``."""
+    windows, valid, buffer, filled = sliding_windows(
+        buffer, filled, select_channels(tr.next_obs, channels), tr.done
+    )
+    t_len, n = valid.shape
+    return windows.reshape(t_len * n, -1), valid, buffer, filled
+
+
+def fits(tree: Any, want: Any, lead: int = 0) -> bool:
+    """Whether the AE parameters ``tree`` have the structure of ``want`` (``jax.eval_shape``'s
+    shapes) and its leaves' shapes after their first ``lead`` axes (1: a stack of AEs)."""
+    got = [tuple(np.shape(a)[lead:]) for a in jax.tree.leaves(tree)]
+    return jax.tree.structure(tree) == jax.tree.structure(want) and got == [
+        tuple(a.shape) for a in jax.tree.leaves(want)
+    ]
+
+
 def select_channels(states: jax.Array, channels: tuple[int, ...]) -> jax.Array:
     """The observation channels ``channels`` of ``states [..., d]`` (``[..., len(channels)]``);
     all of them when ``channels`` is empty (``--archive-channels``)."""
@@ -568,11 +589,7 @@ class ArchiveNovelty(NoveltyTerm):
         #: the AEs slots 0 .. B - 1 start with (``--block``), leaves ``[B, ...]``; None: none
         self.blocked = None
         if blocked is not None:
-            want = jax.eval_shape(self.new_params, jax.random.key(0))
-            got = [tuple(np.shape(a)[1:]) for a in jax.tree.leaves(blocked)]
-            if jax.tree.structure(blocked) != jax.tree.structure(want) or got != [
-                tuple(a.shape) for a in jax.tree.leaves(want)
-            ]:
+            if not fits(blocked, jax.eval_shape(self.new_params, jax.random.key(0)), lead=1):
                 raise ValueError(
                     "the blocked AEs do not fit this archive (another --window, "
                     "--archive-channels or --archive-hidden): train with the source run's"
@@ -634,11 +651,8 @@ class ArchiveNovelty(NoveltyTerm):
         self, state: ArchiveState, tr: Transition, iteration: jax.Array
     ) -> tuple[ArchiveState, jax.Array, jax.Array, dict[str, jax.Array]]:
         del iteration
-        windows, valid, buffer, filled = sliding_windows(
-            state.buffer, state.filled, select_channels(tr.next_obs, self.channels), tr.done
-        )
+        flat, valid, buffer, filled = rollout_windows(state.buffer, state.filled, tr, self.channels)
         t_len, n = valid.shape
-        flat = windows.reshape(t_len * n, -1)
         precision = self.precision
         if precision == "float32":
             x = filled_min_mse(self.module, state.params, state.count, flat, precision)

@@ -34,13 +34,13 @@ import numpy as np
 from nsjax.config import RunConfig
 from nsjax.novelty.archive import (
     chunked_window_mse,
+    fits,
     make_module,
     mu_sigma,
     novelty_fn,
     resolve_precision,
+    rollout_windows,
     running_stats,
-    select_channels,
-    sliding_windows,
 )
 from nsjax.novelty.base import NoveltyTerm
 from nsjax.rollout import Transition
@@ -82,10 +82,7 @@ class MimicNovelty(NoveltyTerm):
         want = jax.eval_shape(
             self.module.init, jax.random.key(0), jnp.zeros((1, self.module.features))
         )
-        got = [tuple(np.shape(a)) for a in jax.tree.leaves(params)]
-        if jax.tree.structure(params) != jax.tree.structure(want) or got != [
-            tuple(a.shape) for a in jax.tree.leaves(want)
-        ]:
+        if not fits(params, want):
             raise ValueError(
                 "the --mimic AE does not fit this run (another --window, --archive-channels or "
                 "--archive-hidden): train with the source run's"
@@ -106,11 +103,8 @@ class MimicNovelty(NoveltyTerm):
     ) -> tuple[MimicState, jax.Array, jax.Array, dict[str, jax.Array]]:
         """``r_mimic [T, N]`` of the rollout ``tr`` (module docstring), weight ``mimic_weight``."""
         del iteration
-        windows, valid, buffer, filled = sliding_windows(
-            state.buffer, state.filled, select_channels(tr.next_obs, self.channels), tr.done
-        )
+        flat, valid, buffer, filled = rollout_windows(state.buffer, state.filled, tr, self.channels)
         t_len, n = valid.shape
-        flat = windows.reshape(t_len * n, -1)
         x = chunked_window_mse(self.module, state.params, flat, self.precision)
         x = jnp.where(valid, x.reshape(t_len, n), 0.0)
         mu, sigma = mu_sigma(state.stats)

@@ -31,14 +31,10 @@ BLOCK = re.compile(r"(<!-- report:(?P<table>[\w-]+) -->\n)(?P<body>.*?)(<!-- /re
 
 
 def _ci(r: dict) -> str:
-    from nsjax.reproduction.report import _fmt
+    """A row's mean and interval cell, as the report writes it (``report._ci``)."""
+    from nsjax.reproduction.report import _ci as cell
 
-    if r["mean"] is None:
-        return "-"
-    out = f"**{_fmt(r['mean'])}** [{_fmt(r['ci_low'])}, {_fmt(r['ci_high'])}]"
-    if r["values"] != r["runs"]:
-        out += f" ({r['values']} of {r['runs']} runs)"
-    return out
+    return cell(r)
 
 
 def block(report: dict, table: str) -> str:
