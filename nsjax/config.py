@@ -4,7 +4,9 @@ The defaults are the thesis's (docs/THESIS.md; Stable-Baselines3 PPO defaults as
 used them, Table 10 for iterations and steps per env). The command line of ``train.py`` is
 generated from these dataclasses (``add_arguments`` / ``from_arguments``), so a field added here
 is a flag there. Values derived from a config come from functions (``batch_size``,
-``n_minibatches``, ``snapshot_iterations``), never written back into it.
+``n_minibatches``, ``snapshot_iterations``), never written back into it. The novelty terms'
+dataclasses sit beside their terms (``nsjax/novelty/{lstm,archive,knn}_config.py``), the
+``option`` field of them all in ``nsjax.options``.
 """
 
 from __future__ import annotations
@@ -15,29 +17,29 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-#: the archive's alpha reset rule, alpha's fitness, and eq. 15's statistics (docs/THESIS.md
-#: "Linear AE novelty": the thesis's text and code side by side)
-ALPHA_RESETS = ("early", "code")
-ALPHA_FITNESS = ("task", "mixed")
-NOVELTY_STATS = ("pooled", "per-env")
-#: the archive's scoring precisions (``--archive-precision``; nsjax.novelty.archive
-#: ``resolve_precision`` turns auto into one of the other two)
-ARCHIVE_PRECISIONS = ("auto", "float32", "bfloat16")
+# the novelty terms' configs live beside their terms (JAX-free modules); RunConfig holds them,
+# and nsjax.config.LSTMConfig etc. stay importable (tests, benchmarks, docs)
+from nsjax.novelty.archive_config import (
+    ALPHA_FITNESS,
+    ALPHA_RESETS,
+    ARCHIVE_PRECISIONS,
+    ARCHIVE_WINDOWS,
+    NOVELTY_STATS,
+    ArchiveConfig,
+)
+from nsjax.novelty.knn_config import KNNConfig
+from nsjax.novelty.lstm_config import (
+    LSTM_KERNELS,
+    LSTM_OPTIMIZERS,
+    LSTM_SCORE_WINDOWS,
+    LSTMConfig,
+)
+from nsjax.options import option as _f
+
 #: how each policy's best actor is chosen (``--best-by``; nsjax.trainer.update_best)
 BEST_BY = ("return", "success")
-#: the LSTM recurrence's implementations (nsjax.networks.LSTM_KERNELS)
-LSTM_KERNELS = ("auto", "jax", "numba")
-#: the thesis's code's differences (docs/THESIS.md "The thesis's code as options", issue 36):
-#: the LSTM-AE's scored window, its Adam state, the archive's AE windows
-LSTM_SCORE_WINDOWS = ("nsjax", "thesis")
-LSTM_OPTIMIZERS = ("persistent", "fresh")
-ARCHIVE_WINDOWS = ("episode", "stream")
 #: the UR5's base orientations (envs.ur5.BASES)
 UR5_BASES = ("nsjax", "thesis")
-
-
-def _f(default: Any, help: str, **kw) -> Any:
-    return field(default=default, metadata={"help": help, **kw})
 
 
 @dataclass(frozen=True)
@@ -63,165 +65,6 @@ class PPOConfig:
     )
     normalize_advantages: bool = _f(True, "normalise advantages per minibatch")
     n_eval_episodes: int = _f(8, "deterministic evaluation episodes after every update")
-
-
-@dataclass(frozen=True)
-class LSTMConfig:
-    """On-policy LSTM-AE novelty (thesis section 7, docs/THESIS.md "LSTM novelty")."""
-
-    enc_hidden: int = _f(8, "LSTM encoder width; its last output is the code")
-    dec_hidden: int = _f(16, "LSTM decoder width (followed by a linear layer to obs_dim)")
-    ae_lr: float = _f(1e-3, "LSTM-AE Adam learning rate")
-    ae_grad_clip: float = _f(1.0, "LSTM-AE gradient-norm clip")
-    ae_train_steps: int = _f(10, "at most this many Adam steps per rollout")
-    ae_loss_stop: float = _f(1e-3, "stop the LSTM-AE training once its loss is below this")
-    ae_per_env: bool = _f(
-        True,
-        "train env by env, up to ae_train_steps each, as the thesis's loop (--no-ae-per-env: "
-        "one batched step over all envs' sequences, n_envs times fewer sequential steps)",
-    )
-    eps_decay: float = _f(0.01, "novelty scale eps = exp(-eps_decay * iteration)")
-    novelty_weight: float = _f(0.5, "reward = (1 - w) r_task + w * eps * score")
-    lstm_kernel: str = _f(
-        "auto",
-        "the LSTM-AE recurrence's implementation: jax (pure JAX), numba (its backward loop in "
-        "numba, nsjax/lstm_numba.py; CPU; needs numba), auto (numba when it imports and the "
-        "backend is a CPU, else jax); the same result to float32 rounding",
-        choices=LSTM_KERNELS,
-    )
-    lstm_score_window: str = _f(
-        "nsjax",
-        "the rollout the LSTM-AE scores and trains on: nsjax (its states as collected) or thesis "
-        "(the last step's state a row of zeros, as the thesis's SB3 callback read the rollout "
-        "buffer before the newest step was added: that row's error is in the rollout's "
-        "maximum)",
-        choices=LSTM_SCORE_WINDOWS,
-    )
-    lstm_optimizer: str = _f(
-        "persistent",
-        "the LSTM-AE's Adam state: persistent (carried from one training call to the next, "
-        "within a policy) or fresh (each training call, each env's with --ae-per-env, starts "
-        "a new Adam, as the thesis's combined_LSTM.py made its optimiser in the call)",
-        choices=LSTM_OPTIMIZERS,
-    )
-
-
-@dataclass(frozen=True)
-class ArchiveConfig:
-    """Between-policy novelty: the linear-AE archive and the dynamic alpha (thesis section 6)."""
-
-    window: int = _f(32, "states per window, the linear AE's input is window x obs_dim")
-    archive_hidden: tuple[int, ...] = _f(
-        (512, 256, 128, 64, 32), "linear AE encoder widths; the decoder mirrors them (ReLU)"
-    )
-    archive_lr: float = _f(3e-3, "linear AE Adam learning rate")
-    archive_batches: int = _f(150, "linear AE minibatches after each policy (one pass)")
-    archive_batch_size: int = _f(256, "windows per linear AE minibatch")
-    archive_actors: int = _f(10, "collect the AE's windows with the policy's last this many actors")
-    alpha_init: float = _f(0.5, "initial (and reset) novelty weight alpha")
-    alpha_step: float = _f(0.05, "alpha's step c per iteration")
-    alpha_min: float = _f(0.1, "alpha resets to alpha_init when a step would reach this")
-    alpha_max: float = _f(0.9, "alpha resets to alpha_init when a step would reach this")
-    alpha_history: int = _f(5, "fitness is compared with the mean of this many previous values")
-    alpha_reset: str = _f(
-        "early",
-        "when alpha resets to alpha_init: early (a step that would reach alpha_min or alpha_max "
-        "resets instead; range 0.15-0.85) or code (eq. 17 as printed and the thesis's code: an "
-        "alpha at a limit resets on the next update; with the code's float drift 0.1 is passed, "
-        "so the range is 0.05-0.9)",
-        choices=ALPHA_RESETS,
-    )
-    alpha_fitness: str = _f(
-        "task",
-        "the fitness alpha compares: task (the evaluation episodes' task return) or mixed (their "
-        "return of (1 - alpha) r + alpha r_nov, the archive scoring their windows, as the "
-        "thesis's code's Monitor-wrapped training envs saw it)",
-        choices=ALPHA_FITNESS,
-    )
-    novelty_stats: str = _f(
-        "pooled",
-        "mu and sigma of eq. 15: pooled (over the training envs' windows) or per-env (each env's "
-        "own, the evaluation episodes' windows included, as the thesis's env wrapper kept them)",
-        choices=NOVELTY_STATS,
-    )
-    archive_sampled: bool = _f(
-        True,
-        "collect the AE's windows with sampled actions, as section 6.3 says (--no-archive-sampled: "
-        "the mean action, as the thesis's code collects them)",
-    )
-    archive_start_noise: float = _f(
-        0.0,
-        "maze, open-maze: the AE's collection episodes start from the start moved uniformly in "
-        "[-S, S]^2 (metres; e.g. 0.25, a quarter cell as Gymnasium's PointMaze resets), so "
-        "mean-action windows (--no-archive-sampled) still spread around each path "
-        "(docs/notes/archive-maze.md); "
-        "0: every collection episode from the start, as the thesis",
-    )
-    archive_windows: str = _f(
-        "episode",
-        "how the AE's training windows are cut from the collected states: episode (each "
-        "episode from its first step, a partial window at its end dropped) or stream (each "
-        "collection lane's states one stream across episode resets, the lanes one after "
-        "another, cut every window states: a window may span two episodes, as the thesis's "
-        "preprocess_states)",
-        choices=ARCHIVE_WINDOWS,
-    )
-    archive_shuffle: bool = _f(
-        True,
-        "train the AE on shuffled windows (--no-archive-shuffle: in collection order, actor "
-        "after actor, as the thesis's code)",
-    )
-    archive_channels: tuple[int, ...] = _f(
-        (),
-        "the observation channels the archive's windows keep (indices; none given: all). "
-        "E.g. 0 1 on the mazes: the position (x, y) alone, without the velocities (at the "
-        "maze's dead end the velocity channels carry 95-99 percent of the archive's error)",
-    )
-    archive_precision: str = _f(
-        "auto",
-        "the archive's scoring matmuls: float32, bfloat16 (bfloat16 operands, float32 "
-        "accumulation, bias, ReLU and error; 2-4x faster on a CPU with AMX or AVX512-BF16; "
-        "metric ae_precision_error_sigma), or auto: bfloat16 where the hardware multiplies it "
-        "natively (such a CPU, a GPU or a TPU), else float32; a run's summary.json records the "
-        "one used. bfloat16 left Tables 12 and 13 unchanged (docs/notes/archive-maze.md)",
-        choices=ARCHIVE_PRECISIONS,
-    )
-    both_lstm_first: float = _f(
-        0.5,
-        "--novelty both: the LSTM-AE's weight while the archive is empty (policy 0); 0.5 is the "
-        "thesis's code (r/2 + r_lstm/2, section 7's mix), 1/3 section 8.1's text read literally",
-    )
-    both_lstm_weight: float = _f(
-        1.0 / 3.0,
-        "--novelty both: the LSTM-AE's weight from policy 1 on; the archive's is (1 - this) "
-        "alpha, so the reward is (1 - w) [(1 - alpha) r + alpha r_ae] + w r_lstm (section "
-        "8.1: w = 1/3)",
-    )
-
-
-@dataclass(frozen=True)
-class KNNConfig:
-    """Classic novelty search (Lehman and Stanley 2011): the mean distance of an episode's
-    behaviour to its k nearest in an archive of behaviours and the rollout's other episodes
-    (``nsjax.novelty.knn``)."""
-
-    knn_k: int = _f(15, "neighbours the novelty averages over (Lehman and Stanley: 15)")
-    knn_points: int = _f(
-        1,
-        "positions in the behaviour: 1 the episode's final (x, y) (Lehman and Stanley's maze); "
-        "K > 1 the position every episode_length / K steps, the last one final",
-    )
-    knn_capacity: int = _f(1000, "behaviours the archive holds (the oldest replaced when full)")
-    knn_add: int = _f(4, "each rollout's most novel episodes added to the archive")
-    knn_ends: int = _f(
-        16, "episode ends per env per rollout that are scored (later ones in a rollout score 0)"
-    )
-    knn_credit: str = _f(
-        "episode",
-        "how an episode's novelty becomes rewards: episode (every step of the episode inside "
-        "the rollout gets it) or last (its last step only, a sparse reward)",
-    )
-    knn_weight: float = _f(0.5, "reward = (1 - w) r_task + w * score")
 
 
 @dataclass(frozen=True)

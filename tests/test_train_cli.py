@@ -1,7 +1,11 @@
 """train.py end to end on a tiny open maze, and its clear errors on bad input."""
 
 import json
+import os
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -281,3 +285,18 @@ def test_the_readme_library_example_is_train_py(tiny_run):
     np.testing.assert_allclose(np.asarray(info.metrics["eval_return"]), rows, rtol=1e-5)
     lstm = rundir.load(tiny_run).metric("lstm_loss")
     np.testing.assert_allclose(np.asarray(info.metrics["lstm_loss"]), lstm, rtol=1e-4)
+
+
+def test_importing_nsjax_its_config_and_train_py_loads_no_jax():
+    """``import nsjax`` and the config with the terms' configs (``nsjax/novelty/*_config.py``,
+    through the novelty package) load no JAX, so train.py sets the compile cache first."""
+    root = Path(__file__).resolve().parents[1]
+    code = (
+        "import sys, nsjax, nsjax.config, nsjax.cli.train; "
+        "print(sorted(m for m in ('jax', 'flax', 'mujoco') if m in sys.modules))"
+    )
+    env = {**os.environ, "PYTHONPATH": str(root)}
+    out = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, cwd=root, env=env
+    )
+    assert out.stdout.strip() == "[]", out.stdout + out.stderr

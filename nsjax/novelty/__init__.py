@@ -9,21 +9,31 @@ keeps (``policy_entries``, ``saved``, ``status``). Its state rides in
 ``modes.py`` the one place a ``--novelty`` mode becomes terms and weights.
 """
 
-from nsjax.novelty.archive import ArchiveNovelty, archive_window_mse, novelty_fn
-from nsjax.novelty.base import NoveltyTerm, PolicyEnd, mix_rewards
-from nsjax.novelty.knn import KNNNovelty, knn_novelty
-from nsjax.novelty.lstm import LSTMNovelty, lstm_novelty_score, normalise_errors
+from __future__ import annotations
 
-__all__ = [
-    "ArchiveNovelty",
-    "KNNNovelty",
-    "NoveltyTerm",
-    "PolicyEnd",
-    "knn_novelty",
-    "mix_rewards",
-    "LSTMNovelty",
-    "archive_window_mse",
-    "lstm_novelty_score",
-    "normalise_errors",
-    "novelty_fn",
-]
+import importlib
+from typing import Any
+
+#: public name -> its module, imported on first use: importing this package (as
+#: ``nsjax.config`` does for the terms' configs, ``*_config.py``) loads no JAX
+_PUBLIC = {
+    "ArchiveNovelty": "nsjax.novelty.archive",
+    "archive_window_mse": "nsjax.novelty.archive",
+    "novelty_fn": "nsjax.novelty.archive",
+    "NoveltyTerm": "nsjax.novelty.base",
+    "PolicyEnd": "nsjax.novelty.base",
+    "mix_rewards": "nsjax.novelty.base",
+    "KNNNovelty": "nsjax.novelty.knn",
+    "knn_novelty": "nsjax.novelty.knn",
+    "LSTMNovelty": "nsjax.novelty.lstm",
+    "lstm_novelty_score": "nsjax.novelty.lstm",
+    "normalise_errors": "nsjax.novelty.lstm",
+}
+
+__all__ = list(_PUBLIC)
+
+
+def __getattr__(name: str) -> Any:
+    if name not in _PUBLIC:
+        raise AttributeError(f"module 'nsjax.novelty' has no attribute {name!r}")
+    return getattr(importlib.import_module(_PUBLIC[name]), name)

@@ -35,8 +35,8 @@ import numpy as np
 import optax
 
 from envs.hooks import release
-from nsjax.config import ArchiveConfig
 from nsjax.networks import LinearAutoencoder
+from nsjax.novelty.archive_config import ArchiveConfig
 from nsjax.novelty.base import NoveltyTerm, PolicyEnd
 from nsjax.ppo import Params
 from nsjax.rollout import Transition, first_episode, rollout, rollout_in_passes

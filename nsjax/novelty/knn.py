@@ -40,8 +40,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from nsjax.config import KNNConfig
 from nsjax.novelty.base import NoveltyTerm
+from nsjax.novelty.knn_config import KNNConfig
 from nsjax.rollout import Transition
 
 CREDIT = ("episode", "last")

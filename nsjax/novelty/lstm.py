@@ -31,9 +31,9 @@ import jax
 import jax.numpy as jnp
 import optax
 
-from nsjax.config import LSTMConfig
 from nsjax.networks import LSTMAutoencoder, resolve_lstm_kernel
 from nsjax.novelty.base import NoveltyTerm
+from nsjax.novelty.lstm_config import LSTMConfig
 from nsjax.rollout import Transition, episode_starts
 
 
