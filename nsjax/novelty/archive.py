@@ -35,8 +35,8 @@ import numpy as np
 import optax
 
 from envs.hooks import release
-from nsjax.config import ArchiveConfig
 from nsjax.networks import LinearAutoencoder
+from nsjax.novelty.archive_config import ArchiveConfig
 from nsjax.novelty.base import NoveltyTerm, PolicyEnd
 from nsjax.ppo import Params
 from nsjax.rollout import Transition, first_episode, rollout, rollout_in_passes
@@ -51,6 +51,9 @@ def novelty_fn(x: jax.Array, mu: jax.Array | float, sigma: jax.Array | float) ->
     return 2.0 * jax.nn.sigmoid((x - mu) / (sigma + 1e-8)) - 1.0
 
 
+#: the name the archive is saved under (``checkpoints/archive``, ``ArchiveNovelty.saved``):
+#: what ``--block``, ``--mimic`` and ``eval.py --dead-end`` read of an earlier run
+SAVED = "archive"
 #: the archive's scoring precisions (``ArchiveConfig.archive_precision`` once resolved)
 PRECISIONS = ("float32", "bfloat16")
 #: the CPU flags of a native bfloat16 multiply (/proc/cpuinfo): AVX512-BF16, AMX
@@ -393,6 +396,17 @@ def train_autoencoder(
     return params, losses
 
 
+def _window_starts(env: Any, key: jax.Array, n_envs: int, start_noise: float) -> Any:
+    """``collect_windows``'s episode starts ``[n_envs]``: the env's resets, with ``start_noise``
+    > 0 moved uniformly in ``[-start_noise, start_noise]^2`` (``nsjax.starts``)."""
+    if start_noise > 0:  # its own key: with no noise the windows are those of before
+        key, key_move = jax.random.split(key)
+    start = jax.vmap(env.reset)(jax.random.split(key, n_envs))
+    if start_noise > 0:
+        start = moved_starts(start, start_deltas(key_move, n_envs, start_noise))
+    return start
+
+
 def collect_windows(
     env: Any,
     nets: Any,
@@ -432,16 +446,11 @@ def collect_windows(
     per_actor = -(-n_windows // n_actors)
     per_env = max(length // window, 1)
     n_envs = -(-per_actor // per_env)
-    reset = jax.vmap(env.reset)
 
     def one(args):
         actor, k = args
         key_reset, key_roll = jax.random.split(k)
-        if start_noise > 0:  # its own key: with no noise the windows are those of before
-            key_reset, key_move = jax.random.split(key_reset)
-        start = reset(jax.random.split(key_reset, n_envs))
-        if start_noise > 0:
-            start = moved_starts(start, start_deltas(key_move, n_envs, start_noise))
+        start = _window_starts(env, key_reset, n_envs, start_noise)
         params = Params(actor, None)
         if lanes is None:
             final, tr = rollout(env, nets, params, start, start, key_roll, length, not sampled)
@@ -454,6 +463,27 @@ def collect_windows(
     keys = jax.random.split(key, n_actors)
     windows, n_valid = jax.lax.map(one, (actors, keys))  # [A, per_actor, F], [A]
     return windows.reshape(-1, windows.shape[-1])[:n_windows], n_valid
+
+
+def rollout_windows(
+    buffer: jax.Array, filled: jax.Array, tr: Transition, channels: tuple[int, ...]
+) -> tuple[jax.Array, jax.Array, jax.Array, jax.Array]:
+    """The windows a term scores, of the ``channels`` of the rollout ``tr``'s states
+    (``sliding_windows``): ``(flat [T * N, W * d], valid [T, N], buffer, filled)``."""
+    windows, valid, buffer, filled = sliding_windows(
+        buffer, filled, select_channels(tr.next_obs, channels), tr.done
+    )
+    t_len, n = valid.shape
+    return windows.reshape(t_len * n, -1), valid, buffer, filled
+
+
+def fits(tree: Any, want: Any, lead: int = 0) -> bool:
+    """Whether the AE parameters ``tree`` have the structure of ``want`` (``jax.eval_shape``'s
+    shapes) and its leaves' shapes after their first ``lead`` axes (1: a stack of AEs)."""
+    got = [tuple(np.shape(a)[lead:]) for a in jax.tree.leaves(tree)]
+    return jax.tree.structure(tree) == jax.tree.structure(want) and got == [
+        tuple(a.shape) for a in jax.tree.leaves(want)
+    ]
 
 
 def select_channels(states: jax.Array, channels: tuple[int, ...]) -> jax.Array:
@@ -559,8 +589,7 @@ class ArchiveNovelty(NoveltyTerm):
         #: the AEs slots 0 .. B - 1 start with (``--block``), leaves ``[B, ...]``; None: none
         self.blocked = None
         if blocked is not None:
-            want = jax.eval_shape(self.new_params, jax.random.key(0))
-            if not params_fit(blocked, want, leading=1):
+            if not fits(blocked, jax.eval_shape(self.new_params, jax.random.key(0)), lead=1):
                 raise ValueError(
                     "the blocked AEs do not fit this archive (another --window, "
                     "--archive-channels or --archive-hidden): train with the source run's"
@@ -622,11 +651,8 @@ class ArchiveNovelty(NoveltyTerm):
         self, state: ArchiveState, tr: Transition, iteration: jax.Array
     ) -> tuple[ArchiveState, jax.Array, jax.Array, dict[str, jax.Array]]:
         del iteration
-        windows, valid, buffer, filled = sliding_windows(
-            state.buffer, state.filled, select_channels(tr.next_obs, self.channels), tr.done
-        )
+        flat, valid, buffer, filled = rollout_windows(state.buffer, state.filled, tr, self.channels)
         t_len, n = valid.shape
-        flat = windows.reshape(t_len * n, -1)
         precision = self.precision
         if precision == "float32":
             x = filled_min_mse(self.module, state.params, state.count, flat, precision)
@@ -758,7 +784,7 @@ class ArchiveNovelty(NoveltyTerm):
         holds an AE (a run of one policy keeps none)."""
         if not np.any(np.asarray(state.count) > 0):
             return {}
-        return {"archive": {"params": state.params, "count": state.count}}
+        return {SAVED: {"params": state.params, "count": state.count}}
 
     def status(self, metrics: dict[str, np.ndarray]) -> dict[str, str]:
         return {"alpha": f"{np.mean(metrics['alpha']):.2f}"}
@@ -857,15 +883,6 @@ def channel_errors(
     err = jnp.take_along_axis(sq, slot[None, :, None], axis=0)[0].reshape(m, f // d, d)
     parts = jnp.stack([err[:, :, jnp.asarray(g)].sum((1, 2)) / f for g in channels])
     return jnp.min(total, axis=0), parts, slot
-
-
-def params_fit(params: Any, want: Any, leading: int = 0) -> bool:
-    """Whether ``params`` (arrays) have ``want``'s tree and leaf shapes (shape structs), past
-    ``leading`` axes of their own (the archive's slot axis)."""
-    got = [tuple(np.shape(a)[leading:]) for a in jax.tree.leaves(params)]
-    return jax.tree.structure(params) == jax.tree.structure(want) and got == [
-        tuple(a.shape) for a in jax.tree.leaves(want)
-    ]
 
 
 def _n_slots(params: Any) -> int:

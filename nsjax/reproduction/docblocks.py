@@ -31,9 +31,10 @@ BLOCK = re.compile(r"(<!-- report:(?P<table>[\w-]+) -->\n)(?P<body>.*?)(<!-- /re
 
 
 def _ci(r: dict) -> str:
-    from nsjax.reproduction.report import _ci as report_ci
+    """A row's mean and interval cell, as the report writes it (``report._ci``)."""
+    from nsjax.reproduction.report import _ci as cell
 
-    return report_ci(r)
+    return cell(r)
 
 
 def block(report: dict, table: str) -> str:
