@@ -98,6 +98,7 @@ def test_report_rows_match_the_run_directories(suite):
     assert not any(f"`{name}`" in missing for name in ONLY)
     for row in rep["rows"]:
         assert row["run_dir"] in md and row["command"] in md
+    assert md.count("trained at this report's commit") == len(ONLY)  # each run's provenance
 
 
 def test_a_second_invocation_trains_nothing(suite, tmp_path, monkeypatch):

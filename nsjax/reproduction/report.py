@@ -119,6 +119,16 @@ def recompute_intervals(report: dict) -> int:
     return changed
 
 
+def _trained_at(trained: str | None, dirty: bool | None, this: str) -> str:
+    """Which code trained a run, beside the report's own commit."""
+    if not trained:
+        return "trained by code that recorded no commit"
+    mark = " with uncommitted changes" if dirty else ""
+    if trained == this:
+        return f"trained at this report's commit{mark}"
+    return f"trained at commit `{trained[:12]}`{mark}, **not this report's**"
+
+
 def _recomputed(report: dict) -> str:
     again = report.get("intervals_recomputed")
     if not again:
@@ -304,10 +314,20 @@ def _tables(report: dict) -> list[str]:
         for cmd in dict.fromkeys(r["command"] for r in rows):
             lines.append(f"    {cmd}")
         lines.append("")
-        for exp, path, figs in dict.fromkeys(
-            (r["experiment"], r["run_dir"], tuple(r["figures"])) for r in rows
+        for exp, path, figs, trained, dirty in dict.fromkeys(
+            (
+                r["experiment"],
+                r["run_dir"],
+                tuple(r["figures"]),
+                r.get("trained_commit"),
+                r.get("trained_dirty"),
+            )
+            for r in rows
         ):
             names = ", ".join(Path(f).name for f in figs) or "none (--no-plots)"
-            lines.append(f"- `{exp}`: `{path}/eval.json`; figures: {names}")
+            lines.append(
+                f"- `{exp}`: `{path}/eval.json`; figures: {names}; "
+                + _trained_at(trained, dirty, report["commit"]["commit"])
+            )
         lines.append("")
     return lines
