@@ -126,3 +126,86 @@ def test_the_reference_policy_example_runs(tiny_ae_run, monkeypatch, capsys):
     out = capsys.readouterr().out
     assert re.findall(r"policy (\d): return", out) == ["0", "1"]
     assert len(frames) == 2 and all(len(shape) == 2 and shape[0] >= 2 for shape in frames)
+
+
+class _Parser(Exception):
+    """Raised with the parser a CLI built, before it parses anything."""
+
+
+def _flags(parse_args, monkeypatch) -> set[str]:
+    """The option strings of the parser that ``parse_args`` builds (nothing parsed, no help
+    formatted: the per-env defaults are read only for --help)."""
+    import argparse
+
+    def grab(self, *a, **k):
+        raise _Parser(self)
+
+    monkeypatch.setattr(argparse.ArgumentParser, "parse_args", grab)
+    try:
+        parse_args([])
+    except _Parser as e:
+        return set(e.args[0]._option_string_actions)
+    raise AssertionError("the CLI parsed without argparse")
+
+
+def test_every_flag_module_and_path_the_docs_name_exists(monkeypatch):
+    """Each ``--flag`` on a line of the docs that runs train.py, eval.py or the reproduction
+    command is one of that command's; each ``nsjax.x.y`` module and each ``nsjax/...`` or
+    ``envs/...`` path the docs name in backticks exists."""
+    import importlib.util
+    import re
+
+    from nsjax.cli import evaluate, reproduce, train
+
+    known = {
+        "train.py": _flags(train.parse_args, monkeypatch),
+        "eval.py": _flags(evaluate.parse_args, monkeypatch),
+        "nsjax.reproduce": _flags(reproduce.parse_args, monkeypatch),
+    }
+    root = Path(__file__).resolve().parents[1]
+    docs = [root / "README.md", *sorted((root / "docs").glob("*.md"))]
+    bad = []
+    for doc in docs:
+        fenced = False
+        for n, line in enumerate(doc.read_text().splitlines(), 1):
+            if line.lstrip().startswith("```"):
+                fenced = not fenced
+                continue
+            # the command lines: a fenced block's, or an inline code span's
+            spans = [line] if fenced else re.findall(r"`([^`]+)`", line)
+            for span in spans:
+                for cmd, flags in known.items():
+                    for m in re.finditer(rf"(?<![\w/.-]){re.escape(cmd)}(?![\w-])", span):
+                        # this command's flags, up to the next command, pipe or comment
+                        tail = re.split(r"&&|\||#|;|\bpython\b", span[m.end() :])[0]
+                        for flag in re.findall(r"(?<![\w-])--[a-z][a-z0-9-]*", tail):
+                            if flag not in flags:
+                                bad.append(f"{doc.name}:{n}: {cmd} {flag}")
+            for mod in re.findall(r"`(nsjax(?:\.[a-z_0-9]+)+)", line):
+                parts = mod.split(".")
+                found = any(
+                    k == len(parts) or hasattr(_module(".".join(parts[:k])), parts[k])
+                    for k in range(len(parts), 0, -1)
+                    if _is_module(".".join(parts[:k]))
+                )
+                if not found:
+                    bad.append(f"{doc.name}:{n}: module {mod}")
+            for path in re.findall(r"`((?:nsjax|envs|tests|benchmarks)/[\w/.-]+\.py)", line):
+                if not (root / path).is_file():
+                    bad.append(f"{doc.name}:{n}: path {path}")
+    assert not bad, "\n".join(bad)
+
+
+def _is_module(name: str) -> bool:
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(name) is not None
+    except ModuleNotFoundError:
+        return False
+
+
+def _module(name: str):
+    import importlib
+
+    return importlib.import_module(name)
