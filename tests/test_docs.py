@@ -152,7 +152,6 @@ def test_every_flag_module_and_path_the_docs_name_exists(monkeypatch):
     """Each ``--flag`` on a line of the docs that runs train.py, eval.py or the reproduction
     command is one of that command's; each ``nsjax.x.y`` module and each ``nsjax/...`` or
     ``envs/...`` path the docs name in backticks exists."""
-    import importlib.util
     import re
 
     from nsjax.cli import evaluate, reproduce, train
