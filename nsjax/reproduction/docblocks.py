@@ -62,8 +62,9 @@ def block(report: dict, table: str) -> str:
         return (
             "Not in the report yet (`docs/REPRODUCTION.md` holds "
             + (", ".join(f"`{t}`" for t in held) or "no table")
-            + f"; a `python -m nsjax.reproduce` run of this table, `--only {table}` among its "
-            "tables or no `--only`, adds it). The runs measured by hand, with their commands, are "
+            + f"; `python -m nsjax.reproduce --only {table}` writes this table's report beside "
+            "its runs, and a full `python -m nsjax.reproduce --publish` run of every table adds "
+            "it here). The runs measured by hand, with their commands, are beside this block or "
             "in the notes this section links.\n"
         )
     lines = [source, ""]
