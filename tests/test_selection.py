@@ -83,7 +83,7 @@ def test_the_blocked_archive_holds_the_sources_ae_from_policy_0(blocked):
     np.testing.assert_allclose(source["metrics"][:, 0], source["task"][:, 0], rtol=1e-6)
 
 
-def test_the_copy_is_in_the_run_named_and_evaluated_without_the_source(blocked):
+def test_the_copy_is_in_the_run_named_and_evaluated_without_the_source(blocked, tmp_path_factory):
     out, source = blocked
     info = json.loads((out / selection.CHOSEN_JSON).read_text())
     assert info["block"]["policies"] == [0] and info["block"]["slots"] == [0]
@@ -107,6 +107,12 @@ def test_the_copy_is_in_the_run_named_and_evaluated_without_the_source(blocked):
             tr["policy_len"][0, 0],
         )
         assert sel["per_seed"][s]["block"]["final"][0][0] == pytest.approx(float(want), 1e-5)
+    # the figure of its policies beside the chosen one
+    from nsjax.analysis.figures import write_figures
+
+    figs = tmp_path_factory.mktemp("figures")
+    assert "selection.png" in write_figures(rundir.load(out), result, figs)
+    assert (figs / "selection.png").stat().st_size > 1000
 
 
 def test_a_resume_reads_the_runs_own_copy_or_says_it_is_missing(blocked, tmp_path, capsys):

@@ -33,6 +33,46 @@ def _headless_gl() -> None:
 _headless_gl()
 
 
+def _save_selection(save, run, tr, maze_map) -> None:
+    """``selection.png``: each seed's final policies beside the chosen policies' trajectories
+    (the run's own copy, ``nsjax.driver.selection``), over the walls."""
+    import numpy as np
+
+    from nsjax.analysis import plots
+    from nsjax.driver import selection as sel
+
+    xy = np.asarray(tr["policy_xy"], np.float32)  # [S, P, T, 2]
+    lengths = np.asarray(tr["policy_len"], np.int32)  # [S, P]
+    s_n, p_n, t_n = xy.shape[:3]
+    chosen_xy, chosen_len, names = [], [], []
+    for group, tree in sel.read(run.path).trees.items():
+        c_xy, c_len = np.asarray(tree["xy"], np.float32), np.asarray(tree["len"], np.int32)
+        for k in range(c_len.shape[0]):
+            t = min(int(c_len[k]), t_n, c_xy.shape[1])
+            padded = np.repeat(c_xy[k, max(t - 1, 0)][None], t_n, axis=0)
+            padded[:t] = c_xy[k, :t]
+            chosen_xy.append(padded)
+            chosen_len.append(t)
+            names.append(f"{group}ed {k}")
+    all_xy = np.concatenate(
+        [xy, np.broadcast_to(np.stack(chosen_xy)[None], (s_n, len(names), t_n, 2))], axis=1
+    )
+    all_len = np.concatenate(
+        [lengths, np.broadcast_to(np.asarray(chosen_len)[None], (s_n, len(names)))], axis=1
+    )
+    labels = [f"policy {p}" for p in range(p_n)] + [f"chosen: {n}" for n in names]
+    titles = [f"seed {s}: its policies and the chosen" for s in range(s_n)]
+    save(
+        "selection.png",
+        plots.plot_trajectories,
+        all_xy,
+        all_len,
+        labels=labels,
+        maze_map=maze_map,
+        titles=titles,
+    )
+
+
 def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
     """The PNG figures of a run (the walker's gait.png too); returns their file names."""
     import numpy as np
@@ -82,6 +122,8 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
     if all(r["best"] is not None for r in per_seed):
         _save_best_vs_final(save, cfg, tr, per_seed, maze_map)
     _save_coupling(save, tr, prefix, snap_iters)
+    if result.get("selection") is not None:  # --block, --mimic: beside the chosen policies
+        _save_selection(save, run, tr, maze_map)
     if facts.gait_joints:  # the final policies' gaits (eval.py and the reproduction suite)
         written += write_gaits(run, out)
     return written
