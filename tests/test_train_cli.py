@@ -250,6 +250,21 @@ def test_the_summary_records_where_its_numbers_come_from(tiny_run):
     assert isinstance(prov["dirty"], bool) and isinstance(prov["commit"], str)
 
 
+def test_the_recorded_commit_is_the_one_the_process_started_with(monkeypatch):
+    """A checkout that moves on while a run trains: the summary names the commit read when the
+    run started (``provenance.loaded``), not the one at its end."""
+    from nsjax.driver import provenance
+
+    heads = iter([{"commit": "a" * 40, "dirty": False}, {"commit": "b" * 40, "dirty": True}])
+    monkeypatch.setattr(provenance, "commit", lambda: next(heads))
+    provenance.loaded.cache_clear()
+    try:
+        assert provenance.loaded()["commit"] == "a" * 40  # the run's start
+        assert provenance.record()["commit"] == "a" * 40  # its summary, after HEAD moved
+    finally:
+        provenance.loaded.cache_clear()
+
+
 def test_load_policy_loads_each_policy_of_an_archive_run(tiny_ae_run):
     """``which="policy:P"``: policy P's final actor of a run of several policies (the one the
     archive kept), which acts as its saved parameters say; a P out of range is refused."""

@@ -4,6 +4,7 @@ field's libraries, the machine."""
 
 from __future__ import annotations
 
+import functools
 import importlib.metadata
 import os
 import platform
@@ -72,6 +73,14 @@ def versions() -> dict[str, str | None]:
     return out
 
 
+@functools.cache
+def loaded() -> dict:
+    """``commit()`` as it was when this process first asked: a run asks at its start, so a
+    checkout that moves on while a long run trains does not rename the code that trained it."""
+    return commit()
+
+
 def record() -> dict:
-    """``summary.json``'s ``provenance``: commit and dirty flag, versions, machine."""
-    return {**commit(), "versions": versions(), "machine": machine()}
+    """``summary.json``'s ``provenance``: the commit and dirty flag of the code this process
+    runs (``loaded``), versions, machine."""
+    return {**loaded(), "versions": versions(), "machine": machine()}

@@ -540,6 +540,7 @@ def run(
     ``--block`` and ``--mimic`` (``nsjax.driver.selection``; their copy in ``run_path`` is
     named in summary.json). ``trainer`` replaces ``make_train(cfg, env, chosen)`` (tests).
     """
+    provenance.loaded()  # the commit of the code this process runs, read before it trains
     hooks = _Hooks(kick=kick, report=report, phase=phase)
     loop = _prepare(
         cfg,
