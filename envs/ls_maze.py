@@ -159,16 +159,18 @@ class SegmentMaze(Maze):
         self.coverage_grid = cell_grid(layout)
         self.maze_map = None
         self.walls = None
-        self.reward_type = "distance"
-        self.start = np.asarray(layout.start, dtype=np.float32)
-        self.goal = np.asarray(layout.goal, dtype=np.float32)
-        self.distance_scale = float(distance_scale)
-        self.forward_scale = 0.0
-        self.goal_radius = float(goal_radius)
-        self.goal_bonus = float(goal_bonus)
-        self.terminate_at_goal = bool(terminate_at_goal)
-        self.velocity_limit = float(velocity_limit)
-        self.episode_length = int(episode_length)
+        self._set_task(
+            "distance",
+            layout.start,
+            layout.goal,
+            distance_scale=distance_scale,
+            forward_scale=0.0,
+            goal_radius=goal_radius,
+            goal_bonus=goal_bonus,
+            terminate_at_goal=terminate_at_goal,
+            velocity_limit=velocity_limit,
+            episode_length=episode_length,
+        )
         self.rects = []
         self._compile(lambda cap: segment_xml(layout, cap), max_geom_pairs, solver, SOLVE_ROWS)
 

@@ -369,6 +369,42 @@ class Maze(NSEnv):
             raise ValueError("reward='distance' needs a goal ('g' cell or goal=)")
         self.maze_map = [list(r) for r in maze_map]
         self.walls = walls
+        self._set_task(
+            reward,
+            start,
+            goal,
+            distance_scale=distance_scale,
+            forward_scale=forward_scale,
+            goal_radius=goal_radius,
+            goal_bonus=goal_bonus,
+            terminate_at_goal=terminate_at_goal,
+            velocity_limit=velocity_limit,
+            episode_length=episode_length,
+        )
+
+        if merge:
+            self.rects = merge_walls(walls)
+        else:
+            self.rects = [(i, j, 1, 1) for i, j in zip(*np.nonzero(walls), strict=True)]
+        shape = walls.shape
+        self._compile(lambda cap: maze_xml(self.rects, shape, goal, cap), max_geom_pairs, solver)
+
+    def _set_task(
+        self,
+        reward: str,
+        start: Sequence[float],
+        goal: Sequence[float] | None,
+        *,
+        distance_scale: float,
+        forward_scale: float,
+        goal_radius: float,
+        goal_bonus: float,
+        terminate_at_goal: bool,
+        velocity_limit: float,
+        episode_length: int,
+    ) -> None:
+        """The reward, start, goal and limits (the class docstring's options), whatever the
+        walls."""
         self.reward_type = reward
         self.start = np.asarray(start, dtype=np.float32)
         self.goal = None if goal is None else np.asarray(goal, dtype=np.float32)
@@ -380,13 +416,6 @@ class Maze(NSEnv):
         self.velocity_limit = float(velocity_limit)
         self.episode_length = int(episode_length)
         self.has_success = self.goal is not None
-
-        if merge:
-            self.rects = merge_walls(walls)
-        else:
-            self.rects = [(i, j, 1, 1) for i, j in zip(*np.nonzero(walls), strict=True)]
-        shape = walls.shape
-        self._compile(lambda cap: maze_xml(self.rects, shape, goal, cap), max_geom_pairs, solver)
 
     def _compile(
         self, xml_with_cap, max_geom_pairs: int | None, solver: str, solve_rows: int | None = None
