@@ -622,3 +622,20 @@ def test_a_pool_trains_every_job_procs_at_a_time_and_returns_the_failed(tmp_path
     assert len(pool.started) == 2 and not any("--pin" in a for a in pool.started)
     assert [j.trained for j in made] == [True, False]
     assert any(f"{ONLY[1]}: train.py exited with 3" in line for line in lines)
+
+
+def test_a_run_that_reads_another_is_picked_with_it_and_trained_after_it(tmp_path):
+    """``Experiment.needs``: --only picks the source with the run that blocks it, the --out
+    goes into the flags, and the waves train the source first."""
+    block = next(e for e in experiments.EXPERIMENTS if e.name == "sel-maze-block")
+    picked = experiments.with_needs([block])
+    assert [e.name for e in picked] == ["sel-maze-source", "sel-maze-block"]
+    flags = experiments.train_flags(block, "full", None, 0, tmp_path)
+    assert flags[flags.index("--block") + 1] == f"{tmp_path}/sel-maze-source"
+    made = [jobs.Job(e, tmp_path / e.name, [], {}) for e in reversed(picked)]
+    assert [[j.exp.name for j in w] for w in schedule.waves(made)] == [
+        ["sel-maze-source"],
+        ["sel-maze-block"],
+    ]
+    free = [jobs.Job(e, tmp_path / e.name, [], {}) for e in experiments.EXPERIMENTS[:3]]
+    assert schedule.waves(free) == [free]  # nothing needed: one wave

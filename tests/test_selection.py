@@ -338,3 +338,22 @@ def test_procs_and_mimic(blocked, tiny_ae_run, tmp_path):
     x_rand = float(ar.window_mse(term.module, ae, rand).mean())
     mu, sigma = (x_own + x_rand) / 2, abs(x_rand - x_own)
     assert float(mimic_score(x_own, mu, sigma)) > 0 > float(mimic_score(x_rand, mu, sigma))
+
+
+def test_against_measures_a_run_that_chose_nothing_against_the_same_policies(tiny_ae_run):
+    """eval.py --against: any run measured against an earlier run's policies, as a --block run
+    is against its blocked ones; a policy's own trajectory is at distance 0 from itself."""
+    run = rundir.load(tiny_ae_run)
+    assert selection_of(run) is None  # it chose nothing
+    sel = selection_of(run, f"{tiny_ae_run}:0", against_seed=1)
+    g = sel["groups"]["against"]
+    assert (g["seed"], g["policies"], g["spec"]) == (1, [0], f"{tiny_ae_run}:0")
+    d = [np.asarray(r["against"]["final"]) for r in sel["per_seed"]]  # [P][K] per seed
+    assert d[1][0, 0] == pytest.approx(0.0, abs=1e-6)  # seed 1's policy 0 against itself
+    tr = run.trajectories
+    want = frechet.frechet(
+        tr["policy_xy"][0, 1], tr["policy_xy"][1, 0], tr["policy_len"][0, 1], tr["policy_len"][1, 0]
+    )
+    assert d[0][1, 0] == pytest.approx(float(want), 1e-5)
+    with pytest.raises(rundir.RunDirError, match="out of range"):
+        selection_of(run, f"{tiny_ae_run}:7")

@@ -83,10 +83,14 @@ def snapshot_distances(xy, lengths):
     return np.asarray(jax.jit(jax.vmap(frechet.pairwise))(xy, lengths), dtype=np.float64)
 
 
-def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]:
+def evaluate(
+    run, threshold: float = 2.5, ik_sampled: int = 0, against: str = "", against_seed: int = 0
+) -> dict[str, Any]:
     """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
     ``ik_sampled``: an env with final configurations (the UR5), sampled-action episodes per
-    snapshot besides the deterministic one whose configurations are counted too."""
+    snapshot besides the deterministic one whose configurations are counted too. ``against``
+    (``RUN[:POLICY,...]``, of seed ``against_seed``): the run's policies also measured against
+    those policies of an earlier archive run (``nsjax.analysis.selection``)."""
 
     from nsjax.analysis import coverage
     from nsjax.analysis import policy as policy_lib
@@ -118,7 +122,8 @@ def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]
                 row[f"coverage_{name}_curve"] = curve[s]
         seeds.append(row)
     agg = _aggregate(run, seeds, snap, ret, ev_succ, has_success, facts, ik, ik_sampled, cover)
-    chosen = selection(run)  # --block, --mimic: against the chosen policies (else None)
+    # --block, --mimic, --against: against the chosen policies (else None)
+    chosen = selection(run, against, against_seed)
     return {
         "run_dir": str(run.path),
         "env": cfg.env,

@@ -33,19 +33,22 @@ def _headless_gl() -> None:
 _headless_gl()
 
 
-def _save_selection(save, run, tr, maze_map) -> None:
+def _save_selection(save, run, tr, maze_map, chosen: dict) -> None:
     """``selection.png``: each seed's final policies beside the chosen policies' trajectories
-    (the run's own copy, ``nsjax.driver.selection``), over the walls."""
+    (the run's own copy, ``nsjax.driver.selection``, and ``--against``'s), over the walls."""
     import numpy as np
 
     from nsjax.analysis import plots
-    from nsjax.driver import selection as sel
+    from nsjax.analysis.selection import chosen_trees
+
+    against = chosen["groups"].get("against", {})
+    trees, _ = chosen_trees(run, against.get("spec", ""), against.get("seed", 0))
 
     xy = np.asarray(tr["policy_xy"], np.float32)  # [S, P, T, 2]
     lengths = np.asarray(tr["policy_len"], np.int32)  # [S, P]
     s_n, p_n, t_n = xy.shape[:3]
     chosen_xy, chosen_len, names = [], [], []
-    for group, tree in sel.read(run.path).trees.items():
+    for group, tree in trees.items():
         c_xy, c_len = np.asarray(tree["xy"], np.float32), np.asarray(tree["len"], np.int32)
         for k in range(c_len.shape[0]):
             t = min(int(c_len[k]), t_n, c_xy.shape[1])
@@ -53,7 +56,7 @@ def _save_selection(save, run, tr, maze_map) -> None:
             padded[:t] = c_xy[k, :t]
             chosen_xy.append(padded)
             chosen_len.append(t)
-            names.append(f"{group}ed {k}")
+            names.append(f"{group} {k}")
     all_xy = np.concatenate(
         [xy, np.broadcast_to(np.stack(chosen_xy)[None], (s_n, len(names), t_n, 2))], axis=1
     )
@@ -122,8 +125,8 @@ def write_figures(run, result: dict[str, Any], out: Path) -> list[str]:
     if all(r["best"] is not None for r in per_seed):
         _save_best_vs_final(save, cfg, tr, per_seed, maze_map)
     _save_coupling(save, tr, prefix, snap_iters)
-    if result.get("selection") is not None:  # --block, --mimic: beside the chosen policies
-        _save_selection(save, run, tr, maze_map)
+    if result.get("selection") is not None:  # --block, --mimic, --against: the chosen ones
+        _save_selection(save, run, tr, maze_map, result["selection"])
     if facts.gait_joints:  # the final policies' gaits (eval.py and the reproduction suite)
         written += write_gaits(run, out)
     return written

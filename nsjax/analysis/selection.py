@@ -47,8 +47,11 @@ def frechet_to(xy: Any, lengths: Any, chosen_xy: Any, chosen_len: Any) -> Any:
     )
 
 
-def selection(run) -> dict[str, Any] | None:
-    """For a loaded ``rundir.Run`` made with ``--block`` or ``--mimic``: ``{"groups": {group:
+def selection(run, against: str = "", against_seed: int = 0) -> dict[str, Any] | None:
+    """For a loaded ``rundir.Run`` made with ``--block`` or ``--mimic``, or any run with
+    ``against`` (``RUN[:POLICY,...]``, the policies of seed ``against_seed`` of an earlier
+    archive run: group ``"against"``, so an unblocked or fitness-only run is measured against
+    the same policies as a blocked or mimic one): ``{"groups": {group:
     the chosen source, seed, policies, slots and (where the env classifies) paths}, "per_seed":
     [{"seed", "final_paths", "best_paths", group: {"final": [P][K], "best": [P][K] Frechet
     distances, "final_in_chosen", "best_in_chosen": [P] bools or None}}], "aggregate": {group:
@@ -59,11 +62,11 @@ def selection(run) -> dict[str, Any] | None:
 
     from nsjax.analysis import policy as policy_lib
     from nsjax.analysis.evaluation import read_summary
-    from nsjax.driver import selection as sel
 
-    if sel.read_info(run.path) is None:
+    got = chosen_trees(run, against, against_seed)
+    if got is None:
         return None
-    record = sel.read(run.path)
+    trees, info = got
     cfg, tr, summary = run.config, run.trajectories, read_summary(run)
     facts = policy_lib.run_facts(cfg)
     classify = bool(facts.outcomes)
@@ -73,9 +76,9 @@ def selection(run) -> dict[str, Any] | None:
     best_xy, best_len = _best_episodes(tr, summary, s_n)
     label = lambda a, n: policy_lib.outcomes_of(facts, a, n) if classify else None
     groups, dists = {}, {}
-    for group, tree in record.trees.items():
+    for group, tree in trees.items():
         c_xy, c_len = np.asarray(tree["xy"]), np.asarray(tree["len"])
-        groups[group] = {**record.info[group], "paths": label(c_xy, c_len)}
+        groups[group] = {**info[group], "paths": label(c_xy, c_len)}
         flat = lambda a: a.reshape((s_n * p_n,) + a.shape[2:])
         dists[group] = {
             "final": frechet_to(flat(xy), flat(lengths), c_xy, c_len).reshape(s_n, p_n, -1),
@@ -97,6 +100,25 @@ def selection(run) -> dict[str, Any] | None:
         for g, d in dists.items()
     }
     return {"groups": groups, "per_seed": per_seed, "aggregate": aggregate}
+
+
+def chosen_trees(run, against: str = "", against_seed: int = 0) -> tuple[dict, dict] | None:
+    """The chosen policies' trajectories by group (``{group: {"xy" [K, T, 2], "len" [K]}}``,
+    the run's own copy for ``"block"`` and ``"mimic"``, ``against``'s source for
+    ``"against"``) and what they are (``{group: {"run", "seed", "policies", "slots"}}``);
+    None when the run chose nothing and ``against`` is empty."""
+    from nsjax.driver import selection as sel
+
+    chose = sel.read_info(run.path) is not None
+    if not chose and not against:
+        return None
+    record = sel.read(run.path) if chose else None
+    trees = dict(record.trees) if record else {}
+    info = dict(record.info) if record else {}
+    if against:
+        trees["against"], info["against"] = sel.against(run.config, against, against_seed)
+        info["against"]["spec"] = against
+    return trees, info
 
 
 def _best_episodes(tr, summary, s_n: int) -> tuple[Any, Any]:
@@ -135,4 +157,4 @@ def _seed_row(s: int, final_paths, best_paths, groups, dists) -> dict[str, Any]:
     return row
 
 
-__all__ = ["frechet_to", "selection"]
+__all__ = ["chosen_trees", "frechet_to", "selection"]

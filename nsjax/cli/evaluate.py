@@ -92,6 +92,20 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "score they get",
     )
     p.add_argument(
+        "--against",
+        default="",
+        metavar="RUN[:POLICY,...]",
+        help="also measure each policy against these policies of an earlier --novelty ae or "
+        "both run (as --block names them): Frechet distances and, in the maze, paths, so an "
+        "unblocked or fitness-only run is compared with a --block or --mimic one",
+    )
+    p.add_argument(
+        "--against-seed",
+        type=int,
+        default=0,
+        help="--against: the seed of RUN whose policies are taken (default 0)",
+    )
+    p.add_argument(
         "--out", default="", help="where eval.json and the figures go (default the run directory)"
     )
     return p.parse_args(argv)
@@ -135,7 +149,7 @@ def print_selection(result: dict[str, Any]) -> None:
     where the env classifies (``nsjax.analysis.selection``)."""
     sel = result["selection"]
     for group, g in sel["groups"].items():
-        flag = "--block" if group == "block" else "--mimic"
+        flag = "--" + group  # --block, --mimic, --against
         paths = "" if g["paths"] is None else f", paths {' '.join(g['paths'])}"
         pols = ",".join("-" if p is None else str(p) for p in g["policies"])
         print(f"{flag}: {g['run']} seed {g['seed']}, policies {pols}{paths}")
@@ -396,7 +410,7 @@ def main(argv: list[str] | None = None) -> int:
             rundir.load_params(run.path, name)
         out = Path(ns.out) if ns.out else run.path
         out.mkdir(parents=True, exist_ok=True)
-        result = evaluate(run, ns.threshold, ns.ik_sampled)
+        result = evaluate(run, ns.threshold, ns.ik_sampled, ns.against, ns.against_seed)
         print_table(result)
         print_best(result)
         if "selection" in result:  # a --block or --mimic run

@@ -33,10 +33,17 @@ from typing import Any
 from nsjax.driver.provenance import commit, machine
 from nsjax.driver.runtime import use_cache
 from nsjax.reproduction import docblocks
-from nsjax.reproduction.experiments import ARMS, EXPERIMENTS, TABLES, in_arm, train_flags
+from nsjax.reproduction.experiments import (
+    ARMS,
+    EXPERIMENTS,
+    TABLES,
+    in_arm,
+    train_flags,
+    with_needs,
+)
 from nsjax.reproduction.jobs import Job, comparable, move_aside, settle
 from nsjax.reproduction.report import ROOT, evaluate_job, figure_rows, write_report
-from nsjax.reproduction.schedule import train_all
+from nsjax.reproduction.schedule import train_all, waves
 
 
 def expected_config(flags: list[str], path: Path) -> dict:
@@ -175,6 +182,7 @@ def main(argv: list[str] | None = None) -> int:
     profile = "tiny" if ns.tiny else "quick" if ns.quick else "full"
     out = Path(ns.out or ("runs/reproduce" if profile == "full" else f"runs/reproduce-{profile}"))
     chosen = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]
+    chosen = with_needs(chosen)  # and the runs they read (a selection run's source)
     exps = list(chosen)
     if ns.arm != "default":  # each experiment, then its run in the other arm where it has one
         exps = [x for e in chosen for x in (e, in_arm(e, ns.arm)) if x is not None]
@@ -183,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
         return _bad(bad)
     if ns.list:
         for e in exps:
-            flags = " ".join(train_flags(e, profile, ns.seeds, ns.seed))
+            flags = " ".join(train_flags(e, profile, ns.seeds, ns.seed, out))
             print(f"{e.table:13} {e.name:34} train.py {flags}")
         return 0
     t0 = time.perf_counter()
@@ -200,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
     jobs = []
     try:
         for e in exps:
-            flags = train_flags(e, profile, ns.seeds, ns.seed)
+            flags = train_flags(e, profile, ns.seeds, ns.seed, out)
             path = out / e.name
             jobs.append(Job(e, path, flags, expected_config(flags, path)))
     except ValueError as e:
@@ -309,7 +317,15 @@ def _term_as_exit():
 
 def _run(ns, argv, jobs, procs, profile, out, cache, t0, say, make_pool=None) -> int:
     """Train, evaluate and report the settled ``jobs``; the exit code."""
-    failed = train_all(jobs, procs, cache, out / "logs", say, _train_here, make_pool)
+    failed: list = []
+    for wave in waves(jobs):  # a run after the runs it reads (Experiment.needs)
+        blocked = [j for j in wave if set(j.exp.needs) & {f.exp.name for f in failed}]
+        for job in blocked:
+            say(f"{job.exp.name}: not trained, a run it reads failed ({', '.join(job.exp.needs)})")
+        wave = [j for j in wave if j not in blocked]
+        failed += blocked
+        if wave:
+            failed += train_all(wave, procs, cache, out / "logs", say, _train_here, make_pool)
     # a resume that failed (no whole checkpoint after all): the run is trained from the start
     retry = [j for j in failed if j.state == "resume"]
     for job in retry:
@@ -362,10 +378,14 @@ def _evaluate_or_redo(job: Job, plots: bool, cache: Path, logs: Path, say) -> di
     """eval.py's result of the job's run; a run directory that cannot be read is damaged: it is
     moved aside and trained again, once. None (reported) when the run cannot be evaluated."""
     from nsjax.driver import rundir
+    from nsjax.driver.selection import AgainstError
 
     for attempt in (0, 1):
         try:
             return evaluate_job(job, plots)
+        except AgainstError as err:  # the source's fault: training the run again cannot mend it
+            say(f"{job.exp.name}: {err}; not evaluated")
+            return None
         except rundir.RunDirError as err:
             if attempt:
                 say(f"{job.exp.name}: {err}; not evaluated")

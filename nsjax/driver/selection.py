@@ -23,6 +23,7 @@ widths of the AE; a misfit, a run without saved AEs or a policy out of range is 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -126,9 +127,10 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
     return {"params": params, "xy": xy, "len": length}, info
 
 
-def _source_run(cfg: RunConfig, path: Path, where: str) -> Any:
+def _source_run(cfg: RunConfig, path: Path, where: str, window: bool = True) -> Any:
     """The run a flag names, loaded, checked to be a finished archive run of this run's env,
-    window and with its ``--source-seed``; ``RunDirError`` with the fix if not."""
+    window (unless not ``window``: only its trajectories are read) and with its
+    ``--source-seed``; ``RunDirError`` with the fix if not."""
     if not (path / rundir.SUMMARY).is_file():
         raise RunDirError(
             f"{where}: {path} is not a finished train.py run (no {rundir.SUMMARY}); name the "
@@ -150,7 +152,7 @@ def _source_run(cfg: RunConfig, path: Path, where: str) -> Any:
             f"{cfg.env}{kw(cfg)}: its AEs learned another env's windows; train this run on "
             "its env"
         )
-    if scfg.archive.window != cfg.archive.window:
+    if window and scfg.archive.window != cfg.archive.window:
         raise RunDirError(
             f"{where}: {path}'s AEs take windows of {scfg.archive.window} states, this run's "
             f"--window is {cfg.archive.window}: pass --window {scfg.archive.window}"
@@ -201,6 +203,38 @@ def _trajectories(path: Path, tr: Any, seed: int, slots: list[int], inherited: i
             xy[k] = tr["policy_xy"][seed, slot - inherited]
             length[k] = tr["policy_len"][seed, slot - inherited]
     return xy, length
+
+
+class AgainstError(RunDirError):
+    """``--against`` names a source that does not fit: the source's fault, not the run's."""
+
+
+def against(cfg: RunConfig, spec: str, seed: int = 0) -> tuple[dict, dict]:
+    """The trajectories of the policies ``spec`` (``RUN[:POLICY,...]``, as ``--block``) names
+    in seed ``seed`` of an earlier archive run, for the evaluation of a run that chose nothing
+    (``eval.py --against``: an unblocked or fitness-only run measured against the same chosen
+    policies): ``({"xy" [K, T, 2], "len" [K]}, info)``. ``RunDirError`` when the source does not
+    fit (another env, no archive, a policy or seed out of range): an ``AgainstError``."""
+    run_s, policies = config_lib.parse_choice(spec)
+    path, where = Path(run_s), f"--against {spec}"
+    sel = dataclasses.replace(cfg.selection, source_seed=seed)
+    try:
+        src = _source_run(dataclasses.replace(cfg, selection=sel), path, where, window=False)
+        count = int(np.asarray(rundir.load_params(path, ARCHIVE)["count"])[seed])
+        inherited = blocked_count(path)
+        slots = _slots(policies, count, inherited, where, path, src.config.policies)
+        xy, length = _trajectories(path, src.trajectories, seed, slots, inherited)
+    except AgainstError:
+        raise
+    except RunDirError as e:
+        raise AgainstError(str(e)) from None
+    info = {
+        "run": str(path.resolve()),
+        "seed": seed,
+        "policies": [s - inherited if s >= inherited else None for s in slots],
+        "slots": slots,
+    }
+    return {"xy": xy, "len": length}, info
 
 
 def choose(cfg: RunConfig, obs_size: int) -> Record | None:
@@ -268,6 +302,8 @@ def chosen_of(cfg: RunConfig, run_path: Path) -> Chosen:
 
 __all__ = [
     "CHOSEN",
+    "AgainstError",
+    "against",
     "CHOSEN_JSON",
     "Record",
     "blocked_count",

@@ -95,6 +95,7 @@ class Experiment:
     flags: tuple[str, ...]  # train.py flags of the full profile
     figures: tuple[Figure, ...]
     quick: tuple[str, ...] = ()  # appended for --quick (argparse: the last flag wins)
+    tiny: tuple[str, ...] = ()  # put in after the tests' sizes for --tiny
     seeds: int = 5
     quick_seeds: int = 2
     ik_sampled: int = 0  # eval.py --ik-sampled (UR5)
@@ -105,6 +106,11 @@ class Experiment:
     thesis_code: bool = True
     arm: str = "default"  # the arm it belongs to (ARMS)
     default: str = ""  # in another arm: the default arm's experiment it mirrors
+    #: the experiments whose runs it reads (``--block {out}/NAME``): trained before it, picked
+    #: with it by ``--only``; ``{out}`` in ``flags`` and ``against`` is the command's --out
+    needs: tuple[str, ...] = ()
+    against: str = ""  # eval.py --against RUN[:POLICY,...] (``{out}`` as in flags)
+    against_seed: int = 0  # eval.py --against-seed
 
     def is_archive(self) -> bool:
         return any(m in self.flags for m in ("ae", "both"))
@@ -567,6 +573,228 @@ EXPERIMENTS: tuple[Experiment, ...] = (
 EXPERIMENTS += _generality()
 
 
+#: the selection table's sources and seeds (docs/RESULTS.md "Selection and mimicry", declared
+#: before its runs): the source runs' seeds, and the evaluation seeds of the new runs
+SELECTION_SOURCE_SEED = {"maze": 2030, "swimmer": 2031}
+SELECTION_SEED = {"maze": 2028, "swimmer": 2029}
+#: the maze source's seed and its archived policies of each path, by the declared rule (the
+#: lowest source seed with a left and a right goal-reaching archived policy), read from
+#: sel-maze-source's eval.py before the runs that use them
+MAZE_SOURCE = {"seed": 0, "left": 1, "right": 2}
+
+
+def _sel_path(group: str, which: str, inside: bool) -> Callable[[dict], float | None]:
+    """The first policy's ``which`` ("final", "best") trajectory reaches the goal by a path
+    that is (``inside``) or is not one of ``group``'s chosen policies' paths."""
+
+    def get(row: dict) -> float | None:
+        sel = row.get("selection")
+        if sel is None or sel.get(f"{which}_paths") is None:
+            return None
+        path, chosen = sel[f"{which}_paths"][0], sel[group][f"{which}_in_chosen"][0]
+        return float(path != "none" and chosen == inside)
+
+    return _rate(get)
+
+
+def _sel_dist(group: str, k: int | None = None) -> Callable[[dict], float | None]:
+    """The mean over the seed's policies of the Frechet distance of its final trajectory to
+    ``group``'s chosen policy ``k`` (None: the nearest chosen one)."""
+
+    def get(row: dict) -> float | None:
+        sel = row.get("selection")
+        if sel is None:
+            return None
+        d = [min(p) if k is None else p[k] for p in sel[group]["final"]]
+        return sum(d) / len(d)
+
+    return get
+
+
+def _selection() -> tuple[Experiment, ...]:
+    """The selection table: maze --block and --mimic, Swimmer --block, each beside the run
+    without it measured against the same policies (``eval.py --against``)."""
+    src = "section 9.3 (not built by the thesis)"
+    fig = lambda label, value, metric: Figure(label, value, None, "-", src, metric)
+    k, left, right = MAZE_SOURCE["seed"], MAZE_SOURCE["left"], MAZE_SOURCE["right"]
+    maze_src, sw_src = "{out}/sel-maze-source", "{out}/sel-swimmer-source"
+    sel_q = ("--iterations", "12", "--chunk", "4") + ARCHIVE_Q
+
+    def block_figs(group: str) -> tuple[Figure, ...]:
+        return (
+            fig(
+                "runs whose final policy reaches the goal by a path no blocked policy took",
+                _sel_path(group, "final", False),
+                f"selection.per_seed[].{group}",
+            ),
+            fig(
+                "runs whose best policy reaches the goal by a path no blocked policy took",
+                _sel_path(group, "best", False),
+                f"selection.per_seed[].{group}",
+            ),
+            fig(
+                "Frechet distance to the nearest blocked policy (final, m)",
+                _sel_dist(group),
+                f"selection.per_seed[].{group}.final",
+            ),
+        )
+
+    def mimic_figs(group: str, side: str, j: int | None) -> tuple[Figure, ...]:
+        inside = _sel_path(group, "final", True) if j is None else _sel_side(side)
+        return (
+            fig(
+                f"runs whose final policy reaches the goal by the {side} path",
+                inside,
+                "selection.per_seed[].final_paths",
+            ),
+            fig(
+                f"Frechet distance to the chosen {side} policy (final, m)",
+                _sel_dist(group, j),
+                f"selection.per_seed[].{group}.final",
+            ),
+        )
+
+    maze = ("--env", "maze")
+    new = dict(seeds=10, quick_seeds=2, base_seed=SELECTION_SEED["maze"], thesis_code=False)
+    at_k = ("--source-seed", str(k))
+    exps = [
+        Experiment(
+            "sel-maze-source",
+            "selection",
+            "Deceptive Maze, the source (ae, 4 policies)",
+            maze + ("--novelty", "ae", "--policies", "4"),
+            (
+                fig(
+                    "distinct paths of the final policies",
+                    _key("distinct_paths"),
+                    "per_seed[].distinct_paths",
+                ),
+            ),
+            quick=sel_q,
+            tiny=("--policies", "4"),  # an archive of 3 AEs at the tests' sizes too
+            seeds=4,
+            quick_seeds=1,
+            base_seed=SELECTION_SOURCE_SEED["maze"],
+            thesis_code=False,
+        ),
+        Experiment(
+            "sel-maze-block",
+            "selection",
+            "Deceptive Maze, ae --block the source",
+            maze + ("--novelty", "ae", "--policies", "1", "--block", maze_src) + at_k,
+            block_figs("block"),
+            quick=sel_q,
+            needs=("sel-maze-source",),
+            **new,
+        ),
+        Experiment(
+            "sel-maze-noblock",
+            "selection",
+            "Deceptive Maze, ae without --block",
+            maze + ("--novelty", "ae", "--policies", "1"),
+            block_figs("against"),
+            quick=sel_q,
+            needs=("sel-maze-source",),
+            against=maze_src,
+            against_seed=k,
+            **new,
+        ),
+    ]
+    for side, p in (("left", left), ("right", right)):
+        exps.append(
+            Experiment(
+                f"sel-maze-mimic-{side}",
+                "selection",
+                f"Deceptive Maze, --mimic the {side} policy",
+                maze + ("--novelty", "mimic", "--mimic", f"{maze_src}:{p}") + at_k,
+                mimic_figs("mimic", side, None),
+                quick=sel_q,
+                tiny=("--window", "8", "--archive-hidden", "16", "8"),  # the source's AE
+                needs=("sel-maze-source",),
+                **new,
+            )
+        )
+    exps.append(
+        Experiment(
+            "sel-maze-none",
+            "selection",
+            "Deceptive Maze, fitness only",
+            maze + ("--novelty", "none"),
+            mimic_figs("against", "left", 0) + mimic_figs("against", "right", 1),
+            quick=sel_q,
+            needs=("sel-maze-source",),
+            against=f"{maze_src}:{left},{right}",
+            against_seed=k,
+            **new,
+        )
+    )
+    sw = ("--env", "swimmer", "--novelty", "ae", "--policies", "3")
+    sw_new = dict(seeds=2, quick_seeds=1, base_seed=SELECTION_SEED["swimmer"], thesis_code=False)
+    sw_q = ("--iterations", "4", "--chunk", "4", "--n-snapshots", "2") + ARCHIVE_Q
+    dist = lambda g: (
+        fig(
+            "Frechet distance to the nearest blocked policy (final)",
+            _sel_dist(g),
+            f"selection.per_seed[].{g}.final",
+        ),
+    )
+    exps += [
+        Experiment(
+            "sel-swimmer-source",
+            "selection",
+            "Swimmer, the source (ae, 4 policies)",
+            ("--env", "swimmer", "--novelty", "ae", "--policies", "4"),
+            (
+                fig(
+                    "return of the final policy",
+                    _key("eval_return_final"),
+                    "per_seed[].eval_return_final",
+                ),
+            ),
+            quick=sw_q,
+            seeds=1,
+            quick_seeds=1,
+            base_seed=SELECTION_SOURCE_SEED["swimmer"],
+            thesis_code=False,
+        ),
+        Experiment(
+            "sel-swimmer-block",
+            "selection",
+            "Swimmer, ae --block the source's 3 AEs",
+            sw + ("--block", sw_src),
+            dist("block"),
+            quick=sw_q,
+            needs=("sel-swimmer-source",),
+            **sw_new,
+        ),
+        Experiment(
+            "sel-swimmer-noblock",
+            "selection",
+            "Swimmer, ae without --block",
+            sw,
+            dist("against"),
+            quick=sw_q,
+            needs=("sel-swimmer-source",),
+            against=sw_src,
+            **sw_new,
+        ),
+    ]
+    return tuple(exps)
+
+
+def _sel_side(side: str) -> Callable[[dict], float | None]:
+    """The final policy reaches the goal by ``side`` ("left", "right")."""
+
+    def get(row: dict) -> float | None:
+        paths = (row.get("selection") or {}).get("final_paths")
+        return None if paths is None else float(paths[0] == side)
+
+    return _rate(get)
+
+
+EXPERIMENTS += _selection()
+
+
 TABLES: dict[str, str] = {
     "maze-lstm": "Deceptive Maze: fitness only against the LSTM-AE (section 7.2, figures 30-33)",
     "open-unique": "Open Maze: unique intermediate trajectories (Table 14; Table 15's rows)",
@@ -577,6 +805,7 @@ TABLES: dict[str, str] = {
     "walker": "BipedalWalker (sections 4.1, 6.4)",
     "swimmer": "Swimmer (section 6.4, figure 16)",
     "generality": "Generality: four deceptive tasks, five modes, the same settings (section 9.3)",
+    "selection": "Selection and mimicry: --block and --mimic against the same runs without (9.3)",
 }
 
 
@@ -647,16 +876,31 @@ def in_arm(exp: Experiment, arm: str) -> Experiment | None:
     )
 
 
-def train_flags(exp: Experiment, profile: str, seeds: int | None, seed: int) -> list[str]:
-    """The train.py flags of ``exp`` in ``profile`` (without --out)."""
+def train_flags(
+    exp: Experiment, profile: str, seeds: int | None, seed: int, out: str = "{out}"
+) -> list[str]:
+    """The train.py flags of ``exp`` in ``profile`` (without its own --out; ``out``: the
+    command's --out, for the runs it ``needs``)."""
     n = seeds or (exp.quick_seeds if profile in ("quick", "tiny") else exp.seeds)
     seed = seed if exp.base_seed is None else exp.base_seed
     flags = list(exp.flags)
     if profile == "quick":
         flags = override(flags, exp.quick)
     elif profile == "tiny":
-        flags = override(flags, TINY + (AE_TINY if exp.is_archive() else ()))
+        flags = override(flags, TINY + (AE_TINY if exp.is_archive() else ()) + exp.tiny)
+    flags = [f.replace("{out}", str(out)) for f in flags]
     return flags + ["--seeds", str(n), "--seed", str(seed)]
+
+
+def with_needs(chosen: Sequence[Experiment]) -> list[Experiment]:
+    """``chosen`` and every experiment they need (``Experiment.needs``), in the table's order."""
+    names = {e.name for e in chosen}
+    grew = True
+    while grew:
+        need = {n for e in EXPERIMENTS if e.name in names for n in e.needs} - names
+        names |= need
+        grew = bool(need)
+    return [e for e in EXPERIMENTS if e.name in names]
 
 
 #: the suite's estimate of a run not yet started (``expected_wall``): microseconds per env step

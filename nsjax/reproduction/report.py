@@ -27,10 +27,22 @@ def evaluate_job(job: Job, plots: bool = True) -> dict:
     from nsjax.driver import rundir
 
     run = rundir.load(job.path)
-    result = evaluation.evaluate(run, job.exp.threshold, job.exp.ik_sampled)
+    against = job.exp.against.replace("{out}", str(job.path.parent))
+    result = evaluation.evaluate(
+        run, job.exp.threshold, job.exp.ik_sampled, against, job.exp.against_seed
+    )
     result["figures"] = figures.write_figures(run, result, job.path) if plots else []
     evaluation.write_json(result, job.path)
     return result
+
+
+def seed_rows(result: dict) -> list[dict]:
+    """eval.py's per-seed rows, each with its seed's selection row (``--block``, ``--mimic``,
+    ``--against``: ``nsjax.analysis.selection``) under ``"selection"`` where the run has one."""
+    sel = (result.get("selection") or {}).get("per_seed")
+    if not sel:
+        return list(result["per_seed"])
+    return [{**r, "selection": s} for r, s in zip(result["per_seed"], sel, strict=True)]
 
 
 def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
@@ -41,7 +53,7 @@ def figure_rows(job: Job, result: dict, profile: str) -> list[dict]:
     cfg = json.loads((job.path / "config.json").read_text())
     rows = []
     for fig in job.exp.figures:
-        per_seed = [fig.value(r) for r in result["per_seed"]]
+        per_seed = [fig.value(r) for r in seed_rows(result)]
         ci = interval(fig, per_seed)
         rows.append(
             {

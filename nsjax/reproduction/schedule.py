@@ -238,6 +238,26 @@ class Progress:
         )
 
 
+def waves(jobs: Sequence[Job]) -> list[list[Job]]:
+    """``jobs`` in waves: each after the waves that hold the runs it needs
+    (``Experiment.needs``), so a run is trained after the runs it reads."""
+    by_name = {j.exp.name: j for j in jobs}
+    depth: dict[str, int] = {}
+
+    def level(job: Job) -> int:
+        if job.exp.name not in depth:
+            needs = [by_name[n] for n in job.exp.needs if n in by_name]
+            depth[job.exp.name] = 1 + max((level(n) for n in needs), default=-1)
+        return depth[job.exp.name]
+
+    out: list[list[Job]] = []
+    for job in jobs:
+        k = level(job)
+        out += [[] for _ in range(k + 1 - len(out))]
+        out[k].append(job)
+    return out
+
+
 def longest_first(todo: Sequence[Job], expected: dict[str, float]) -> list[Job]:
     """``todo`` by estimated wall, the longest first (ties in their order): runs at a time
     then end close together, with no long run started last beside an idle core."""
