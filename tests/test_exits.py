@@ -1,9 +1,10 @@
-"""The one exception -> exit code table of the CLIs (nsjax.cli.exits)."""
+"""The one exception -> exit code table of the CLIs (nsjax.cli.exits), and the prompt stop
+inside a compiled call (nsjax.driver.stop)."""
 
 import pytest
 
 from nsjax.cli import exits
-from nsjax.driver import checkpoint, rundir, runner, sweep
+from nsjax.driver import checkpoint, rundir, runner, stop, sweep
 
 
 def test_the_table():
@@ -29,9 +30,9 @@ _STUCK = """
 import signal
 signal.signal(signal.SIGINT, signal.default_int_handler)  # as from a shell (xdist ignores it)
 import jax, jax.numpy as jnp
-from nsjax.cli import exits
+from nsjax.driver import stop
 spin = jax.jit(lambda v: jax.lax.while_loop(lambda v: v < 1e30, lambda v: v + 1e-30, v))
-with exits.stop_promptly("RUN", grace_s=1.0):
+with stop.stop_promptly("RUN", grace_s=1.0):
     print("ready", flush=True)
     spin(jnp.float32(0.0)).block_until_ready()  # never returns: only a kill ends it
 """
@@ -70,7 +71,7 @@ def test_stop_promptly_leaves_the_handlers_and_the_wakeup_fd_as_they_were():
     outer = signal.signal(signal.SIGINT, signal.default_int_handler)  # (xdist ignores SIGINT)
     try:
         before = signal.getsignal(signal.SIGINT), signal.getsignal(signal.SIGTERM)
-        with exits.stop_promptly("RUN"):
+        with stop.stop_promptly("RUN"):
             fd = signal.set_wakeup_fd(-1)
             assert fd != -1  # the watcher's fd is installed...
             signal.set_wakeup_fd(fd)

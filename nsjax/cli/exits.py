@@ -21,18 +21,14 @@ when ``--resume`` loads it (train.py mapped the second to 1 before). An exceptio
 not name is a bug and keeps its traceback.
 
 A stop (Ctrl-C, SIGTERM) that the main thread cannot take because it waits inside a compiled
-call (a UR5 chunk, the archive's collection: minutes) ends the process after a short grace with
-``128 + signal`` (130, 143) and one line (``stop_promptly``): like a kill, it keeps the last
-checkpoint, and ``--resume`` continues.
+call ends the process with ``128 + signal`` (130, 143) and one line
+(``nsjax.driver.stop.stop_promptly``).
 """
 
 from __future__ import annotations
 
-import contextlib
 import os
-import signal
 import sys
-import threading
 from pathlib import Path
 
 BAD_INPUT = 2
@@ -93,63 +89,3 @@ def report(
             )
     print(f"error: {message}", file=sys.stderr)
     return code
-
-
-#: seconds the main thread has to take a stop itself before ``stop_promptly`` ends the process
-STOP_GRACE_S = 10.0
-
-
-@contextlib.contextmanager
-def stop_promptly(run_path: str | Path, grace_s: float = STOP_GRACE_S):
-    """SIGINT and SIGTERM within the body still go to their Python handlers
-    (KeyboardInterrupt; a caller's SIGTERM handler, such as nsjax.reproduce's), but when the
-    main thread has not left the body ``grace_s`` after the signal (it waits inside a compiled
-    call, where Python runs no handler), a watcher thread says one line and ends the process
-    with ``128 + signal``. The signal's arrival is seen through ``signal.set_wakeup_fd``, which
-    CPython's C-level handler writes at once. A signal without a Python handler (SIGTERM by
-    default: the kernel ends the process at once) is left alone, and outside the main thread
-    the body runs as is."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    stops = tuple(s for s in (signal.SIGINT, signal.SIGTERM) if callable(signal.getsignal(s)))
-    if not stops:
-        yield
-        return
-    r, w = os.pipe()
-    os.set_blocking(w, False)
-    old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
-    left = threading.Event()
-
-    def watch():
-        while not left.is_set():
-            try:
-                got = os.read(r, 64)
-            except OSError:
-                return
-            for signum in got:
-                if signum not in stops or left.is_set():
-                    continue
-                if left.wait(grace_s):
-                    return
-                name = signal.Signals(signum).name
-                print(
-                    f"stopped by {name} inside a compiled step, which Python cannot interrupt; "
-                    f"the run keeps its last checkpoint: train.py --resume {run_path} (or the "
-                    "same nsjax.reproduce command) goes on",
-                    file=sys.stderr,
-                    flush=True,
-                )
-                os._exit(128 + signum)
-
-    thread = threading.Thread(target=watch, name="nsjax-stop", daemon=True)
-    thread.start()
-    try:
-        yield
-    finally:
-        left.set()
-        signal.set_wakeup_fd(old_fd)
-        os.write(w, b"\0")  # wake the watcher, which sees ``left`` and returns
-        thread.join()
-        os.close(r)
-        os.close(w)

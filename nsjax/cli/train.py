@@ -1,22 +1,20 @@
 """Train PPO with novelty search: ``python train.py --env maze --novelty lstm``.
 
-A thin CLI over ``nsjax.trainer.make_train``: parse the typed config, build the env and the
-trainer, compile one vmapped chunk of iterations, run the chunks with a progress bar, and
-write the run directory (``nsjax.driver.rundir``). The seeds of a process train side by side
-in one vmapped program; on a CPU ``--procs`` (default: one per core) splits them over processes.
+Parses the flags into the typed config (``nsjax.config``), turns bad input into one line and
+exit 2 (``nsjax.cli.exits``), launches the run (``nsjax.driver.launch``: in this process, or
+``--procs`` processes merged into one run directory, new or ``--resume``d) and prints its
+summary. The seeds of a process train side by side in one vmapped program; on a CPU
+``--procs`` (default: one per core) splits them over processes.
 """
 
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import os
 import re
 import sys
 from datetime import datetime
 from pathlib import Path
-
-from nsjax.driver.progress import PhaseTicker, SweepPhases
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -180,8 +178,9 @@ def main(argv: list[str] | None = None) -> int:
         from nsjax.driver import devices
 
         devices.initialize_distributed()
+    from nsjax import config as config_lib
     from nsjax.cli import exits
-    from nsjax.driver import rundir, selection
+    from nsjax.driver import launch, rundir, selection
     from nsjax.novelty.chosen import NONE
 
     if ns.resume:
@@ -194,9 +193,9 @@ def main(argv: list[str] | None = None) -> int:
             from nsjax.driver import devices
 
             devices.choose(cfg.seeds, ns.devices, envs.is_host(cfg.env, cfg.backend))
-        env = None if procs > 1 else make_env(cfg)
-        _check_spec_env(cfg, env)  # a gym: or module:attr env keeps the contract, or exit 2
-        record = _choose(cfg, env)  # --block, --mimic: read and checked, or exit 2
+        env = None if procs > 1 else config_lib.make_env(cfg)
+        launch.check_spec_env(cfg, env)  # a gym: or module:attr env keeps the contract, or 2
+        record = launch.choose(cfg, env)  # --block, --mimic: read and checked, or exit 2
         if _writes_files(ns):
             run_path = rundir.create(cfg.out)
             if record is not None:  # the run's own copy: it resumes and evaluates without
@@ -209,10 +208,10 @@ def main(argv: list[str] | None = None) -> int:
         return exits.report(e, reading_input=True)
     try:
         if procs > 1:
-            result = _sweep(ns, cfg, run_path, procs)
+            result = launch.sweep(cfg, run_path, procs, **_sweep_options(ns))
         else:
             chosen = record.chosen if record is not None else NONE
-            result = train(cfg, env, run_path, chosen=chosen, **_loop_options(ns))
+            result = launch.train(cfg, env, run_path, chosen=chosen, **_loop_options(ns))
     except Exception as e:  # Diverged 4, SweepError 1, CheckpointError 2, host env 5
         return exits.report(e, run_path=run_path)
     if result:  # a later process of a --distributed run has nothing to print
@@ -264,48 +263,6 @@ def config_from(ns: argparse.Namespace, argv: list[str]):
     return cfg
 
 
-def _check_spec_env(cfg, env) -> None:
-    """``envs.check.check_env`` on a ``gym:`` or ``module:attr`` env (the registered envs are
-    held to the contract by the tests): one jitted reset and step, seconds, before anything is
-    written. ``env``: the run's, or None (a ``--procs`` parent builds one to check)."""
-    import envs
-    from envs.check import check_env
-    from nsjax import config as config_lib
-
-    if cfg.env in envs.names() or not envs.spec.is_spec(cfg.env):
-        return
-    probe = env if env is not None else config_lib.make_env(cfg, workers=0)
-    try:
-        check_env(probe, cfg.env)
-    finally:
-        if env is None and hasattr(probe, "close"):
-            probe.close()
-
-
-def _choose(cfg, env):
-    """The AEs of ``--block`` and ``--mimic`` (``nsjax.driver.selection.choose``), checked
-    against the env's observation size (``env``: the run's, or None: a ``--procs`` parent
-    builds one in this process to read it); None when the run chooses none."""
-    from nsjax import config as config_lib
-    from nsjax.driver import selection
-
-    if not selection.wanted(cfg):
-        return None
-    probe = env if env is not None else config_lib.make_env(cfg, workers=0)
-    try:
-        return selection.choose(cfg, probe.observation_size)
-    finally:
-        if env is None and hasattr(probe, "close"):
-            probe.close()
-
-
-def make_env(cfg):
-    """The env of ``cfg`` (``nsjax.config.make_env``)."""
-    from nsjax import config as config_lib
-
-    return config_lib.make_env(cfg)
-
-
 def _procs(ns: argparse.Namespace, cfg) -> int:
     import jax
 
@@ -331,7 +288,19 @@ def _writes_files(ns: argparse.Namespace) -> bool:
     return devices.writes_files()
 
 
+def _sweep_options(ns: argparse.Namespace) -> dict:
+    """``nsjax.driver.launch.sweep``'s options from the flags."""
+    return {
+        "progress": not ns.quiet,
+        "pin": ns.pin,
+        "watchdog_s": ns.watchdog,
+        "checkpoint_every": ns.checkpoint_every,
+        "keep_checkpoints": ns.keep_checkpoints,
+    }
+
+
 def _loop_options(ns: argparse.Namespace) -> dict:
+    """``nsjax.driver.launch.train``'s options from the flags."""
     return {
         "progress": not ns.quiet,
         "watchdog_s": ns.watchdog,
@@ -341,65 +310,9 @@ def _loop_options(ns: argparse.Namespace) -> dict:
     }
 
 
-def _child_flags(ns: argparse.Namespace) -> list[str]:
-    return [
-        "--quiet",
-        "--watchdog",
-        str(ns.watchdog),
-        "--checkpoint-every",
-        str(ns.checkpoint_every),
-        "--keep-checkpoints",
-        str(ns.keep_checkpoints),
-    ]
-
-
-def _sweep(ns: argparse.Namespace, cfg, run_path: Path, procs: int, resume: bool = False):
-    """Train ``cfg`` in ``procs`` pinned processes (``nsjax.driver.sweep``) and merge their runs."""
-    import shutil
-
-    from nsjax.driver import checkpoint, rundir, selection, sweep
-
-    if not resume:
-        rundir.write_config(run_path, cfg)
-        parts_cfg = cfg
-        if selection.wanted(cfg):  # each process reads the sweep's copy of the chosen AEs
-            copied = dataclasses.replace(cfg.selection, copied=str(run_path.absolute()))
-            parts_cfg = dataclasses.replace(cfg, selection=copied)
-        sweep.prepare(parts_cfg, run_path, procs)
-    args: dict[int, list[str]] = {}  # process i -> its train.py flags (those left to run)
-    for i in range(procs):
-        part_cfg = run_path / sweep.PROCS / f"p{i}.json"
-        part = run_path / sweep.PROCS / f"p{i}"
-        if (part / rundir.SUMMARY).is_file():
-            continue  # finished before the interruption
-        if resume and checkpoint.steps(part):
-            args[i] = ["--resume", str(part)]
-        else:  # not started, or stopped before its first checkpoint: start it over
-            shutil.rmtree(part, ignore_errors=True)
-            args[i] = ["--config", str(part_cfg), "--out", str(part)]
-        args[i] += _child_flags(ns)
-    bar = _bar(ns, cfg)
-    last = [0]
-
-    say = _sayer(bar, quiet=ns.quiet)
-    phases = SweepPhases([run_path / sweep.PROCS / f"p{i}" for i in range(procs)], say)
-
-    def report(done: int, total: int) -> None:
-        if done > last[0]:
-            bar.update(done - last[0])
-            last[0] = done
-            _log_line(ns, bar, done, total, {"procs": str(procs)})
-        phases.poll()
-
-    if args:
-        sweep.launch(run_path, args, pin=ns.pin, report=report)
-    bar.close()
-    return sweep.merge(run_path)
-
-
 def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
     from nsjax.cli import exits
-    from nsjax.driver import checkpoint, rundir, selection, sweep
+    from nsjax.driver import launch
 
     extra = [a for a in _config_flags(argv) if a != "--out"]
     if extra or "--out" in [a.split("=")[0] for a in argv]:
@@ -412,152 +325,21 @@ def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
         return 2
     run_path = Path(ns.resume)
     try:
-        if not (run_path / rundir.CONFIG).is_file():
-            raise rundir.RunDirError(
-                f"{run_path} is not a run directory (no {rundir.CONFIG}); pass the --out of a "
-                "train.py run"
-            )
-        if (run_path / rundir.SUMMARY).is_file():
-            raise rundir.RunDirError(
-                f"{run_path} is finished ({rundir.SUMMARY} is written): nothing to resume"
-            )
-        cfg = rundir.read_config(run_path)
-        parts = sweep.part_dirs(run_path)
-        procs = (
-            len(list((run_path / sweep.PROCS).glob("p*.json")))
-            if parts or (run_path / sweep.PROCS).is_dir()
-            else 1
-        )
-        if procs <= 1:
-            env = make_env(cfg)
-            if not checkpoint.steps(run_path):
-                raise checkpoint.CheckpointError(
-                    f"{run_path} has no training checkpoint to resume from (it stopped before "
-                    "its first one); train it again with a new --out"
-                )
-            chosen = selection.chosen_of(cfg, run_path)  # its own copy, not the source
+        cfg, procs, env, chosen = launch.resumable(run_path)
     except Exception as e:  # bad input: exit 2 (nsjax.cli.exits)
         return exits.report(e, reading_input=True)
     try:
         if procs > 1:
-            result = _sweep(ns, cfg, run_path, procs, resume=True)
+            result = launch.sweep(cfg, run_path, procs, resume=True, **_sweep_options(ns))
         else:
-            result = train(cfg, env, run_path, resume=True, chosen=chosen, **_loop_options(ns))
+            result = launch.train(
+                cfg, env, run_path, resume=True, chosen=chosen, **_loop_options(ns)
+            )
     except Exception as e:  # Diverged 4, SweepError 1, CheckpointError 2, host env 5
         return exits.report(e, run_path=run_path)
     if result:  # a later process of a --distributed run has nothing to print
         print_summary(result, run_path)
     return 0
-
-
-def _bar(ns: argparse.Namespace, cfg):
-    from tqdm import tqdm
-
-    from nsjax import config as config_lib
-
-    return tqdm(
-        total=config_lib.total_iterations(cfg),
-        disable=not (not ns.quiet and sys.stderr.isatty()),
-        unit="it",
-        desc=f"{cfg.env}/{cfg.novelty}",
-    )
-
-
-def _log_line(ns, bar, done: int, total: int, status: dict) -> None:
-    bar.set_postfix(status)
-    if not ns.quiet and not sys.stderr.isatty():  # a log file: one plain line per chunk
-        line = " ".join(f"{k}={v}" for k, v in status.items())
-        print(f"iteration {done}/{total} {line}", flush=True)
-
-
-def _sayer(bar, quiet: bool):
-    """A progress line's printer: above the bar on a terminal, a plain line in a log file,
-    nothing when ``quiet``."""
-
-    def say(line: str) -> None:
-        if quiet:
-            return
-        if sys.stderr.isatty():
-            bar.write(line)
-        else:
-            print(line, flush=True)
-
-    return say
-
-
-def train(
-    cfg,
-    env,
-    run_path: Path,
-    progress: bool = True,
-    watchdog_s: float = 0.0,
-    resume: bool = False,
-    checkpoint_every: int = 10,
-    keep_checkpoints: int = 3,
-    devices: int = 0,
-    chosen=None,
-) -> dict:
-    """Train ``cfg.seeds`` seeds in one vmapped program into ``run_path``
-    (``nsjax.driver.runner.run``,
-    with a progress bar); a compile or chunk that takes longer than ``watchdog_s`` ends the
-    process (``nsjax.driver.watchdog``). ``chosen``: the AEs of ``--block`` and ``--mimic``
-    (``nsjax.novelty.chosen.Chosen``; None: none)."""
-    from nsjax.cli import exits
-    from nsjax.driver import devices as devices_lib
-    from nsjax.driver import rundir
-    from nsjax.driver import runner as loop
-    from nsjax.driver.watchdog import Watchdog
-    from nsjax.novelty.chosen import NONE
-
-    if not resume and devices_lib.writes_files():
-        rundir.write_config(run_path, cfg)
-    quiet = argparse.Namespace(quiet=not progress)
-    bar = _bar(quiet, cfg)
-
-    def report(p: loop.Progress) -> None:
-        bar.n = p.iteration
-        bar.refresh()
-        _log_line(quiet, bar, p.iteration, p.total, p.status)
-
-    ticker = PhaseTicker(_sayer(bar, quiet=not progress))
-
-    try:
-        with Watchdog(watchdog_s, run_path) as dog, exits.stop_promptly(run_path):
-            kick = _compiled_marker(dog.kick)
-            return loop.run(
-                cfg,
-                env,
-                run_path,
-                resume=resume,
-                checkpoint_every=checkpoint_every,
-                keep_checkpoints=keep_checkpoints,
-                devices=devices,
-                kick=kick,
-                report=report,
-                phase=ticker,
-                chosen=NONE if chosen is None else chosen,
-            )
-    finally:
-        ticker(None)
-        bar.close()
-
-
-def _compiled_marker(kick):
-    """``kick``, which also touches the file named by ``$NSJAX_COMPILED_MARKER`` on its first
-    call (the runner's first kick comes when every program is compiled): a ``--procs`` sweep
-    starts its other processes then, to load the programs from the compilation cache."""
-    marker = os.environ.get("NSJAX_COMPILED_MARKER")
-    if not marker:
-        return kick
-    first = [True]
-
-    def kick_and_mark() -> None:
-        if first[0]:
-            first[0] = False
-            Path(marker).touch()
-        kick()
-
-    return kick_and_mark
 
 
 def print_summary(summary_json: dict, run_path: Path) -> None:

@@ -1,16 +1,57 @@
-"""Progress lines of a run in training: durations, and the lines on the work between two
-policies of an archive run (thesis section 6: the archive's data collection and AE training),
-which the compiled program itself does not report (read from phase.json,
+"""Progress of a run in training: its bar (a tqdm bar on a terminal, a plain line per chunk in a
+log file, nothing when quiet), durations, and the lines on the work between two policies of an
+archive run (thesis section 6: the archive's data collection and AE training), which the
+compiled program itself does not report (read from phase.json,
 ``nsjax.driver.rundir.read_phase``)."""
 
 from __future__ import annotations
 
+import sys
 import threading
 import time
 from pathlib import Path
 
 #: seconds between the lines on the work between two policies (``PhaseTicker``)
 PHASE_EVERY_S = 60.0
+
+
+def bar(cfg, quiet: bool):
+    """The run's progress bar over ``nsjax.config.total_iterations(cfg)``: drawn on a terminal
+    unless ``quiet``."""
+    from tqdm import tqdm
+
+    from nsjax import config as config_lib
+
+    return tqdm(
+        total=config_lib.total_iterations(cfg),
+        disable=not (not quiet and sys.stderr.isatty()),
+        unit="it",
+        desc=f"{cfg.env}/{cfg.novelty}",
+    )
+
+
+def log_line(bar, done: int, total: int, status: dict, quiet: bool) -> None:
+    """``status`` after the chunk that brought the run to ``done`` of ``total`` iterations: on
+    the bar, and in a log file (stderr no terminal) one plain line, unless ``quiet``."""
+    bar.set_postfix(status)
+    if not quiet and not sys.stderr.isatty():  # a log file: one plain line per chunk
+        line = " ".join(f"{k}={v}" for k, v in status.items())
+        print(f"iteration {done}/{total} {line}", flush=True)
+
+
+def sayer(bar, quiet: bool):
+    """A progress line's printer: above the bar on a terminal, a plain line in a log file,
+    nothing when ``quiet``."""
+
+    def say(line: str) -> None:
+        if quiet:
+            return
+        if sys.stderr.isatty():
+            bar.write(line)
+        else:
+            print(line, flush=True)
+
+    return say
 
 
 def duration(s: float) -> str:

@@ -54,7 +54,7 @@ OLD_PARAMS = ("final", "best", "snapshots", "policies", "archive", "models")
 #: JAX_COMPILATION_CACHE_DIR names one): a --resume or a later sweep of the same shapes loads
 #: the programs its processes compiled (``stages``)
 CACHE = "xla-cache"
-#: the file a train.py process touches once its programs are compiled (``nsjax.cli.train``):
+#: the file a train.py process touches once its programs are compiled (``nsjax.driver.launch``):
 #: ``procs/p<i>.compiled``
 COMPILED_ENV = "NSJAX_COMPILED_MARKER"
 
