@@ -19,6 +19,7 @@ from nsjax.cli import reproduce
 from nsjax.config import RunConfig
 from nsjax.driver import rundir
 from nsjax.reproduction import docblocks, experiments, jobs, report, schedule
+from nsjax.reproduction import suite as suite_lib
 
 ONLY = ["open-lstm-fit", "open-ae-fit-p10"]
 #: Tables 13-15's three counts, a row each (experiments.UNIQUE_COUNTS)
@@ -333,7 +334,7 @@ def test_between_policies_the_line_says_the_archive_work_and_the_time_left_count
 
 
 def test_sigterm_in_a_host_callback_stops_the_suite_with_143_in_one_line(capsys):
-    """``_term_as_exit``: a SIGTERM whose SystemExit surfaces as another error (JAX raises the
+    """``term_as_exit``: a SIGTERM whose SystemExit surfaces as another error (JAX raises the
     SystemExit of a handler that ran inside a host env's callback as its runtime error) ends
     the suite with exit code 143 and one line; other errors pass through untouched."""
     import os
@@ -346,15 +347,15 @@ def test_sigterm_in_a_host_callback_stops_the_suite_with_143_in_one_line(capsys)
             raise RuntimeError(f"CpuCallback error calling callback: SystemExit: {e}") from e
 
     with pytest.raises(SystemExit) as got:
-        with reproduce._term_as_exit():
+        with suite_lib.term_as_exit():
             callback_then_jax()
     assert got.value.code == 143
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and err[0].startswith("reproduce: stopped by SIGTERM")
     with pytest.raises(ValueError, match="not a signal"):
-        with reproduce._term_as_exit():
+        with suite_lib.term_as_exit():
             raise ValueError("not a signal")
-    assert signal.getsignal(signal.SIGTERM) is not reproduce._on_term  # the old one is back
+    assert signal.getsignal(signal.SIGTERM) is not suite_lib._on_term  # the old one is back
 
 
 def test_the_docs_quote_the_committed_report():

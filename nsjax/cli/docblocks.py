@@ -9,6 +9,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from nsjax.reproduction import report as report_lib
 from nsjax.reproduction.docblocks import REPORT, ROOT, sync
 
 
@@ -25,7 +26,8 @@ def main(argv: list[str] | None = None) -> int:
     ns = p.parse_args(argv)
     if ns.intervals and not ns.check:
         try:
-            print(f"{ns.report}: {_intervals(Path(ns.report))} rows given new intervals")
+            n = report_lib.rewrite_intervals(Path(ns.report))
+            print(f"{ns.report}: {n} rows given new intervals")
         except (OSError, ValueError, KeyError) as e:
             print(f"error: {ns.report}: {e}", file=sys.stderr)
             return 2
@@ -38,23 +40,6 @@ def main(argv: list[str] | None = None) -> int:
         verb = "differs from" if ns.check else "filled from"
         print(f"{doc.relative_to(ROOT)}: {verb} {ns.report}")
     return 1 if ns.check and changed else 0
-
-
-def _intervals(path: Path) -> int:
-    import datetime
-    import json
-
-    from nsjax.driver import provenance
-    from nsjax.reproduction import report as report_lib
-
-    report = json.loads(path.read_text())
-    n = report_lib.recompute_intervals(report)
-    report["intervals_recomputed"] = {
-        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "commit": provenance.commit()["commit"],
-    }
-    report_lib.write_report(report, path.with_suffix(".md"))
-    return n
 
 
 if __name__ == "__main__":

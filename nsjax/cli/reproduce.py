@@ -2,13 +2,13 @@
 
 Parses the arguments and drives ``nsjax.reproduction``: the experiments of the chosen tables
 (``experiments.EXPERIMENTS``: sections 4.3-4.5, 6.4, 7.2 and 8.2, Tables 11-15), their run
-directories under ``--out`` (``jobs``: reused, resumed, or moved aside and trained again),
-trained ``--procs P`` at a time (``schedule``), evaluated with
+directories under ``--out`` (``jobs``: reused, resumed, or moved aside and trained again), and
+``suite.run``: trained ``--procs P`` at a time (``schedule``), evaluated with
 ``nsjax.analysis.evaluation.evaluate``, and written as one report (``report``):
 ``<out>/REPRODUCTION.md`` and its JSON (``--publish``: ``docs/REPRODUCTION.md``, whose blocks in
 the README and RESULTS are then filled: ``docblocks``). One persistent XLA compilation cache
 (``<out>/xla-cache``, ``nsjax.driver.runtime``) serves every run of the suite. SIGTERM ends the
-suite's children (each resumable) and exits 143.
+suite's children (each resumable) and exits 143 (``suite.term_as_exit``).
 
 Profiles: ``full`` (the thesis's sizes, hours on a 2-core CPU), ``--quick`` (smaller sizes,
 labelled as such in the report: checks that everything runs) and a hidden ``--tiny`` (the
@@ -20,23 +20,15 @@ in any profile; the report puts the two arms side by side.
 from __future__ import annotations
 
 import argparse
-import contextlib
-import os
-import signal
 import sys
-import threading
 import time
-from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
 
-from nsjax.driver.provenance import commit, machine
 from nsjax.driver.runtime import use_cache
-from nsjax.reproduction import docblocks
+from nsjax.reproduction import docblocks, schedule, suite
 from nsjax.reproduction.experiments import ARMS, EXPERIMENTS, TABLES, in_arm, train_flags
-from nsjax.reproduction.jobs import Job, comparable, move_aside, settle
-from nsjax.reproduction.report import ROOT, evaluate_job, figure_rows, write_report
-from nsjax.reproduction.schedule import train_all
+from nsjax.reproduction.jobs import Job, comparable, settle
+from nsjax.reproduction.report import ROOT
 
 
 def expected_config(flags: list[str], path: Path) -> dict:
@@ -189,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.perf_counter()
     cache = (out / "xla-cache").absolute()
     use_cache(cache)
-    pool = _pool(ns, len(exps), cache)
+    pool = schedule.pool(ns.executor, ns.procs, len(exps), cache, ns.address, ns.ray_gpus)
     if isinstance(pool, str):
         return _bad(pool)
     procs, make_pool = pool
@@ -208,8 +200,21 @@ def main(argv: list[str] | None = None) -> int:
     out.mkdir(parents=True, exist_ok=True)
     for job in jobs:
         settle(job, say)
-    with _term_as_exit():
-        return _run(ns, argv, jobs, procs, profile, out, cache, t0, say, make_pool)
+    with suite.term_as_exit():
+        return suite.run(
+            jobs,
+            procs,
+            profile,
+            out,
+            cache,
+            say,
+            _train_here,
+            make_pool,
+            plots=not ns.no_plots,
+            report_path=Path(ns.report),
+            command="python -m nsjax.reproduce " + " ".join(argv),
+            t0=t0,
+        )
 
 
 def _bad_args(ns: argparse.Namespace) -> str | None:
@@ -242,141 +247,4 @@ def _set_report(ns: argparse.Namespace, out: Path, profile: str, chosen: list) -
             "--seeds or --seed, every table); drop it to write the report beside the runs"
         )
     ns.report = str(report_path)
-    return None
-
-
-def _pool(ns: argparse.Namespace, n_exps: int, cache: Path) -> tuple[int, Any] | str:
-    """``(runs at a time, make_pool)`` (``make_pool`` None: the local pool), or the fix when
-    ``--executor ray`` has no Ray."""
-    import jax
-
-    make_pool = None
-    if ns.executor == "ray":
-        from nsjax.driver import ray_procs
-
-        try:
-            ray_procs.require_ray()
-        except ray_procs.MissingRay as e:
-            return str(e)
-        procs = min(ns.procs or n_exps, n_exps)
-
-        def make_pool():
-            return ray_procs.RayProcs(
-                cache, ns.address or None, num_cpus=ns.procs, gpus=ns.ray_gpus
-            )
-    else:
-        procs = ns.procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
-        procs = min(procs, n_exps)
-    return procs, make_pool
-
-
-#: set once SIGTERM arrived (``_term_as_exit``)
-_TERMINATED = threading.Event()
-
-
-def _on_term(*_) -> None:
-    _TERMINATED.set()
-    sys.exit(143)
-
-
-@contextlib.contextmanager
-def _term_as_exit():
-    """SIGTERM raises SystemExit while the suite trains, so its ``finally`` stops the
-    children (each resumable); the previous handler comes back after. A run trained in this
-    process on a host env (``--procs 1``) takes the signal inside a host callback, whose
-    SystemExit JAX raises as its runtime error: once SIGTERM arrived, any error leaving the
-    suite is that exit (143), said in one line, not a traceback."""
-    if threading.current_thread() is not threading.main_thread():
-        yield
-        return
-    _TERMINATED.clear()
-    old = signal.signal(signal.SIGTERM, _on_term)
-    try:
-        yield
-    except BaseException:
-        if not _TERMINATED.is_set():
-            raise
-        print(
-            "reproduce: stopped by SIGTERM; the same command goes on (finished runs reused, "
-            "the cut one resumed from its last checkpoint)",
-            file=sys.stderr,
-            flush=True,
-        )
-        raise SystemExit(143) from None
-    finally:
-        signal.signal(signal.SIGTERM, old)
-
-
-def _run(ns, argv, jobs, procs, profile, out, cache, t0, say, make_pool=None) -> int:
-    """Train, evaluate and report the settled ``jobs``; the exit code."""
-    failed = train_all(jobs, procs, cache, out / "logs", say, _train_here, make_pool)
-    # a resume that failed (no whole checkpoint after all): the run is trained from the start
-    retry = [j for j in failed if j.state == "resume"]
-    for job in retry:
-        say(f"{job.exp.name}: --resume failed; moved to {move_aside(job.path)}, training again")
-        job.state = "new"
-    if retry:
-        failed = [j for j in failed if j not in retry] + train_all(
-            retry, procs, cache, out / "logs", say, _train_here, make_pool
-        )
-    rows, done = [], []
-    for job in jobs:
-        if job in failed:
-            continue
-        result = _evaluate_or_redo(job, not ns.no_plots, cache, out / "logs", say)
-        if result is None:
-            failed.append(job)
-            continue
-        rows += figure_rows(job, result, profile)
-        done.append(job)
-    report = {
-        "profile": profile,
-        "command": "python -m nsjax.reproduce " + " ".join(argv),
-        "date": datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC"),
-        "commit": commit(),
-        "machine": machine(),
-        "out": str(out),
-        "wall_s": time.perf_counter() - t0,
-        "runs_trained": sum(j.trained for j in jobs),
-        "runs_reused": sum(j.state == "done" and not j.trained for j in jobs),
-        "runs_failed": [j.exp.name for j in failed],
-        "tables": sorted({j.exp.table for j in jobs}, key=list(TABLES).index),
-        "arms": sorted({j.exp.arm for j in jobs}, key=list(ARMS).index),
-        "rows": rows,
-    }
-    js = write_report(report, Path(ns.report))
-    say(
-        f"wrote {ns.report} and {js}: {len(rows)} figures of {len(done)} runs "
-        f"in {report['wall_s']:.0f} s"
-    )
-    if js.resolve() == docblocks.REPORT.resolve():  # the committed report: its quotes too
-        for doc in docblocks.sync(js):
-            say(f"filled {doc.relative_to(ROOT)}'s report blocks from {js}")
-    if failed:
-        say(f"failed: {', '.join(j.exp.name for j in failed)} (their logs say why)")
-        return 1
-    return 0
-
-
-def _evaluate_or_redo(job: Job, plots: bool, cache: Path, logs: Path, say) -> dict | None:
-    """eval.py's result of the job's run; a run directory that cannot be read is damaged: it is
-    moved aside and trained again, once. None (reported) when the run cannot be evaluated."""
-    from nsjax.driver import rundir
-
-    for attempt in (0, 1):
-        try:
-            return evaluate_job(job, plots)
-        except rundir.RunDirError as err:
-            if attempt:
-                say(f"{job.exp.name}: {err}; not evaluated")
-                return None
-            say(f"{job.exp.name}: {err}; moved to {move_aside(job.path)}, training it again")
-            job.state = "new"
-            if train_all([job], 1, cache, logs, say, _train_here):
-                return None
-        except Exception as err:  # eval.py failing on a finished run: the others go on
-            if _TERMINATED.is_set():  # (SIGTERM in one of its host callbacks: the suite stops)
-                raise
-            say(f"{job.exp.name}: evaluation failed: {type(err).__name__}: {err}")
-            return None
     return None

@@ -119,6 +119,24 @@ def recompute_intervals(report: dict) -> int:
     return changed
 
 
+def rewrite_intervals(path: Path) -> int:
+    """The report JSON at ``path`` and its markdown report beside it rewritten with every row's
+    interval recomputed (``recompute_intervals``), the date and commit of the recomputation in
+    ``intervals_recomputed``; returns the rows given new intervals."""
+    import datetime
+
+    from nsjax.driver import provenance
+
+    report = json.loads(path.read_text())
+    n = recompute_intervals(report)
+    report["intervals_recomputed"] = {
+        "date": datetime.datetime.now(datetime.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": provenance.commit()["commit"],
+    }
+    write_report(report, path.with_suffix(".md"))
+    return n
+
+
 def _trained_at(trained: str | None, dirty: bool | None, this: str) -> str:
     """Which code trained a run, beside the report's own commit."""
     if not trained:

@@ -339,3 +339,30 @@ def _collect_ended(running, slots: dict, logs: Path, say, prog) -> list[Job]:
             say(f"{job.exp.name}: train.py exited with {code}; see {log_path}")
         prog.finished(job, code == 0)
     return failed
+
+
+def pool(
+    executor: str, procs: int | None, n_exps: int, cache: Path, address: str = "", gpus: float = 0
+) -> tuple[int, Any] | str:
+    """``(runs at a time, make_pool)`` of ``--executor`` (``make_pool`` None: the local pool,
+    ``procs`` default one per available core on a CPU, 1 on an accelerator; ``ray``: a
+    ``nsjax.driver.ray_procs.RayProcs`` on the cluster at ``address``, ``procs`` default
+    ``n_exps``), or the fix when ``--executor ray`` has no Ray."""
+    import jax
+
+    make_pool = None
+    if executor == "ray":
+        from nsjax.driver import ray_procs
+
+        try:
+            ray_procs.require_ray()
+        except ray_procs.MissingRay as e:
+            return str(e)
+        at_a_time = min(procs or n_exps, n_exps)
+
+        def make_pool():
+            return ray_procs.RayProcs(cache, address or None, num_cpus=procs, gpus=gpus)
+    else:
+        at_a_time = procs or (1 if jax.default_backend() != "cpu" else len(os.sched_getaffinity(0)))
+        at_a_time = min(at_a_time, n_exps)
+    return at_a_time, make_pool
