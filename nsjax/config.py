@@ -5,8 +5,9 @@ used them, Table 10 for iterations and steps per env). The command line of ``tra
 generated from these dataclasses (``add_arguments`` / ``from_arguments``), so a field added here
 is a flag there. Values derived from a config come from functions (``batch_size``,
 ``n_minibatches``, ``snapshot_iterations``), never written back into it. The novelty terms'
-dataclasses sit beside their terms (``nsjax/novelty/{lstm,archive,knn}_config.py``), the
-``option`` field of them all in ``nsjax.options``.
+dataclasses sit beside their terms (``nsjax/novelty/{lstm,archive,knn}_config.py``; the mimic
+term's weight with the choice of the AEs it and ``--block`` start from in
+``nsjax/novelty/selection_config.py``), the ``option`` field of them all in ``nsjax.options``.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ from nsjax.novelty.lstm_config import (
     LSTM_SCORE_WINDOWS,
     LSTMConfig,
 )
+from nsjax.novelty.selection_config import SelectionConfig, parse_choice
 from nsjax.options import option as _f
 
 #: how each policy's best actor is chosen (``--best-by``; nsjax.trainer.update_best)
@@ -65,49 +67,6 @@ class PPOConfig:
     )
     normalize_advantages: bool = _f(True, "normalise advantages per minibatch")
     n_eval_episodes: int = _f(8, "deterministic evaluation episodes after every update")
-
-
-@dataclass(frozen=True)
-class SelectionConfig:
-    """Behaviour selection and mimicry (thesis section 9.3, docs/SELECTION.md): a run that starts
-    from the linear AEs an earlier run archived."""
-
-    block: str = _f(
-        "",
-        "RUN[:POLICY,...]: --novelty ae or both start the archive with the linear AEs of these "
-        "policies of the earlier run RUN (none given: every AE of its archive), so the archive's "
-        "novelty and alpha apply from policy 0 on and the new policies are pushed away from "
-        "them; the AEs are copied into the run (checkpoints/chosen)",
-    )
-    mimic: str = _f(
-        "",
-        "RUN:POLICY: --novelty mimic rewards the windows that the AE of policy POLICY of the "
-        "earlier run RUN reconstructs well (eq. 15 inverted); the AE is copied into the run",
-    )
-    mimic_weight: float = _f(
-        0.5,
-        "--novelty mimic: reward = (1 - w) r_task + w * r_mimic, r_mimic = -f_n(x) of eq. 15 "
-        "(x the chosen AE's error of the window, mu and sigma the running statistics of x), in "
-        "(-1, 1), positive where the window is reconstructed better than on average",
-    )
-    source_seed: int = _f(0, "the seed of the --block or --mimic run whose AEs are taken")
-    copied: str = _f(
-        "",
-        "the run directory whose checkpoints/chosen holds the chosen AEs already (a --procs "
-        "process: the sweep's); empty: read them from the runs --block and --mimic name",
-        cli=False,
-    )
-
-
-def parse_choice(spec: str) -> tuple[str, tuple[int, ...] | None]:
-    """``RUN[:POLICY,...]`` (``--block``, ``--mimic``) -> ``(RUN, (POLICY, ...))``, or
-    ``(RUN, None)`` without policies; a colon whose tail is not comma-separated integers
-    belongs to RUN."""
-    run, sep, tail = spec.rpartition(":")
-    parts = tail.split(",")
-    if sep and run and all(x.strip().isdigit() for x in parts):
-        return run, tuple(int(x) for x in parts)
-    return spec, None
 
 
 @dataclass(frozen=True)
