@@ -84,9 +84,10 @@ def snapshot_distances(xy, lengths):
 
 
 def evaluate(run, threshold: float = 2.5, ik_sampled: int = 0) -> dict[str, Any]:
-    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and ``print_table``.
-    ``ik_sampled``: an env with final configurations (the UR5), sampled-action episodes per
-    snapshot besides the deterministic one whose configurations are counted too."""
+    """Evaluate a loaded ``rundir.Run``: a dict for ``eval.json`` and
+    ``nsjax.analysis.text.table``. ``ik_sampled``: an env with final configurations (the UR5),
+    sampled-action episodes per snapshot besides the deterministic one whose configurations are
+    counted too."""
 
     from nsjax.analysis import coverage
     from nsjax.analysis import policy as policy_lib
