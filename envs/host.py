@@ -157,7 +157,9 @@ class GymSpec:
         import gymnasium as gym
 
         if isinstance(self.make, str):
-            env = gym.make(self.make, **self.kwargs)
+            # without the PassiveEnvChecker (it checks a first step and changes no number:
+            # ``envs.spec`` made and stepped the env through it once; a wrapper less per step)
+            env = gym.make(self.make, **{"disable_env_checker": True, **self.kwargs})
             while isinstance(env, gym.wrappers.TimeLimit):  # gym.make puts it outermost
                 env = env.env
         else:
@@ -170,8 +172,16 @@ class GymSpec:
         """The behaviour ``[2]`` of ``env`` (its wrapper chain) after observation ``obs``."""
         if self.behavior is not None:
             return np.asarray(self.behavior(env.unwrapped), np.float32)
-        flat = np.asarray(obs, np.float32).reshape(-1)[:2]
-        return np.pad(flat, (0, 2 - flat.shape[0]))
+        return _first_two(np.asarray(obs, np.float32).reshape(1, -1))[0]
+
+
+def _first_two(obs: np.ndarray) -> np.ndarray:
+    """The default behaviour of observations ``[n, obs_dim]``: their first two components,
+    zero-padded where ``obs_dim < 2`` -> ``[n, 2]`` float32."""
+    out = np.zeros((obs.shape[0], 2), np.float32)
+    k = min(2, obs.shape[1])
+    out[:, :k] = obs[:, :k]
+    return out
 
 
 def host_seed(key_data: np.ndarray) -> int:
@@ -192,8 +202,8 @@ def _key_data(key: jax.Array) -> jax.Array:
 
 
 class _Envs:
-    """Host envs of one process: ``run(jobs)`` steps a list of (index, seed | None,
-    action) jobs (resetting with the seed first where one is given), creating envs on demand."""
+    """Host envs of one process: ``run(index, seeds, actions)`` steps a batch of them (resetting
+    with a seed first where one is given), creating envs on demand."""
 
     def __init__(self, spec: GymSpec):
         self.spec = spec
@@ -208,27 +218,48 @@ class _Envs:
     def reset(self, i: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
         env = self._get(i)
         obs, _ = env.reset(seed=seed)
-        return np.asarray(obs, np.float32), self.spec.xy(env, obs)
+        return np.asarray(obs, np.float32).reshape(-1), self.spec.xy(env, obs)
 
-    def run(self, jobs: list[tuple[int, int | None, np.ndarray]]) -> list[tuple]:
-        out = []
-        for i, seed, action in jobs:
-            env = self._get(i)
-            reset_obs = None
-            if seed is not None:
-                reset_obs, _ = env.reset(seed=seed)
-                reset_obs = np.asarray(reset_obs, np.float32)
-            obs, reward, term, trunc, info = env.step(action)
-            if self.spec.success_on_terminated:
-                success = bool(term)
-            else:
-                success = bool(self.spec.success(info)) if self.spec.success else False
-            xy = self.spec.xy(env, obs)
-            out.append(
-                (np.asarray(obs, np.float32), float(reward), bool(term), bool(trunc), xy, success)
-                + (reset_obs,)
-            )
-        return out
+    def run(self, index: list[int], seeds: dict[int, int], actions: np.ndarray) -> tuple:
+        """One step of the envs ``index [n]`` with ``actions [n, act_dim]``; ``seeds``: job ->
+        seed of a reset before its step. Returns ``(obs [n, obs_dim] float32 (flattened),
+        reward [n] float32, terminated [n] bool, truncated [n] bool, success [n] bool, xy [n, 2]
+        float32 or None (no ``behavior``: the observations' first two components,
+        ``_first_two``), {job: reset observation [obs_dim]})``."""
+        spec, n = self.spec, len(index)
+        if n and max(index) >= len(self.envs):
+            self._get(max(index))
+        envs = [self.envs[i] for i in index]
+        reset_obs: dict[int, np.ndarray] = {}
+        if seeds:
+            steps = []
+            for p, (env, action) in enumerate(zip(envs, actions, strict=True)):
+                if p in seeds:
+                    first, _ = env.reset(seed=seeds[p])
+                    reset_obs[p] = np.asarray(first, np.float32).reshape(-1)
+                steps.append(env.step(action))
+        else:
+            steps = [env.step(action) for env, action in zip(envs, actions, strict=True)]
+        obs, reward, term, trunc, infos = zip(*steps, strict=True)
+        term, trunc = _flags(term), _flags(trunc)
+        if spec.success_on_terminated:
+            success = term.copy()
+        elif spec.success is not None:
+            success = np.array([bool(spec.success(info)) for info in infos], bool)
+        else:
+            success = np.zeros(n, bool)
+        xy = None
+        if spec.behavior is not None:
+            xy = np.array([spec.xy(e, o) for e, o in zip(envs, obs, strict=True)], np.float32)
+        return (
+            np.array(obs, np.float32).reshape(n, -1),
+            _rewards(reward),
+            term,
+            trunc,
+            success,
+            xy,
+            reset_obs,
+        )
 
     def close(self):
         for env in self.envs:
@@ -236,8 +267,24 @@ class _Envs:
         self.envs = []
 
 
+def _flags(flags: tuple) -> np.ndarray:
+    """A step's ``terminated`` (or ``truncated``) flags of n envs as ``[n]`` bool, each
+    ``bool(flag)``."""
+    out = np.array(flags, bool)
+    return out if out.shape == (len(flags),) else np.array([bool(f) for f in flags], bool)
+
+
+def _rewards(rewards: tuple) -> np.ndarray:
+    """A step's rewards of n envs as ``[n]`` float32, each ``float(reward)`` rounded once."""
+    out = np.array(rewards, np.float64)
+    if out.shape != (len(rewards),):  # (an env's reward as a 1-element array)
+        out = np.array([float(r) for r in rewards], np.float64)
+    return out.astype(np.float32)
+
+
 def _worker_main(conn, spec: GymSpec) -> None:
-    """A worker process: answer ``("run", jobs)`` / ``("close",)`` messages until closed."""
+    """A worker process: answer ``("run", (index, seeds, actions))`` / ``("close",)`` messages
+    until closed."""
     envs = _Envs(spec)
     kill_at, n_batches = int(os.environ.get(KILL_WORKER_AT) or 0), 0
     while True:
@@ -251,7 +298,7 @@ def _worker_main(conn, spec: GymSpec) -> None:
         if n_batches == kill_at:
             os.kill(os.getpid(), signal.SIGKILL)
         try:
-            result = ("ok", envs.run(msg[1]))
+            result = ("ok", envs.run(*msg[1]))
         except BaseException as e:  # report, keep serving: the parent decides to stop
             result = ("error", f"{type(e).__name__}: {e}\n{traceback.format_exc()}")
         try:
@@ -327,8 +374,9 @@ def auto_workers() -> int:
     return 1 if len(os.sched_getaffinity(0)) > 1 else 0
 
 
-#: ``HostPool.owner`` of an env being stepped in the current call
-_BUSY = (b"", -1)
+#: ``HostPool.own_t`` of an env bound to no episode (free, or being stepped in the current
+#: call): no state's step ``t`` (an int32) equals it
+_UNBOUND = -(2**40)
 
 
 class HostPool:
@@ -339,6 +387,11 @@ class HostPool:
     ``auto_workers()`` workers and this process too (it steps its share while the worker
     steps the rest), i.e. both cores of a 2-core machine, or in process on one core. Which
     process steps an env changes no number: an episode depends on its seed alone.
+
+    The table of envs is NumPy arrays over the env handles (the bound episode's key and step;
+    the worker and the index there that hold the env), so that a step's bookkeeping is a few
+    array operations over the batch, not a loop over its lanes (issue 34: a cheap env's step
+    costs a few microseconds).
     """
 
     def __init__(self, spec: GymSpec, workers: int | str = 0, poll_s: float = 0.5):
@@ -349,12 +402,17 @@ class HostPool:
             raise ValueError(f"workers must be 0 or more, or 'auto', got {workers!r}")
         self.spec, self.n_workers, self.poll_s = spec, workers, poll_s
         self.scratch = _Envs(spec)  # resets for reset(key) and the spaces
-        # this process's envs (index n_workers in ``where``), when it steps any
+        # this process's envs (worker index n_workers in ``where_w``), when it steps any
         self.local = _Envs(spec) if workers == 0 or share else None
         self.workers: list[_Worker] = []
-        self.where: list[tuple[int, int]] = []  # env handle -> (worker, index there)
         self.per_worker = [0] * (workers + (self.local is not None))
-        self.owner: list[tuple[bytes, int] | None] = []  # env handle -> (key, t) or free
+        # env handle -> the worker that holds it (n_workers: this process) and its index there
+        self.where_w = np.zeros(0, np.int64)
+        self.where_j = np.zeros(0, np.int64)
+        # env handle -> the bound episode's reset key data (its name) and step (_UNBOUND: free,
+        # or being stepped); the free envs (the others are bound or being stepped)
+        self.own_key: np.ndarray | None = None  # [n_envs, k] uint32, once a step gave k
+        self.own_t = np.zeros(0, np.int64)
         self.free: list[int] = []
         # free envs of this process that ``reset`` left at a seed, not stepped since: handle ->
         # (seed, reset observation), seed -> handle, handle -> behaviour
@@ -385,7 +443,7 @@ class HostPool:
                 if h is None:
                     o, x = self.scratch.reset(0, seed)
                 else:
-                    o, x = self.local.reset(self.where[h][1], seed)
+                    o, x = self.local.reset(int(self.where_j[h]), seed)
                     self.fresh[h], self.fresh_seed[seed], self.fresh_xy[h] = (seed, o), h, x
             else:  # that seed's reset is waiting on a free env
                 o, x = self.fresh[h][1], self.fresh_xy[h]
@@ -398,7 +456,7 @@ class HostPool:
         if self.local is None:
             return None
         for h in reversed(self.free):
-            if self.where[h][0] == self.n_workers and h not in self.fresh:
+            if self.where_w[h] == self.n_workers and h not in self.fresh:
                 return h
         return None
 
@@ -419,11 +477,15 @@ class HostPool:
             del self.fresh_seed[self.fresh.pop(h)[0]]
             self.fresh_xy.pop(h)
             return h, None
-        h = len(self.owner)
+        h = len(self.own_t)
         w = int(np.argmin(self.per_worker))
-        self.where.append((w, self.per_worker[w]))
+        self.where_w = np.append(self.where_w, w)
+        self.where_j = np.append(self.where_j, self.per_worker[w])
         self.per_worker[w] += 1
-        self.owner.append(None)
+        self.own_t = np.append(self.own_t, _UNBOUND)
+        self.own_key = np.concatenate(
+            [self.own_key, np.zeros((1, self.own_key.shape[1]), np.uint32)]
+        )
         return h, None
 
     def _start_workers(self) -> None:
@@ -432,13 +494,22 @@ class HostPool:
         if self.n_workers and not self.workers:
             self.workers = [_Worker(self.spec, i, self.poll_s) for i in range(self.n_workers)]
 
-    def _run_local(self, jobs: list) -> list[tuple]:
+    def _run_local(self, jobs: tuple) -> tuple:
         try:
-            return self.local.run(jobs)
+            return self.local.run(*jobs)
         except Exception as e:
             raise HostEnvError(
                 f"a host env raised: {type(e).__name__}: {e}\n{traceback.format_exc()}"
             ) from e
+
+    def _owned(self, key_data, handles, ts) -> np.ndarray:
+        """Whether each lane's ``(key, t)`` is the episode and step its env ``handles [n]``
+        (any int) is bound at -> ``[n]`` bool (False for a handle that names no env)."""
+        ok = (handles >= 0) & (handles < len(self.own_t))
+        if not ok.any():
+            return ok
+        h = np.where(ok, handles, 0)
+        return ok & (self.own_t[h] == ts) & (self.own_key[h] == key_data).all(axis=1)
 
     def step(self, key_data, env, t, obs, action):
         """One step of M lanes: ``key_data [M, k]`` (the episode's reset key), ``env [M]``
@@ -446,115 +517,158 @@ class HostPool:
         state's observation, checked on binding), ``action [M, act_dim]`` (already in the env's
         bounds). Returns ``(obs, reward, done, xy, success, env, t)`` arrays of M lanes."""
         self._start_workers()
-        key_data = np.ascontiguousarray(key_data)
-        handles, ts = np.asarray(env).tolist(), np.asarray(t).tolist()
-        ids, resets, checks, jobs = self._bind_lanes(key_data, handles, ts, action)
-        results = self._step_jobs(jobs, len(handles))
-        return self._collect(handles, ts, obs, t, results, ids, resets, checks)
+        key_data = np.asarray(key_data, np.uint32)
+        if self.own_key is None:
+            self.own_key = np.zeros((len(self.own_t), key_data.shape[1]), np.uint32)
+        ts, action = np.asarray(t, np.int64), np.asarray(action)
+        out = self._step_bound(key_data, np.asarray(env, np.int32), ts, action)
+        if out is not None:
+            return out
+        handles = np.array(env, np.int64)  # updated where a lane binds an env
+        live, resets, checks = self._bind_lanes(key_data, handles, ts)
+        results = self._step_jobs(handles, live, resets, action)
+        return self._collect(handles, ts, obs, live, results, resets, checks)
 
-    def _bind_lanes(self, key_data, handles: list[int], ts: list[int], action) -> tuple:
-        """``step``'s first part: each lane to step bound to its env (``handles`` updated in
-        place) and checked -> ``(ids, resets, checks, jobs)``: each lane's episode name (its
-        reset key), lane -> seed of the reset before its step, lane -> (seed, reset obs) of an
-        env bound reset, worker -> ``[(lane, job)]``."""
-        owner, where = self.owner, self.where
-        width = key_data.shape[1] * key_data.itemsize
-        raw = key_data.tobytes()
-        ids: list[bytes] = [b""] * len(handles)  # the episode's name (its reset key)
+    def _step_bound(self, key_data, env, ts, action) -> tuple | None:
+        """``step`` in its common case, in a few array operations: every lane's state is that of
+        the env of this process it is bound to (none to bind, park or copy, no worker); else
+        ``None`` (``step``'s general path then steps, or names the lane that is wrong).
+        ``env [M]`` int32."""
+        own_t, m = self.own_t, len(env)
+        if self.n_workers or not m:
+            return None
+        at = env.view(np.uint32)  # a negative handle (unbound, parked, a copy): out of range
+        try:
+            if (
+                own_t.take(at).tobytes() != ts.tobytes()
+                or self.own_key.take(at, axis=0).tobytes() != key_data.tobytes()
+            ):
+                return None
+        except IndexError:  # a lane to bind, park or copy, or a handle that names no env
+            return None
+        handles = env.tolist()
+        if len(set(handles)) < m:  # two lanes of one env: the general path names the second
+            return None
+        own_t.put(at, _UNBOUND)  # busy until stepped
+        self.lanes_stepped += m
+        obs, reward, term, trunc, success, xy, _ = self._run_local(
+            (self.where_j.take(at).tolist(), {}, action)
+        )
+        done = term | trunc
+        ended, t_next = done, ts + 1
+        if self.time_limit is not None:
+            ended = done | (t_next >= self.time_limit)
+        own_t.put(at, t_next)
+        if np.count_nonzero(ended):  # freed in lane order, as the general path frees them
+            own_t[env[ended]] = _UNBOUND
+            self.free.extend(env[ended].tolist())
+        xy = _first_two(obs) if xy is None else xy
+        f32 = np.float32
+        return obs, reward, done.astype(f32), xy, success.astype(f32), env, t_next.astype(np.int32)
+
+    def _bind_lanes(self, key_data, handles, ts) -> tuple:
+        """``step``'s first part: the lanes checked, each lane to step bound to its env
+        (``handles`` updated in place, its env marked busy) -> ``(live, resets, checks)``: the
+        lanes stepped on a host env (in lane order), lane -> seed of the reset before its step,
+        lane -> (seed, reset obs) of an env bound reset."""
+        m = len(handles)
+        parked, shadow = handles == PARKED, handles == SHADOW
+        if m and shadow[0]:
+            raise HostEnvError("lane 0 repeats a lane (repeat_first) but none is before it")
+        unbound = (handles < 0) & ~parked & ~shadow
+        bound = handles >= 0
+        bad_t = unbound & (ts != 0)
+        stale = bound & ~self._owned(key_data, handles, ts)
+        at = np.flatnonzero(bound)
+        _, first = np.unique(handles[at], return_index=True)
+        again = np.ones(len(at), bool)  # a lane whose env an earlier lane of the call steps
+        again[first] = False
+        stale[at[again]] = True
+        if bad_t.any() or stale.any():
+            i = int(np.argmax(bad_t | stale))
+            if bad_t[i]:
+                raise HostEnvError(f"lane {i}: an unbound host env state must have t = 0")
+            raise HostEnvError(
+                f"lane {i}: the state of host env {handles[i]} (episode seed "
+                f"{host_seed(key_data[i])}, step {ts[i]})"
+                " does not match the env: a host env state can be stepped once, and not"
+                " after its episode ended (reset it; the rollout does)"
+            )
         resets: dict[int, int] = {}  # lane -> seed of the reset before its step
         checks: dict[int, tuple] = {}  # lane -> (seed, reset obs) of an env bound reset
-        live: list[int] = []  # lanes stepped on a host env
-        jobs: dict[int, list] = {}  # worker -> [(lane, job)]
-        for i, h in enumerate(handles):
-            if h == PARKED:  # a finished evaluation lane: not stepped
-                continue
-            if h == SHADOW:  # a copy of the lane before it: not stepped
-                if i == 0:
-                    raise HostEnvError("lane 0 repeats a lane (repeat_first) but none is before it")
-                continue
-            ids[i] = raw[i * width : (i + 1) * width]
-            if h < 0:
-                if ts[i] != 0:
-                    raise HostEnvError(f"lane {i}: an unbound host env state must have t = 0")
-                seed = host_seed(key_data[i])
-                h, reset_obs = self._bind(seed)
-                handles[i] = h
-                if reset_obs is None:
-                    resets[i] = seed
-                else:  # reset already (a ``reset`` of this seed on this env)
-                    checks[i] = (seed, reset_obs)
-            elif h >= len(owner) or owner[h] != (ids[i], ts[i]):
-                raise HostEnvError(
-                    f"lane {i}: the state of host env {h} (episode seed "
-                    f"{host_seed(key_data[i])}, step {ts[i]})"
-                    " does not match the env: a host env state can be stepped once, and not"
-                    " after its episode ended (reset it; the rollout does)"
-                )
-            owner[h] = _BUSY  # until stepped
-            live.append(i)
-            w, j = where[h]
-            jobs.setdefault(w, []).append((i, (j, resets.get(i), action[i])))
-        if len({handles[i] for i in live}) != len(live):
-            raise HostEnvError("two lanes of one call hold the same host env state")
+        for i in np.flatnonzero(unbound).tolist():
+            seed = host_seed(key_data[i])
+            h, reset_obs = self._bind(seed)
+            handles[i] = h
+            self.own_key[h] = key_data[i]
+            if reset_obs is None:
+                resets[i] = seed
+            else:  # reset already (a ``reset`` of this seed on this env)
+                checks[i] = (seed, reset_obs)
+        live = np.flatnonzero(bound | unbound)
+        self.own_t[handles[live]] = _UNBOUND  # busy until stepped
         self.lanes_stepped += len(live)
-        return ids, resets, checks, jobs
+        return live, resets, checks
 
-    def _step_jobs(self, jobs: dict[int, list], m: int) -> list[Any]:
-        """The jobs stepped: the workers' while this process steps its share; each lane's
-        result (None for a lane not stepped)."""
-        results: list[Any] = [None] * m
-        remote = [(w, lanes) for w, lanes in jobs.items() if w < self.n_workers]
-        for w, lanes in remote:  # the workers step while this process steps its share
-            self.workers[w].send([job for _, job in lanes])
-        mine = jobs.get(self.n_workers, [])
+    def _step_jobs(self, handles, live, resets, action) -> list[tuple]:
+        """The live lanes stepped, each process its envs' share (the workers' while this
+        process steps its own) -> ``[(lanes, result of _Envs.run)]``."""
+        h = handles[live]
+        w_of, j_of = self.where_w[h], self.where_j[h]
+        jobs = {}
+        for w in np.unique(w_of).tolist():
+            lanes, index = live[w_of == w], j_of[w_of == w]
+            seeds = {p: resets[i] for p, i in enumerate(lanes.tolist()) if i in resets}
+            jobs[w] = (lanes, (index.tolist(), seeds, action[lanes]))
+        remote = [(w, job) for w, job in jobs.items() if w < self.n_workers]
+        for w, (_, job) in remote:  # the workers step while this process steps its share
+            self.workers[w].send(job)
+        results = []
         try:
-            if mine:
-                for (i, _), r in zip(mine, self._run_local([j for _, j in mine]), strict=True):
-                    results[i] = r
+            if self.n_workers in jobs:
+                lanes, job = jobs[self.n_workers]
+                results.append((lanes, self._run_local(job)))
         finally:  # (on a local error, the workers' answers are still read: none is left over)
-            for w, lanes in remote:
-                for (i, _), r in zip(lanes, self.workers[w].recv(), strict=True):
-                    results[i] = r
+            for w, (lanes, _) in remote:
+                results.append((lanes, self.workers[w].recv()))
         return results
 
-    def _collect(self, handles, ts, obs, t, results, ids, resets, checks) -> tuple:
+    def _collect(self, handles, ts, obs, live, results, resets, checks) -> tuple:
         """``step``'s outputs from the lanes' results; a reset checked against the first with
         its seed; an env whose episode ended goes back to the free list."""
-        owner = self.owner
+        m, obs = len(handles), np.asarray(obs)
         out_obs = np.array(obs, np.float32)  # a parked lane keeps its observation
-        m = len(handles)
         reward, done = np.zeros(m, np.float32), np.zeros(m, np.float32)
         xy, success = np.zeros((m, 2), np.float32), np.zeros(m, np.float32)
-        t_new = np.asarray(t, np.int32) + 1
-        limit = self.time_limit
-        for i, h in enumerate(handles):
-            if h == PARKED:
-                done[i] = 1.0
-                continue
-            if h == SHADOW:  # a copy repeats the lane before it (its source)
-                out_obs[i], reward[i], done[i] = out_obs[i - 1], reward[i - 1], done[i - 1]
-                xy[i], success[i] = xy[i - 1], success[i - 1]
-                continue
-            r_obs, r_reward, term, trunc, r_xy, r_success, reset_obs = results[i]
-            out_obs[i], reward[i], xy[i] = r_obs, r_reward, r_xy
-            ended = term or trunc
-            done[i], success[i] = float(ended), float(r_success)
-            if i in checks:
-                seed, reset_obs = checks[i]
-            else:
-                seed = resets.get(i)
-            if seed is not None and not np.array_equal(reset_obs, obs[i]):
+        done[handles == PARKED] = 1.0
+        first_obs = {i: c[1] for i, c in checks.items()}  # lane -> its reset's observation
+        for lanes, (r_obs, r_reward, term, trunc, r_success, r_xy, reset_obs) in results:
+            out_obs[lanes], reward[lanes] = r_obs, r_reward
+            done[lanes], success[lanes] = term | trunc, r_success
+            xy[lanes] = _first_two(r_obs) if r_xy is None else r_xy
+            for p, o in reset_obs.items():
+                first_obs[int(lanes[p])] = o
+        for i in sorted(first_obs):
+            if not np.array_equal(first_obs[i], obs[i]):
+                seed = checks[i][0] if i in checks else resets[i]
                 raise HostEnvError(
                     f"host env reset(seed={seed}) gave another observation than the first "
                     "reset with that seed: the adapter needs envs whose reset depends on the "
                     "seed alone"
                 )
-            if ended or (limit is not None and ts[i] + 1 >= limit):
-                owner[h] = None
-                self.free.append(h)
-            else:
-                owner[h] = (ids[i], ts[i] + 1)
-        return out_obs, reward, done, xy, success, np.asarray(handles, np.int32), t_new
+        shadow = np.flatnonzero(handles == SHADOW)
+        if len(shadow):  # a copy repeats the lane before it (its source): the last non-copy
+            source = np.maximum.accumulate(np.where(handles == SHADOW, 0, np.arange(m)))[shadow]
+            out_obs[shadow], reward[shadow] = out_obs[source], reward[source]
+            done[shadow], xy[shadow], success[shadow] = done[source], xy[source], success[source]
+        h, t_next = handles[live], ts[live] + 1
+        ended = done[live] > 0
+        if self.time_limit is not None:
+            ended |= t_next >= self.time_limit
+        self.own_t[h] = np.where(ended, _UNBOUND, t_next)
+        self.free.extend(h[ended].tolist())
+        t_out = (ts + 1).astype(np.int32)
+        return out_obs, reward, done, xy, success, handles.astype(np.int32), t_out
 
     def release(self, key_data, env, t) -> tuple[np.ndarray]:
         """Free the host envs of M dropped states: ``key_data [M, k]``, ``env [M]``, ``t [M]``
@@ -563,22 +677,25 @@ class HostPool:
         lane, or one whose episode already ended (its env freed, maybe bound again since), is
         left alone. Returns ``released [M]`` int32 (1 where an env was freed)."""
         out = np.zeros(len(env), np.int32)
-        key_data = np.ascontiguousarray(key_data)
-        for i in range(len(env)):
-            h = int(env[i])
-            if 0 <= h < len(self.owner) and self.owner[h] == (key_data[i].tobytes(), int(t[i])):
-                self.owner[h] = None
+        if self.own_key is None:  # never stepped: nothing is bound
+            return (out,)
+        key_data = np.asarray(key_data, np.uint32)
+        handles, ts = np.asarray(env, np.int64), np.asarray(t, np.int64)
+        for i in np.flatnonzero(self._owned(key_data, handles, ts)).tolist():
+            h = int(handles[i])
+            if self.own_t[h] != _UNBOUND:  # (not freed by an earlier lane of this call)
+                self.own_t[h] = _UNBOUND
                 self.free.append(h)
                 out[i] = 1
         return (out,)
 
     def n_envs(self) -> int:
         """Host envs created so far (bound or free): the most that were ever bound at once."""
-        return len(self.owner)
+        return len(self.own_t)
 
     def n_live(self) -> int:
         """Host envs bound to a state now."""
-        return sum(o is not None for o in self.owner)
+        return len(self.own_t) - len(self.free)
 
     def close(self) -> None:
         if self.closed:

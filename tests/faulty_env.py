@@ -1,7 +1,8 @@
 """Tiny Gymnasium envs for the host-adapter tests (NumPy only, picklable for worker processes).
 
-``Counter``: obs = [t, sum of actions]; reward = action[0]; ends after ``length`` steps. With
-``fail_at = k`` its k-th step raises ``RuntimeError``; with ``exit_at = k`` it kills its process.
+``Counter``: obs = [t, sum of actions] (in the shape ``obs_shape``, of 2 elements); reward =
+action[0]; ends after ``length`` steps. With ``fail_at = k`` its k-th step raises
+``RuntimeError``; with ``exit_at = k`` it kills its process.
 """
 
 from __future__ import annotations
@@ -13,8 +14,9 @@ import numpy as np
 
 
 class Counter(gym.Env):
-    def __init__(self, length: int = 1000, fail_at: int = -1, exit_at: int = -1):
-        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (2,), np.float32)
+    def __init__(self, length=1000, fail_at=-1, exit_at=-1, obs_shape=(2,)):
+        self.obs_shape = tuple(obs_shape)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, self.obs_shape, np.float32)
         self.action_space = gym.spaces.Box(-2.0, 2.0, (1,), np.float32)
         self.length, self.fail_at, self.exit_at = length, fail_at, exit_at
         self.t, self.total = 0, 0.0
@@ -25,7 +27,7 @@ class Counter(gym.Env):
         return self._obs(), {}
 
     def _obs(self):
-        return np.asarray([self.t, self.total], np.float32)
+        return np.asarray([self.t, self.total], np.float32).reshape(self.obs_shape)
 
     def step(self, action):
         self.t += 1

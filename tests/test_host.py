@@ -18,7 +18,7 @@ import pytest
 from faulty_env import Counter, counter_xy
 
 import envs
-from envs.host import GymSpec, HostEnv, host_seed
+from envs.host import GymSpec, HostEnv, HostEnvError, HostPool, host_seed
 from nsjax.rollout import where_done
 
 SEEDS, LANES, STEPS = 2, 3, 120
@@ -224,10 +224,11 @@ def _host_episode(pool_envs, seed, actions):
     the reset observation, then every step's obs, reward, done flags and behaviour, flat."""
     out = []
     for t, a in enumerate(actions):
-        obs, reward, term, trunc, xy, success, reset_obs = pool_envs.run(
-            [(0, seed if t == 0 else None, a)]
-        )[0]
-        out += ([reset_obs] if t == 0 else []) + [obs, [reward, term, trunc, success], xy]
+        obs, reward, term, trunc, success, xy, reset_obs = pool_envs.run(
+            [0], {0: seed} if t == 0 else {}, np.asarray(a)[None]
+        )
+        out += [reset_obs[0]] if t == 0 else []
+        out += [obs, reward, term, trunc, success, xy]
     return np.concatenate([np.asarray(x, np.float64).ravel() for x in out])
 
 
@@ -423,3 +424,66 @@ def test_finished_evaluation_lanes_are_parked_with_the_same_numbers():
     # the training lanes, in their second episode, are carried; the restarted evaluation lanes
     # were released
     assert live == 2 and live_ref == 2
+
+
+def _pool_run(pool, limit, lanes=4, steps=20):
+    """``pool.step`` (a ``HostPool`` of Counter envs) driven by hand as the rollout drives it
+    (a lane whose episode ended or reached ``limit`` restarts from its reset state) -> every
+    step's outputs, the number of restarts and the last ``(key, env, t, obs)``."""
+    pool.time_limit = limit
+    key = np.asarray(jax.random.key_data(jax.random.split(jax.random.key(2), lanes)))
+    first, _ = pool.reset(key)
+    env, t, obs = np.full(lanes, -1, np.int32), np.zeros(lanes, np.int32), first
+    out, restarts = [], 0
+    for a in 2 * _actions(steps, (lanes,), 1, seed=4):  # Counter's Box is [-2, 2]
+        step = pool.step(key, env, t, obs, a)
+        out.append(step)
+        obs, _, done, _, _, env, t = step
+        restart = (done > 0) | (t >= limit)
+        env, t = np.where(restart, -1, env), np.where(restart, 0, t)
+        obs, restarts = np.where(restart[:, None], first, obs), restarts + restart.sum()
+    return out, restarts, (key, env, t, obs)
+
+
+def _counter_pool(length, obs_shape=(2,)):
+    return HostPool(GymSpec(Counter, None, {"length": length, "obs_shape": obs_shape}), 0)
+
+
+@pytest.mark.parametrize("length, limit", [(6, 9), (1000, 5)])  # ends by the env, the limit
+def test_the_common_case_step_equals_the_general_path(length, limit):
+    # every step of a lane after its first takes HostPool._step_bound, a few array operations
+    # over the batch; the general path (binding, parking, copies, workers), which steps all
+    # when it is switched off, must give the same outputs and leave the same table (episode
+    # steps, the free envs in the same order)
+    fast, general, square = _counter_pool(length), _counter_pool(length), None
+    general._step_bound = lambda *args: None
+    try:
+        out, restarts, _ = _pool_run(fast, limit)
+        ref, _, _ = _pool_run(general, limit)
+        assert restarts >= 4 * 2
+        for a, b in zip(jax.tree.leaves(out), jax.tree.leaves(ref), strict=True):
+            assert a.dtype == b.dtype
+            np.testing.assert_array_equal(a, b)
+        assert fast.lanes_stepped == general.lanes_stepped == 4 * 20
+        assert fast.own_t.tolist() == general.own_t.tolist() and fast.free == general.free
+        assert fast.n_live() == general.n_live() == (4 if length < limit else 0)
+        # a 2-D Box observation is flattened: the same numbers as the flat one's
+        square = _counter_pool(length, obs_shape=(2, 1))
+        flat = jax.tree.leaves(_pool_run(square, limit)[0])
+        for a, b in zip(jax.tree.leaves(out), flat, strict=True):
+            np.testing.assert_array_equal(a, b)
+    finally:
+        for pool in (fast, general, square):
+            if pool is not None:
+                pool.close()
+
+
+def test_the_common_case_step_refuses_two_lanes_of_one_state():
+    pool = _counter_pool(1000)
+    try:
+        _, _, (key, env, t, obs) = _pool_run(pool, 50, steps=3)
+        twice = [0, 0]
+        with pytest.raises(HostEnvError, match="lane 1: .* does not match the env"):
+            pool.step(key[twice], env[twice], t[twice], obs[twice], np.zeros((2, 1), np.float32))
+    finally:
+        pool.close()
