@@ -137,8 +137,9 @@ def host_error(e: BaseException) -> str | None:
 class GymSpec:
     """How to build one host env and read what nsjax needs from it (picklable for workers).
 
-    ``make``: a Gymnasium id (built with ``gymnasium.make(make, **kwargs)``, its ``TimeLimit``
-    removed: ``envs.make`` owns the time limit) or a top-level constructor ``make(**kwargs)``.
+    ``make``: a Gymnasium id (built with ``gymnasium.make(make, disable_env_checker=True,
+    **kwargs)``, its ``TimeLimit`` removed: ``envs.make`` owns the time limit) or a top-level
+    constructor ``make(**kwargs)``.
     ``behavior(env) -> [2]``: the planar behaviour of the env's current state (top-level
     function of the unwrapped env; ``None``: the first two observation components).
     ``success(info) -> bool``: whether a step's info says the goal was reached (``None``: the
@@ -157,8 +158,9 @@ class GymSpec:
         import gymnasium as gym
 
         if isinstance(self.make, str):
-            # without the PassiveEnvChecker (it checks a first step and changes no number:
-            # ``envs.spec`` made and stepped the env through it once; a wrapper less per step)
+            # without Gymnasium's PassiveEnvChecker, a wrapper less on every step: it changes
+            # no number, and the env was made once with it (``envs.spec``'s probe) and has its
+            # contract checked at the run's start (``envs.check``)
             env = gym.make(self.make, **{"disable_env_checker": True, **self.kwargs})
             while isinstance(env, gym.wrappers.TimeLimit):  # gym.make puts it outermost
                 env = env.env
