@@ -464,14 +464,16 @@ class _Loop:
         _assign(rec.bests, p, best_p)
         entry: dict = {"policy": p, "last_iteration": self.meta["iteration"] - 1}
         if p < cfg.policies - 1 and self.trainer.ends_policy:
-            entry.update(self.end_terms(p, t))
+            entry.update(self.end_terms(p, t, best_p.actor))
         self.meta["policy_info"].append(entry)
         self.meta["events_done"] = k + 1
         self.save_checkpoint()
         self.hooks.kick()
 
-    def end_terms(self, p: int, t: float) -> dict:
-        """The terms' end of policy ``p`` (phase.json says it runs); their summary entries."""
+    def end_terms(self, p: int, t: float, best_actor: Any) -> dict:
+        """The terms' end of policy ``p`` (phase.json says it runs) with its last actors, or
+        its best one (``best_actor``, leaves ``[S, ...]``) under ``--archive-from best``; their
+        summary entries."""
         ends = self.meta.setdefault("policy_ends", [])  # earlier ends' times (progress only)
         n_pol = self.cfg.policies
         info = {
@@ -485,7 +487,11 @@ class _Loop:
             rundir.write_phase(self.run_path, info)
         self.hooks.phase(info)
         key = self.fold(self.run_keys_h, keys_lib.end_policy_fold(p))
-        self.state, end_m = self.fns.end(self.state, self.place.put(self.rec.recent), key)
+        actors = self.rec.recent  # leaves [S, n_actors, ...]
+        if self.cfg.archive.archive_from == "best":
+            n_actors = config_lib.archive_actors(self.cfg)
+            actors = jax.tree.map(lambda x: np.repeat(x[:, None], n_actors, 1), best_actor)
+        self.state, end_m = self.fns.end(self.state, self.place.put(actors), key)
         end_m = self.place.fetch(end_m)
         self.hooks.kick()
         end_s = time.perf_counter() - t

@@ -187,7 +187,14 @@ def _slots(
 
 def _trajectories(path: Path, tr: Any, seed: int, slots: list[int], inherited: int) -> tuple:
     """The chosen policies' evaluation trajectories ``(xy [K, T, 2], lengths [K])``: a policy's
-    of the source's seed, an inherited slot's the source's own ``--block`` copied."""
+    of the source's seed (its final one; under ``--archive-from best`` its best iteration's,
+    the actor its AE learned from), an inherited slot's the source's own ``--block`` copied."""
+    if rundir.read_config(path).archive.archive_from == "best":
+        its = rundir.read_summary(path)["seeds"][seed]["policy_best_iteration"]
+        tr = {
+            "policy_xy": tr["eval_xy"][:, its],
+            "policy_len": tr["eval_len"][:, its],
+        }
     xy = np.zeros((len(slots),) + tr["policy_xy"].shape[2:], np.float32)
     length = np.zeros((len(slots),), np.int32)
     if inherited:  # the trajectories its own --block copied

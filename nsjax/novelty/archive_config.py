@@ -21,6 +21,8 @@ ARCHIVE_PRECISIONS = ("auto", "float32", "bfloat16")
 #: the thesis's code's difference in the archive's AE windows (docs/THESIS.md "The thesis's
 #: code as options", issue 36)
 ARCHIVE_WINDOWS = ("episode", "stream")
+#: which of a policy's actors collect its AE's windows (``ArchiveConfig.archive_from``)
+ARCHIVE_FROM = ("last", "best")
 
 
 @dataclass(frozen=True)
@@ -35,6 +37,14 @@ class ArchiveConfig:
     archive_batches: int = _f(150, "linear AE minibatches after each policy (one pass)")
     archive_batch_size: int = _f(256, "windows per linear AE minibatch")
     archive_actors: int = _f(10, "collect the AE's windows with the policy's last this many actors")
+    archive_from: str = _f(
+        "last",
+        "which actors collect a policy's AE windows: last (its last --archive-actors actors, "
+        "the thesis) or best (its best-evaluated actor, the one train.py keeps, as many times): "
+        "the AE then learns the behaviour of the policy's best iteration, also when the final "
+        "actor fell back from it (docs/SELECTION.md)",
+        choices=ARCHIVE_FROM,
+    )
     alpha_init: float = _f(0.5, "initial (and reset) novelty weight alpha")
     alpha_step: float = _f(0.05, "alpha's step c per iteration")
     alpha_min: float = _f(0.1, "alpha resets to alpha_init when a step would reach this")

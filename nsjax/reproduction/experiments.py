@@ -578,9 +578,10 @@ EXPERIMENTS += _generality()
 SELECTION_SOURCE_SEED = {"maze": 2030, "swimmer": 2031}
 SELECTION_SEED = {"maze": 2028, "swimmer": 2029}
 #: the maze source's seed and its archived policies of each path, by the declared rule (the
-#: lowest source seed with a left and a right goal-reaching archived policy), read from
-#: sel-maze-source's eval.py before the runs that use them
-MAZE_SOURCE = {"seed": 0, "left": 1, "right": 2}
+#: lowest source seed whose archived policies 0 and 1 reach the goal by the left and the right
+#: path at their best iterations), read from sel-maze-source's eval.py before the runs that
+#: use them; ``block``: the one blocked (the left one)
+MAZE_SOURCE = {"seed": 0, "left": 0, "right": 1}
 
 
 def _sel_path(group: str, which: str, inside: bool) -> Callable[[dict], float | None]:
@@ -597,15 +598,17 @@ def _sel_path(group: str, which: str, inside: bool) -> Callable[[dict], float | 
     return _rate(get)
 
 
-def _sel_dist(group: str, k: int | None = None) -> Callable[[dict], float | None]:
-    """The mean over the seed's policies of the Frechet distance of its final trajectory to
-    ``group``'s chosen policy ``k`` (None: the nearest chosen one)."""
+def _sel_dist(
+    group: str, k: int | None = None, which: str = "final"
+) -> Callable[[dict], float | None]:
+    """The mean over the seed's policies of the Frechet distance of its ``which`` ("final",
+    "best") trajectory to ``group``'s chosen policy ``k`` (None: the nearest chosen one)."""
 
     def get(row: dict) -> float | None:
         sel = row.get("selection")
         if sel is None:
             return None
-        d = [min(p) if k is None else p[k] for p in sel[group]["final"]]
+        d = [min(p) if k is None else p[k] for p in sel[group][which]]
         return sum(d) / len(d)
 
     return get
@@ -637,22 +640,30 @@ def _selection() -> tuple[Experiment, ...]:
                 _sel_dist(group),
                 f"selection.per_seed[].{group}.final",
             ),
+            fig(
+                "Frechet distance to the nearest blocked policy (best, m)",
+                _sel_dist(group, None, "best"),
+                f"selection.per_seed[].{group}.best",
+            ),
         )
 
     def mimic_figs(group: str, side: str, j: int | None) -> tuple[Figure, ...]:
-        inside = _sel_path(group, "final", True) if j is None else _sel_side(side)
-        return (
-            fig(
-                f"runs whose final policy reaches the goal by the {side} path",
-                inside,
-                "selection.per_seed[].final_paths",
-            ),
-            fig(
-                f"Frechet distance to the chosen {side} policy (final, m)",
-                _sel_dist(group, j),
-                f"selection.per_seed[].{group}.final",
-            ),
-        )
+        out: tuple[Figure, ...] = ()
+        for which in ("final", "best"):
+            inside = _sel_path(group, which, True) if j is None else _sel_side(side, which)
+            out += (
+                fig(
+                    f"runs whose {which} policy reaches the goal by the {side} path",
+                    inside,
+                    f"selection.per_seed[].{which}_paths",
+                ),
+                fig(
+                    f"Frechet distance to the chosen {side} policy ({which}, m)",
+                    _sel_dist(group, j, which),
+                    f"selection.per_seed[].{group}.{which}",
+                ),
+            )
+        return out
 
     maze = ("--env", "maze")
     new = dict(seeds=10, quick_seeds=2, base_seed=SELECTION_SEED["maze"], thesis_code=False)
@@ -661,17 +672,17 @@ def _selection() -> tuple[Experiment, ...]:
         Experiment(
             "sel-maze-source",
             "selection",
-            "Deceptive Maze, the source (ae, 4 policies)",
-            maze + ("--novelty", "ae", "--policies", "4"),
+            "Deceptive Maze, the source (both, 3 policies, AEs of the best actors)",
+            maze + ("--novelty", "both", "--policies", "3", "--archive-from", "best"),
             (
                 fig(
-                    "distinct paths of the final policies",
-                    _key("distinct_paths"),
-                    "per_seed[].distinct_paths",
+                    "distinct paths of the policies' best iterations",
+                    _key("distinct_paths_best"),
+                    "per_seed[].distinct_paths_best",
                 ),
             ),
             quick=sel_q,
-            tiny=("--policies", "4"),  # an archive of 3 AEs at the tests' sizes too
+            tiny=("--policies", "3"),  # an archive of 2 AEs at the tests' sizes too
             seeds=4,
             quick_seeds=1,
             base_seed=SELECTION_SOURCE_SEED["maze"],
@@ -680,8 +691,8 @@ def _selection() -> tuple[Experiment, ...]:
         Experiment(
             "sel-maze-block",
             "selection",
-            "Deceptive Maze, ae --block the source",
-            maze + ("--novelty", "ae", "--policies", "1", "--block", maze_src) + at_k,
+            "Deceptive Maze, both --block the source's left policy",
+            maze + ("--novelty", "both", "--policies", "1", "--block", f"{maze_src}:{left}") + at_k,
             block_figs("block"),
             quick=sel_q,
             needs=("sel-maze-source",),
@@ -690,12 +701,12 @@ def _selection() -> tuple[Experiment, ...]:
         Experiment(
             "sel-maze-noblock",
             "selection",
-            "Deceptive Maze, ae without --block",
-            maze + ("--novelty", "ae", "--policies", "1"),
+            "Deceptive Maze, both without --block",
+            maze + ("--novelty", "both", "--policies", "1"),
             block_figs("against"),
             quick=sel_q,
             needs=("sel-maze-source",),
-            against=maze_src,
+            against=f"{maze_src}:{left}",
             against_seed=k,
             **new,
         ),
@@ -782,11 +793,11 @@ def _selection() -> tuple[Experiment, ...]:
     return tuple(exps)
 
 
-def _sel_side(side: str) -> Callable[[dict], float | None]:
-    """The final policy reaches the goal by ``side`` ("left", "right")."""
+def _sel_side(side: str, which: str = "final") -> Callable[[dict], float | None]:
+    """The ``which`` ("final", "best") policy reaches the goal by ``side`` ("left", "right")."""
 
     def get(row: dict) -> float | None:
-        paths = (row.get("selection") or {}).get("final_paths")
+        paths = (row.get("selection") or {}).get(f"{which}_paths")
         return None if paths is None else float(paths[0] == side)
 
     return _rate(get)
