@@ -357,3 +357,27 @@ def test_against_measures_a_run_that_chose_nothing_against_the_same_policies(tin
     assert d[0][1, 0] == pytest.approx(float(want), 1e-5)
     with pytest.raises(rundir.RunDirError, match="out of range"):
         selection_of(run, f"{tiny_ae_run}:7")
+
+
+def test_archive_from_best_trains_the_ae_on_the_kept_best_actor(tiny_ae_run, tmp_path):
+    """--archive-from best: policy 0's AE learns its best-evaluated actor's windows (not its
+    last actors'), and the chosen trajectory a --block or --against takes is that actor's
+    evaluation episode."""
+    from conftest import TINY_AE_ARGS
+
+    out = tmp_path / "best"
+    assert train.main([*TINY_AE_ARGS, "--archive-from", "best", "--out", str(out)]) == 0
+    last = rundir.load_params(tiny_ae_run, "archive")["params"]
+    best = rundir.load_params(out, "archive")["params"]
+    differs = [
+        not np.array_equal(np.asarray(a)[:, 0], np.asarray(b)[:, 0])
+        for a, b in zip(jax.tree.leaves(last), jax.tree.leaves(best), strict=True)
+    ]
+    assert any(differs)  # the same run but the AE's data: another AE
+    summary = rundir.read_summary(out)
+    tr = rundir.read_trajectories(out)
+    for s in range(2):
+        it = summary["seeds"][s]["policy_best_iteration"][0]
+        tree, info = selection.against(rundir.read_config(out), f"{out}:0", s)
+        np.testing.assert_array_equal(tree["xy"][0], tr["eval_xy"][s, it])
+        assert tree["len"][0] == tr["eval_len"][s, it] and info["policies"] == [0]
