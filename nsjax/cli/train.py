@@ -288,26 +288,24 @@ def _writes_files(ns: argparse.Namespace) -> bool:
     return devices.writes_files()
 
 
-def _sweep_options(ns: argparse.Namespace) -> dict:
-    """``nsjax.driver.launch.sweep``'s options from the flags."""
+def _run_options(ns: argparse.Namespace) -> dict:
+    """The options ``nsjax.driver.launch.sweep`` and ``train`` share, from the flags."""
     return {
         "progress": not ns.quiet,
-        "pin": ns.pin,
         "watchdog_s": ns.watchdog,
         "checkpoint_every": ns.checkpoint_every,
         "keep_checkpoints": ns.keep_checkpoints,
     }
+
+
+def _sweep_options(ns: argparse.Namespace) -> dict:
+    """``nsjax.driver.launch.sweep``'s options from the flags."""
+    return {**_run_options(ns), "pin": ns.pin}
 
 
 def _loop_options(ns: argparse.Namespace) -> dict:
     """``nsjax.driver.launch.train``'s options from the flags."""
-    return {
-        "progress": not ns.quiet,
-        "watchdog_s": ns.watchdog,
-        "checkpoint_every": ns.checkpoint_every,
-        "keep_checkpoints": ns.keep_checkpoints,
-        "devices": ns.devices,
-    }
+    return {**_run_options(ns), "devices": ns.devices}
 
 
 def _resume(ns: argparse.Namespace, argv: list[str]) -> int:
