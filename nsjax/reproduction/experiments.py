@@ -580,7 +580,8 @@ SELECTION_SEED = {"maze": 2028, "swimmer": 2029}
 #: the maze source's seed and its archived policies of each path, by the declared rule (the
 #: lowest source seed whose archived policies 0 and 1 reach the goal by the left and the right
 #: path at their best iterations), read from sel-maze-source's eval.py before the runs that
-#: use them; ``block``: the one blocked (the left one)
+#: use them (2026-12-24: seed 0, policy 0 left at its best iteration 25, policy 1 right at
+#: 197); the left one is blocked
 MAZE_SOURCE = {"seed": 0, "left": 0, "right": 1}
 
 
