@@ -632,7 +632,7 @@ def test_a_run_that_reads_another_is_picked_with_it_and_trained_after_it(tmp_pat
     picked = experiments.with_needs([block])
     assert [e.name for e in picked] == ["sel-maze-source", "sel-maze-block"]
     flags = experiments.train_flags(block, "full", None, 0, tmp_path)
-    assert flags[flags.index("--block") + 1] == f"{tmp_path}/sel-maze-source"
+    assert flags[flags.index("--block") + 1] == f"{tmp_path}/sel-maze-source:0"
     made = [jobs.Job(e, tmp_path / e.name, [], {}) for e in reversed(picked)]
     assert [[j.exp.name for j in w] for w in schedule.waves(made)] == [
         ["sel-maze-source"],
