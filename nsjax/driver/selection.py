@@ -118,13 +118,18 @@ def _from_source(cfg: RunConfig, group: str, obs_size: int) -> tuple[dict, dict]
     params = jax.tree.map(lambda x: np.asarray(x)[seed][np.asarray(slots, int)], archive["params"])
     check_fits(cfg, params, obs_size, f"{where} (seed {seed})")
     xy, length = _trajectories(path, src.trajectories, seed, slots, inherited)
-    info = {
+    return {"params": params, "xy": xy, "len": length}, _info(path, seed, slots, inherited)
+
+
+def _info(path: Path, seed: int, slots: list[int], inherited: int) -> dict[str, Any]:
+    """What was chosen: the source run, its seed, the policies (None: a slot the source's own
+    ``--block`` filled) and the archive slots."""
+    return {
         "run": str(path.resolve()),
         "seed": seed,
         "policies": [s - inherited if s >= inherited else None for s in slots],
         "slots": slots,
     }
-    return {"params": params, "xy": xy, "len": length}, info
 
 
 def _source_run(cfg: RunConfig, path: Path, where: str, window: bool = True) -> Any:
@@ -231,17 +236,9 @@ def against(cfg: RunConfig, spec: str, seed: int = 0) -> tuple[dict, dict]:
         inherited = blocked_count(path)
         slots = _slots(policies, count, inherited, where, path, src.config.policies)
         xy, length = _trajectories(path, src.trajectories, seed, slots, inherited)
-    except AgainstError:
-        raise
     except RunDirError as e:
         raise AgainstError(str(e)) from None
-    info = {
-        "run": str(path.resolve()),
-        "seed": seed,
-        "policies": [s - inherited if s >= inherited else None for s in slots],
-        "slots": slots,
-    }
-    return {"xy": xy, "len": length}, info
+    return {"xy": xy, "len": length}, _info(path, seed, slots, inherited)
 
 
 def choose(cfg: RunConfig, obs_size: int) -> Record | None:
