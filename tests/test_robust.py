@@ -111,6 +111,9 @@ def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
     assert p0["fastest"]["path"] == "left" and p0["fastest"]["success"] < 0.5
     assert r["distinct_paths_thesis"] == 2 and r["distinct_paths_thesis_robust"] == 1
     assert r["distinct_paths_robust"] == 0
+    # the run's best actor (iteration 1) is policy 0's best model: it succeeds robustly
+    assert r["robust_best"] == 1.0 and r["robust_best_held"] == 1.0
+    assert "best actor succeeds robustly: 1.00 [0.03, 1.00] of 1" in text
     assert res["aggregate"]["intervals"]["distinct_paths_thesis_robust"]["mean"] == 1.0
 
 
@@ -167,3 +170,41 @@ def test_a_model_that_missed_the_exact_start_counts_by_its_moved_starts():
     assert robust_lib.robust_path(["none", "none"], LR) == "none"
     assert robust_lib.counted_path({"path": "left", "robust_path": "right"}) == "left"
     assert robust_lib.counted_path({"path": "none", "robust_path": "right"}) == "right"
+
+
+def test_best_rate_is_the_rate_of_the_policy_model_saved_at_the_run_s_best_iteration():
+    """Seed rows by hand: two policies of 10 iterations; the run's best actor is policy 1's
+    best (iteration 12), or policy 0's final (9) when that was its best; else none re-run."""
+    table = [
+        {"final": {"iteration": 9, "success": 0.25}, "best": {"iteration": 3, "success": 0.75}},
+        {"final": {"iteration": 19, "success": 0.0}, "best": {"iteration": 12, "success": 0.5}},
+    ]
+    assert robust.best_rate(table, 12) == 0.5
+    assert robust.best_rate(table, 3) == 0.75
+    assert robust.best_rate(table, 9) == 0.25
+    assert robust.best_rate(table, 5) is None
+
+
+def test_robust_applies_to_an_env_with_a_goal_and_a_movable_start():
+    """Asked of the env's facts: the mazes with a goal (paths named or not), not the Open Maze
+    (no goal) nor a host env (no start nsjax.starts moves)."""
+    from nsjax.config import env_info
+
+    assert robust.applies(env_info("maze", "mjx")) and robust.applies(env_info("ls-hard", "mjx"))
+    assert not env_info("ls-hard", "mjx").outcomes  # no path classes: counts left out
+    assert not robust.applies(env_info("open-maze", "mjx"))
+    assert not robust.applies(envs.base.NSEnv)
+
+
+def test_the_generality_table_reads_robust_success_where_its_env_has_it():
+    """Its runs are evaluated with --robust; the figure is a rate of the seeds that have the
+    re-run (a MountainCar row has none: no rate, not a zero)."""
+    from nsjax.reproduction import experiments, report
+
+    gen = [e for e in experiments.EXPERIMENTS if e.table == "generality"]
+    assert len(gen) == 20 and all(e.robust == experiments.GENERALITY_ROBUST for e in gen)
+    fig = next(f for f in gen[0].figures if "robustly" in f.label)
+    rows = [{"robust_best_held": 1.0}, {"robust_best_held": 0.0}, {"robust_best_held": 1.0}]
+    ci = report.interval(fig, [fig.value(r) for r in rows])
+    assert (ci.mean, ci.n) == (2 / 3, 3) and 0.09 < ci.low < 0.1 and 0.99 < ci.high <= 1.0
+    assert report.interval(fig, [fig.value({}) for _ in range(3)]).n == 0

@@ -70,6 +70,8 @@ __all__ = [
     "NOISES",
     "ROBUST_LEVEL",
     "RobustEpisodes",
+    "applies",
+    "best_rate",
     "perturbed_starts",
     "robust_episodes",
     "robust_success",
@@ -136,32 +138,40 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
     the path most of its goal-reaching episodes from the moved starts took, success rate from
     ``n_starts`` perturbed starts) and the Table 12 counts with robust success,
     ``distinct_paths_robust`` (final policies) and ``distinct_paths_thesis_robust`` (any saved
-    model of a policy), a model counting for ``counted_path``; means with bootstrap intervals
-    in the aggregate."""
+    model of a policy), a model counting for ``counted_path``, where the env names its paths;
+    ``robust_best`` (the rate of the seed's best actor, ``best_rate``) and ``robust_best_held``
+    (1.0 when it succeeds robustly); means with bootstrap intervals and the rate of runs whose
+    best actor succeeds robustly (exact) in the aggregate."""
     from nsjax.analysis import policy as policy_lib
     from nsjax.analysis import stats
+    from nsjax.analysis.evaluation import read_summary
     from nsjax.driver import rundir
 
     cfg = run.config
     facts = policy_lib.run_facts(cfg)
-    if not (facts.outcomes and facts.start_noise and facts.has_success):
+    if not applies(facts):
         raise rundir.RunDirError(
-            f"--robust takes a run of an env with a goal, outcome classes and a start it can "
-            f"move (the Deceptive Maze); {run.path} is {cfg.env}"
+            f"--robust takes a run of an env with a goal and a start it can move (the mazes); "
+            f"{run.path} is {cfg.env}"
         )
     models = _robust_models(run)
     picks, actors = _picks(models, cfg.seeds, cfg.policies)
     rates, moved_paths = _from_moved_starts(cfg, facts, actors, n_starts, scale, noise)
+    summ = read_summary(run).seeds
+    ok = lambda m: m["success"] >= ROBUST_LEVEL
     for r in result["per_seed"]:
         table = _seed_models(run, facts, r["seed"], picks, rates, moved_paths)
-        ok = lambda m: m["success"] >= ROBUST_LEVEL
-        finals = [counted_path(m["final"]) for m in table if ok(m["final"])]
-        anys = [counted_path(m) for t in table for m in t.values() if ok(m)]
-        r.update(
-            robust_models=table,
-            distinct_paths_robust=policy_lib.distinct_outcomes(facts, finals),
-            distinct_paths_thesis_robust=policy_lib.distinct_outcomes(facts, anys),
-        )
+        best_it = int(summ[r["seed"]].best_iteration) if r["seed"] < len(summ) else -1
+        rate = best_rate(table, best_it)
+        held = None if rate is None else float(rate >= ROBUST_LEVEL)
+        r.update(robust_models=table, robust_best=rate, robust_best_held=held)
+        if facts.outcomes:  # the Table 12 counts: the env names its paths
+            finals = [counted_path(m["final"]) for m in table if ok(m["final"])]
+            anys = [counted_path(m) for t in table for m in t.values() if ok(m)]
+            r.update(
+                distinct_paths_robust=policy_lib.distinct_outcomes(facts, finals),
+                distinct_paths_thesis_robust=policy_lib.distinct_outcomes(facts, anys),
+            )
     agg = result["aggregate"]
     agg["robust"] = {
         "starts": n_starts,
@@ -170,8 +180,31 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
         "level": ROBUST_LEVEL,
         "models": sorted(models),
     }
-    for name in ("distinct_paths_robust", "distinct_paths_thesis_robust"):
+    names = ("distinct_paths_robust", "distinct_paths_thesis_robust") if facts.outcomes else ()
+    for name in names:
         agg["intervals"][name] = stats.as_dict(stats.mean_ci([r[name] for r in result["per_seed"]]))
+    held = [r["robust_best_held"] for r in result["per_seed"]]
+    if any(h is not None for h in held):  # runs whose best actor succeeds robustly: a rate
+        agg["intervals"]["robust_best"] = stats.as_dict(stats.rate_ci(held))
+
+
+def applies(facts: Any) -> bool:
+    """Whether ``robust`` can re-run an env's saved actors: it has a goal and a start that
+    ``nsjax.starts`` may move (``envs.base.NSEnv``'s facts ``has_success``, ``start_noise``)."""
+    return bool(facts.start_noise and facts.has_success)
+
+
+def best_rate(table: list[dict[str, Any]], best_iteration: int) -> float | None:
+    """The robust success rate of a seed's best actor (train.py's ``checkpoints/best``, the best
+    over its policies at ``best_iteration`` of the whole run) from its ``robust_models``
+    ``table`` (per policy: model name -> iteration, success, ...): the policy model saved at
+    that iteration, None when no re-run model is it."""
+    for t in table:
+        for name in ("best", "final"):
+            m = t.get(name)
+            if m is not None and m["iteration"] == best_iteration:
+                return m["success"]
+    return None
 
 
 def _picks(models: dict[str, tuple[Any, list[list[int]]]], n_s: int, n_p: int) -> tuple[list, Any]:
@@ -220,6 +253,8 @@ def _from_moved_starts(
     # whose recorded episode, from the exact start, missed the goal)
     moved_paths = [
         robust_path(policy_lib.outcomes_of(facts, np.swapaxes(xy, 0, 1), lens), facts.outcomes)
+        if facts.outcomes
+        else "none"  # an env without outcome classes names no path
         for xy, lens in zip(episodes.xy, episodes.length, strict=True)
     ]
     return rates, moved_paths

@@ -148,8 +148,16 @@ def robust(result: dict[str, Any]) -> list[str]:
         for p, t in enumerate(r["robust_models"]):
             got = [f"{n} {m['path'][0]} {m['success']:.2f}" for n, m in t.items()]
             cells.append(f"p{p}: " + ", ".join(got))
-        lines.append(f"  seed {r['seed']}: " + "; ".join(cells))
+        lines.append(f"  seed {r['seed']}: best {_fmt(r['robust_best'])}; " + "; ".join(cells))
     iv = result["aggregate"]["intervals"]
+    if "robust_best" in iv:
+        b = iv["robust_best"]
+        lines.append(
+            f"runs whose best actor succeeds robustly: {b['mean']:.2f} "
+            f"[{b['low']:.2f}, {b['high']:.2f}] of {b['n']} (exact 95% interval)"
+        )
+    if "distinct_paths_robust" not in iv:  # an env without outcome classes: no path counts
+        return lines
     lines.append(
         "distinct successful paths with robust success: final policies "
         f"{iv['distinct_paths_robust']['mean']:.2f} [{iv['distinct_paths_robust']['low']:.1f}, "

@@ -69,9 +69,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         type=int,
         default=0,
         metavar="N",
-        help="maze: re-run each counted model (each policy's final, best, fastest and last "
-        "goal-reaching actor, as saved) from N starts perturbed by --robust-scale and report its "
-        "success rate and the Table 12 counts with robust success (at least half the starts)",
+        help="an env with a goal and a start it can move (the mazes): re-run each counted model "
+        "(each policy's final, best, fastest and last goal-reaching actor, as saved) from N "
+        "starts perturbed by --robust-scale and report its success rate, the run's best actor's "
+        "and, where the env names its paths, the Table 12 counts with robust success (at least "
+        "half the starts)",
     )
     p.add_argument(
         "--robust-scale",

@@ -99,6 +99,7 @@ class Experiment:
     seeds: int = 5
     quick_seeds: int = 2
     ik_sampled: int = 0  # eval.py --ik-sampled (UR5)
+    robust: int = 0  # eval.py --robust N where the env allows it (a goal, a start it can move)
     threshold: float = 2.5  # eval.py --threshold
     base_seed: int | None = None  # its own --seed, named before its runs (None: the command's)
     #: whether the thesis-code arm has a run of its own (``in_arm``); False for an experiment
@@ -125,6 +126,8 @@ def _best_at_goal(row: dict) -> float | None:
 #: the generality table's seeds, fold_in(key(GENERALITY_SEED), 0..9): named in docs/RESULTS.md
 #: ("Generality") before its runs, used to choose nothing
 GENERALITY_SEED = 2027
+#: eval.py --robust of the generality table's runs: the best policy re-run from 32 starts
+GENERALITY_ROBUST = 32
 
 #: the generality table's tasks (docs/RESULTS.md "Generality"): each with the same thesis
 #: hyperparameters; its episode length and iterations are the env's declared defaults
@@ -176,6 +179,15 @@ def _generality_figures() -> tuple[Figure, ...]:
             "per_seed[].first_success_train",
         ),
         Figure(
+            f"runs whose best policy succeeds robustly (of {GENERALITY_ROBUST} starts moved "
+            "0.1 mm; mazes)",
+            _rate(_key("robust_best_held")),
+            None,
+            "-",
+            src,
+            "per_seed[].robust_best_held",
+        ),
+        Figure(
             "cells visited by the evaluation trajectories",
             _key("coverage_trajectories"),
             None,
@@ -209,6 +221,7 @@ def _generality() -> tuple[Experiment, ...]:
             quick_seeds=2,
             base_seed=GENERALITY_SEED,
             thesis_code=False,  # the thesis's settings on new tasks: one arm
+            robust=GENERALITY_ROBUST,
         )
         for task, env, title in GENERALITY_TASKS
         for mode, extra in GENERALITY_MODES

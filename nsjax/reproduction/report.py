@@ -23,7 +23,7 @@ ROOT = Path(__file__).resolve().parents[2]
 def evaluate_job(job: Job, plots: bool = True) -> dict:
     """eval.py on the job's run directory: eval.json and the figures written into it; returns
     the result (``RunDirError`` when the directory is damaged)."""
-    from nsjax.analysis import evaluation, figures
+    from nsjax.analysis import evaluation, figures, policy, robust
     from nsjax.driver import rundir
 
     run = rundir.load(job.path)
@@ -31,6 +31,8 @@ def evaluate_job(job: Job, plots: bool = True) -> dict:
     result = evaluation.evaluate(
         run, job.exp.threshold, job.exp.ik_sampled, against, job.exp.against_seed
     )
+    if job.exp.robust and robust.applies(policy.run_facts(run.config)):  # eval.py --robust N
+        robust.robust(run, result, job.exp.robust, robust.DEFAULT_SCALE, "uniform")
     result["figures"] = figures.write_figures(run, result, job.path) if plots else []
     evaluation.write_json(result, job.path)
     return result
