@@ -513,6 +513,37 @@ def test_list_names_both_arms_and_a_bad_arm_is_refused(tmp_path, capsys):
     assert not out.exists()
 
 
+def test_each_difference_alone_is_an_arm_of_its_own(tmp_path, capsys):
+    """The arms of one difference (issue 36): each puts in its flags only, where its term is
+    in the mode (the archive's into ae and both, the LSTM-AE's into lstm and both); several
+    arms in one command list each experiment's runs in order, under names of their own."""
+    exps = {e.name: e for e in experiments.EXPERIMENTS}
+    both, ae, lstm = exps["maze-both-p2"], exps["maze-ae-p5"], exps["open-lstm-fit"]
+    added = lambda e, arm: [
+        f for f in experiments.in_arm(e, arm).flags[len(e.flags) :]
+    ]  # (override appends the flags the experiment does not have)
+    assert added(both, "lstm-window") == ["--lstm-score-window", "thesis"]
+    assert added(both, "lstm-adam") == ["--lstm-optimizer", "fresh"]
+    assert added(ae, "archive-stream") == ["--archive-windows", "stream"]
+    assert list(experiments.in_arm(ae, "code-stats").flags) == list(exps["maze-ae-p5-code"].flags)
+    assert experiments.in_arm(lstm, "archive-stream") is None  # no archive in lstm
+    assert experiments.in_arm(ae, "lstm-adam") is None and experiments.in_arm(lstm, "lstm-adam")
+    assert experiments.in_arm(both, "archive-stream").name == "maze-both-p2-archive-stream"
+    assert report._default_name("maze-both-p2-lstm-window") == "maze-both-p2"
+    assert report._default_name("open-lstm-fit-thesis-code") == "open-lstm-fit"
+    out = tmp_path / "never"
+    argv = ["--only", "maze-both-p2", "--arm", "thesis-code", "archive-stream", "lstm-adam"]
+    assert reproduce.main(argv + ["--list", "--out", str(out)]) == 0
+    listed = [line.split()[1] for line in capsys.readouterr().out.splitlines()]
+    assert listed == [
+        "maze-both-p2",
+        "maze-both-p2-thesis-code",
+        "maze-both-p2-archive-stream",
+        "maze-both-p2-lstm-adam",
+    ]
+    assert not out.exists()
+
+
 def test_a_report_of_two_arms_puts_them_side_by_side(tmp_path):
     """``write_report`` with ``arms``: one line per figure, each arm's mean, interval and
     seeds in its own column; an experiment with no thesis-code run says so."""

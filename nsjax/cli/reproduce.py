@@ -13,8 +13,9 @@ suite's children (each resumable) and exits 143 (``suite.term_as_exit``).
 Profiles: ``full`` (the thesis's sizes, hours on a 2-core CPU), ``--quick`` (smaller sizes,
 labelled as such in the report: checks that everything runs) and a hidden ``--tiny`` (the
 tests' sizes). ``--arm thesis-code`` adds to each chosen experiment its thesis-code run
-(``experiments.in_arm``: the thesis's code's differences, in ``<out>/<name>-thesis-code``),
-in any profile; the report puts the two arms side by side.
+(``experiments.in_arm``: the thesis's code's differences, in ``<out>/<name>-thesis-code``), and
+``--arm code-stats archive-stream lstm-window lstm-adam`` its runs with one difference each, in
+any profile; the report puts the arms side by side.
 """
 
 from __future__ import annotations
@@ -121,14 +122,17 @@ def _add_executor_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--arm",
+        nargs="+",
         choices=ARMS,
-        default="default",
+        default=["default"],
+        metavar="ARM",
         help="default: the experiments as listed; thesis-code: each also with the thesis's "
         "code's differences (issue 20's code arm, --archive-windows stream, --lstm-score-window "
         "thesis, --lstm-optimizer fresh, the UR5's --ur5-base thesis and "
-        "--ur5-collision-penalty 500; those that apply to its mode and env), in a run "
-        "directory of its own (<name>-thesis-code), the report showing the two arms side by "
-        "side (docs/THESIS.md)",
+        "--ur5-collision-penalty 500; those that apply to its mode and env); code-stats, "
+        "archive-stream, lstm-window, lstm-adam: each with one of them alone (where it applies). "
+        "Several arms at once; each arm's run in a directory of its own (<name>-<arm>), the "
+        "report showing the arms side by side (docs/THESIS.md)",
     )
     p.add_argument(
         "--executor",
@@ -176,8 +180,9 @@ def main(argv: list[str] | None = None) -> int:
     chosen = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]
     chosen = with_needs(chosen)  # and the runs they read (a selection run's source)
     exps = list(chosen)
-    if ns.arm != "default":  # each experiment, then its run in the other arm where it has one
-        exps = [x for e in chosen for x in (e, in_arm(e, ns.arm)) if x is not None]
+    arms = [a for a in dict.fromkeys(ns.arm) if a != "default"]
+    if arms:  # each experiment, then its run in each other arm where it has one
+        exps = [x for e in chosen for x in (e, *(in_arm(e, a) for a in arms)) if x is not None]
     bad = _set_report(ns, out, profile, chosen)
     if bad:
         return _bad(bad)

@@ -5,9 +5,10 @@
 ``--only`` picks; ``train_flags`` gives an experiment's train.py flags for a profile (``full``:
 the thesis's sizes, ``quick``: smaller, ``tiny``: the tests').
 
-``ARMS``: the default arm (the flags above) and ``thesis-code``, the same experiments with the
+``ARMS``: the default arm (the flags above), ``thesis-code``, the same experiments with the
 thesis's code's differences (``in_arm``: issue 20's code arm plus issue 36's options, the ones
-that apply to the experiment's novelty mode and env), each in a run directory of its own.
+that apply to the experiment's novelty mode and env), and one arm per difference alone
+(``DIFFERENCE_MODE``), each in a run directory of its own.
 """
 
 from __future__ import annotations
@@ -252,21 +253,33 @@ CODE_ARM = ("--alpha-fitness", "mixed", "--alpha-reset", "code", "--novelty-stat
 CODE_ARM += ("--no-archive-sampled", "--no-archive-shuffle")
 
 
-#: the arms of ``python -m nsjax.reproduce --arm`` (``in_arm``)
-ARMS = ("default", "thesis-code")
-#: a thesis-code run's directory and experiment name: the default's with this suffix
-ARM_SUFFIX = {"default": "", "thesis-code": "-thesis-code"}
 #: the thesis-code arm's flags (docs/THESIS.md "The thesis's code as options"), by the novelty
 #: mode whose term they change and by env: the archive's (the code arm and its stream windows)
 #: and the LSTM-AE's (the scored window, a fresh Adam per training call); the UR5's base and
 #: collisions. The counting rules are the evaluation's, in every arm's report
-THESIS_CODE_ARCHIVE = CODE_ARM + ("--archive-windows", "stream")
-THESIS_CODE_LSTM = ("--lstm-score-window", "thesis", "--lstm-optimizer", "fresh")
+ARCHIVE_STREAM = ("--archive-windows", "stream")
+LSTM_WINDOW = ("--lstm-score-window", "thesis")
+LSTM_ADAM = ("--lstm-optimizer", "fresh")
+THESIS_CODE_ARCHIVE = CODE_ARM + ARCHIVE_STREAM
+THESIS_CODE_LSTM = LSTM_WINDOW + LSTM_ADAM
 THESIS_CODE_MODE = {
     "ae": THESIS_CODE_ARCHIVE,
     "lstm": THESIS_CODE_LSTM,
     "both": THESIS_CODE_ARCHIVE + THESIS_CODE_LSTM,
 }
+#: the arms of one difference each (issue 36: which difference moves which figure), by the
+#: novelty mode it applies to; the UR5's differences are run together only (thesis-code)
+DIFFERENCE_MODE = {
+    "code-stats": {"ae": CODE_ARM, "both": CODE_ARM},
+    "archive-stream": {"ae": ARCHIVE_STREAM, "both": ARCHIVE_STREAM},
+    "lstm-window": {"lstm": LSTM_WINDOW, "both": LSTM_WINDOW},
+    "lstm-adam": {"lstm": LSTM_ADAM, "both": LSTM_ADAM},
+}
+#: the arms of ``python -m nsjax.reproduce --arm`` (``in_arm``): the default, the thesis's
+#: code (every difference that applies) and each difference alone
+ARMS = ("default", "thesis-code", *DIFFERENCE_MODE)
+#: an arm's run directory and experiment name: the default's with this suffix
+ARM_SUFFIX = {"default": ""} | {a: f"-{a}" for a in ARMS[1:]}
 THESIS_CODE_ENV = {"ur5": ("--ur5-base", "thesis", "--ur5-collision-penalty", "500")}
 
 
@@ -881,15 +894,24 @@ def thesis_code_flags(exp: Experiment) -> tuple[str, ...]:
     return THESIS_CODE_MODE.get(mode or "", ()) + THESIS_CODE_ENV.get(env or "", ())
 
 
+def arm_flags(exp: Experiment, arm: str) -> tuple[str, ...]:
+    """The flags ``arm`` puts into ``exp``: ``thesis_code_flags`` for ``thesis-code``, the one
+    difference of the others where it applies to its novelty mode (``DIFFERENCE_MODE``)."""
+    if arm == "thesis-code":
+        return thesis_code_flags(exp)
+    return DIFFERENCE_MODE[arm].get(_value(exp.flags, "--novelty") or "", ())
+
+
 def in_arm(exp: Experiment, arm: str) -> Experiment | None:
-    """``exp`` in ``arm``: itself in the default arm; in ``thesis-code`` the same experiment
-    with ``thesis_code_flags`` put in, named (and stored) with ``ARM_SUFFIX``; None when none
-    applies (fitness alone) or its run would be another's (``Experiment.thesis_code``)."""
+    """``exp`` in ``arm``: itself in the default arm; in another the same experiment with
+    ``arm_flags`` put in, named (and stored) with ``ARM_SUFFIX``; None when none applies
+    (fitness alone, an ``lstm`` run in an archive arm) or its run would be another's
+    (``Experiment.thesis_code``)."""
     if arm not in ARMS:
         raise ValueError(f"--arm {arm}: choose one of {', '.join(ARMS)}")
     if arm == "default":
         return exp
-    extra = thesis_code_flags(exp)
+    extra = arm_flags(exp, arm)
     if not extra or not exp.thesis_code:
         return None
     return dataclasses.replace(

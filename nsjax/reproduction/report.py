@@ -109,6 +109,14 @@ def interval(fig, per_seed: list) -> Any:
     return stats.mean_ci(per_seed)
 
 
+def _default_name(name: str) -> str:
+    """The default arm's experiment of run ``name`` (its arm's ``ARM_SUFFIX`` taken off)."""
+    for suffix in sorted(filter(None, ARM_SUFFIX.values()), key=len, reverse=True):
+        if name.endswith(suffix):
+            return name.removesuffix(suffix)
+    return name
+
+
 def recompute_intervals(report: dict) -> int:
     """Each row of ``report`` (a REPRODUCTION.json) given its interval anew from its per-seed
     values by today's ``interval``, the runs not needed; returns the rows changed. A row whose
@@ -118,7 +126,7 @@ def recompute_intervals(report: dict) -> int:
     by_name = {e.name: e for e in EXPERIMENTS}
     changed = 0
     for row in report["rows"]:
-        exp = by_name.get(row["experiment"].removesuffix(ARM_SUFFIX["thesis-code"]))
+        exp = by_name.get(row.get("default_experiment") or _default_name(row["experiment"]))
         figs = [
             f
             for f in (exp.figures if exp else ())
@@ -321,12 +329,14 @@ def _notes(report: dict) -> list[str]:
         "run's compile + training seconds (summary.json).",
         "",
     ]
-    if len(report.get("arms", ["default"])) > 1:
+    arms = report.get("arms", ["default"])
+    if len(arms) > 1:
+        others = ", ".join(f"`{a}`" for a in arms[1:])
         lines += [
             "Arms side by side: `default` (the flags of each command without a suffix) and "
-            "`thesis-code` (`--arm thesis-code`: the same experiment with the thesis's code's "
-            'differences that apply to it, run `<name>-thesis-code`; docs/THESIS.md "The '
-            "thesis's code as options\"); runs and walls are given per arm.",
+            f"{others} (`--arm`: the same experiment with the thesis's code's differences that "
+            "apply to it, `thesis-code` all of them, each other arm one, run `<name>-<arm>`; "
+            'docs/THESIS.md "The thesis\'s code as options"); runs and walls are given per arm.',
             "",
         ]
     return lines
