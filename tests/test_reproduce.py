@@ -671,3 +671,43 @@ def test_a_run_that_reads_another_is_picked_with_it_and_trained_after_it(tmp_pat
     ]
     free = [jobs.Job(e, tmp_path / e.name, [], {}) for e in experiments.EXPERIMENTS[:3]]
     assert schedule.waves(free) == [free]  # nothing needed: one wave
+
+
+def test_the_generality_table_draws_a_coverage_figure_per_task(tmp_path, monkeypatch):
+    """``report.coverage_figures``: one figure per task, a curve per mode (labelled with its
+    policies), from each run's per-seed coverage curves; a run without curves is left out."""
+    from nsjax.analysis import plots
+
+    exps = {e.name: e for e in experiments.EXPERIMENTS}
+    drawn = {}
+    monkeypatch.setattr(
+        plots, "plot_coverage_comparison", lambda c, path: drawn.setdefault(path.name, c)
+    )
+    row = lambda *c: {"coverage_trajectories_curve": np.asarray(c)}
+    results = [
+        (
+            jobs.Job(exps["gen-ls-hard-none"], tmp_path, [], {}),
+            {"per_seed": [row(1, 2), row(1, 3)]},
+        ),
+        (jobs.Job(exps["gen-ls-hard-ae"], tmp_path, [], {}), {"per_seed": [row(2, 5), row(2, 4)]}),
+        (jobs.Job(exps["gen-maze-knn"], tmp_path, [], {}), {"per_seed": [row(1, 1), row(1, 2)]}),
+        (jobs.Job(exps["gen-mountaincar-knn"], tmp_path, [], {}), {"per_seed": [{}]}),
+        (jobs.Job(exps["maze-lstm"], tmp_path, [], {}), {"per_seed": [row(1, 1)]}),
+    ]
+    paths = report.coverage_figures(results, tmp_path)
+    assert paths == {
+        "generality": [
+            str(tmp_path / "generality-ls-hard-coverage.png"),
+            str(tmp_path / "generality-maze-coverage.png"),
+        ]
+    }
+    hard = drawn["generality-ls-hard-coverage.png"]
+    assert list(hard) == ["none", "ae, 2 policies"]
+    np.testing.assert_array_equal(np.asarray(hard["ae, 2 policies"]), [[2, 5], [2, 4]])
+    assert list(drawn["generality-maze-coverage.png"]) == ["knn"]
+    # the report shows them under their table
+    rep = json.loads(docblocks.REPORT.read_text())
+    rows = [dict(r, table="generality") for r in rep["rows"][:1]]
+    report.write_report(dict(rep, rows=rows, table_figures=paths), tmp_path / "R.md")
+    md = (tmp_path / "R.md").read_text()
+    assert f"![generality-maze-coverage]({tmp_path / 'generality-maze-coverage.png'})" in md

@@ -113,6 +113,9 @@ class Experiment:
     needs: tuple[str, ...] = ()
     against: str = ""  # eval.py --against RUN[:POLICY,...] (``{out}`` as in flags)
     against_seed: int = 0  # eval.py --against-seed
+    #: the comparison figure (``<out>/<name>.png``) its coverage curve goes into beside the
+    #: others' of that name, labelled by its mode (``report.coverage_figures``); "" for none
+    coverage_figure: str = ""
 
     def is_archive(self) -> bool:
         return any(m in self.flags for m in ("ae", "both"))
@@ -223,6 +226,7 @@ def _generality() -> tuple[Experiment, ...]:
             base_seed=GENERALITY_SEED,
             thesis_code=False,  # the thesis's settings on new tasks: one arm
             robust=GENERALITY_ROBUST,
+            coverage_figure=f"generality-{task}-coverage",
         )
         for task, env, title in GENERALITY_TASKS
         for mode, extra in GENERALITY_MODES
@@ -886,6 +890,12 @@ def _value(flags: Sequence[str], name: str) -> str | None:
         if g[0] == name and len(g) > 1:
             return g[1]
     return None
+
+
+def mode_label(exp: Experiment) -> str:
+    """``exp``'s novelty mode as a figure's label (``ae``, ``ae, 2 policies``)."""
+    mode, policies = _value(exp.flags, "--novelty") or "none", _value(exp.flags, "--policies")
+    return mode if policies in (None, "1") else f"{mode}, {policies} policies"
 
 
 def thesis_code_flags(exp: Experiment) -> tuple[str, ...]:

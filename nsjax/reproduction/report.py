@@ -38,6 +38,29 @@ def evaluate_job(job: Job, plots: bool = True) -> dict:
     return result
 
 
+def coverage_figures(results: list[tuple[Job, dict]], out: Path) -> dict[str, list[str]]:
+    """The suite's comparison figures: for each ``Experiment.coverage_figure`` name, the
+    evaluation-trajectory coverage against iterations of its runs (``results``: each job with
+    eval.py's result), a mode each (``plots.plot_coverage_comparison``), written to
+    ``out/<name>.png``; returns the paths written, by table."""
+    from nsjax.analysis import plots
+    from nsjax.reproduction.experiments import mode_label
+
+    groups: dict[tuple[str, str], dict[str, Any]] = {}
+    for job, result in results:
+        rows = result["per_seed"]
+        if job.exp.coverage_figure and rows and "coverage_trajectories_curve" in rows[0]:
+            curves = [r["coverage_trajectories_curve"] for r in rows]
+            key = (job.exp.table, job.exp.coverage_figure)
+            groups.setdefault(key, {})[mode_label(job.exp)] = curves
+    paths: dict[str, list[str]] = {}
+    for (table, name), curves in groups.items():
+        path = out / f"{name}.png"
+        plots.plot_coverage_comparison(curves, path=path)
+        paths.setdefault(table, []).append(str(path))
+    return paths
+
+
 def seed_rows(result: dict) -> list[dict]:
     """eval.py's per-seed rows, each with its seed's selection row (``--block``, ``--mimic``,
     ``--against``: ``nsjax.analysis.selection``) under ``"selection"`` where the run has one."""
@@ -353,6 +376,8 @@ def _tables(report: dict) -> list[str]:
         lines += [f"## {heading}", ""]
         lines += _side_by_side(rows, arms) if len(arms) > 1 else _one_arm(rows)
         lines.append("")
+        for fig in report.get("table_figures", {}).get(table, []):
+            lines += [f"![{Path(fig).stem}]({fig})", ""]
         for cmd in dict.fromkeys(r["command"] for r in rows):
             lines.append(f"    {cmd}")
         lines.append("")

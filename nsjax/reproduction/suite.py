@@ -22,7 +22,13 @@ from nsjax.driver.provenance import commit, machine
 from nsjax.reproduction import docblocks
 from nsjax.reproduction.experiments import ARMS, TABLES
 from nsjax.reproduction.jobs import Job, move_aside
-from nsjax.reproduction.report import ROOT, evaluate_job, figure_rows, write_report
+from nsjax.reproduction.report import (
+    ROOT,
+    coverage_figures,
+    evaluate_job,
+    figure_rows,
+    write_report,
+)
 from nsjax.reproduction.schedule import train_all, waves
 
 #: set once SIGTERM arrived (``term_as_exit``)
@@ -99,7 +105,7 @@ def run(
         failed = [j for j in failed if j not in retry] + train_all(
             retry, procs, cache, out / "logs", say, train_here, make_pool
         )
-    rows, done = [], []
+    rows, done, results = [], [], []
     for job in jobs:
         if job in failed:
             continue
@@ -109,6 +115,10 @@ def run(
             continue
         rows += figure_rows(job, result, profile)
         done.append(job)
+        results.append((job, result))
+    table_figures = coverage_figures(results, out) if plots else {}
+    for path in (p for ps in table_figures.values() for p in ps):
+        say(f"wrote {path}")
     report = {
         "profile": profile,
         "command": command,
@@ -123,6 +133,7 @@ def run(
         "tables": sorted({j.exp.table for j in jobs}, key=list(TABLES).index),
         "arms": sorted({j.exp.arm for j in jobs}, key=list(ARMS).index),
         "rows": rows,
+        "table_figures": table_figures,  # each table's comparison figures (coverage)
     }
     js = write_report(report, Path(report_path))
     say(
