@@ -17,8 +17,10 @@ import numpy as np
 import pytest
 from conftest import AE_TINY, TINY
 
+import envs.facts
 from nsjax.analysis import frechet
 from nsjax.analysis.evaluation import evaluate
+from nsjax.analysis.selection import box_share
 from nsjax.analysis.selection import selection as selection_of
 from nsjax.cli import train
 from nsjax.config import ArchiveConfig, LSTMConfig, RunConfig, SelectionConfig, parse_choice
@@ -250,6 +252,18 @@ def test_the_evaluation_labels_paths_where_the_env_classifies(tmp_path):
     assert s1["final_paths"] == ["left"] and s1["block"]["final"][0][0] == 0.0
     assert sel["aggregate"]["block"]["final_in_chosen"] == 1
     assert sel["aggregate"]["block"]["best_in_chosen"] == 1  # seed 1's best is "none"
+    # the maze declares a dead end: where the chosen and the final behaviours spend their steps
+    want = box_share(xy[None], [n], envs.facts.MAZE_DEAD_END)
+    assert sel["groups"]["block"]["dead_end_share"] == want.tolist()
+    assert len(s0["final_dead_end_share"]) == 1 and 0 <= sel["final_dead_end_share"] <= 1
+
+
+def test_box_share_counts_the_valid_steps_inside_by_hand():
+    xy = np.asarray(
+        [[[0, 0], [0, -1], [2, 2], [0.5, 0.5]], [[0, 0], [5, 5], [0, 0], [0, 0]]], np.float32
+    )
+    got = box_share(xy, [4, 2], ((-0.5, 0.5), (-1.5, 0.5)))
+    np.testing.assert_allclose(got, [3 / 4, 1 / 2])  # an edge counts; steps past the end do not
 
 
 def test_choices_parse():

@@ -47,6 +47,18 @@ def frechet_to(xy: Any, lengths: Any, chosen_xy: Any, chosen_len: Any) -> Any:
     )
 
 
+def box_share(xy: Any, lengths: Any, box: Any) -> Any:
+    """``[N]``: the share of each trajectory's valid steps (``xy [N, T, 2]``, ``lengths [N]``)
+    that lie in ``box = ((x0, x1), (y0, y1))`` (edges included); 0 for an empty one."""
+    import numpy as np
+
+    xy, lengths = np.asarray(xy, np.float64), np.asarray(lengths, int)
+    (x0, x1), (y0, y1) = box
+    inside = (xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0) & (xy[..., 1] <= y1)
+    valid = np.arange(xy.shape[1])[None, :] < lengths[:, None]
+    return (inside & valid).sum(axis=1) / np.maximum(lengths, 1)
+
+
 def selection(run, against: str = "", against_seed: int = 0) -> dict[str, Any] | None:
     """For a loaded ``rundir.Run`` made with ``--block`` or ``--mimic``, or any run with
     ``against`` (``RUN[:POLICY,...]``, the policies of seed ``against_seed`` of an earlier
@@ -57,7 +69,10 @@ def selection(run, against: str = "", against_seed: int = 0) -> dict[str, Any] |
     distances, "final_in_chosen", "best_in_chosen": [P] bools or None}}], "aggregate": {group:
     {"final_min_mean", "best_min_mean": each policy's distance to its nearest chosen one,
     averaged over seeds and policies; "final_in_chosen", "best_in_chosen": how many
-    policies' path is a chosen one's, or None}}}``; None for a run that chose nothing."""
+    policies' path is a chosen one's, or None}}}``; where the env declares a ``dead_end``,
+    the share of each chosen trajectory's steps in it (``groups[g]["dead_end_share"] [K]``) and
+    of each final one's (``per_seed[]["final_dead_end_share"] [P]``, its mean over seeds and
+    policies in ``"final_dead_end_share"``); None for a run that chose nothing."""
     import numpy as np
 
     from nsjax.analysis import policy as policy_lib
@@ -79,6 +94,8 @@ def selection(run, against: str = "", against_seed: int = 0) -> dict[str, Any] |
     for group, tree in trees.items():
         c_xy, c_len = np.asarray(tree["xy"]), np.asarray(tree["len"])
         groups[group] = {**info[group], "paths": label(c_xy, c_len)}
+        if facts.dead_end is not None:  # where the chosen behaviours spend their steps
+            groups[group]["dead_end_share"] = box_share(c_xy, c_len, facts.dead_end).tolist()
         flat = lambda a: a.reshape((s_n * p_n,) + a.shape[2:])
         dists[group] = {
             "final": frechet_to(flat(xy), flat(lengths), c_xy, c_len).reshape(s_n, p_n, -1),
@@ -99,7 +116,14 @@ def selection(run, against: str = "", against_seed: int = 0) -> dict[str, Any] |
         }
         for g, d in dists.items()
     }
-    return {"groups": groups, "per_seed": per_seed, "aggregate": aggregate}
+    out: dict[str, Any] = {"groups": groups, "per_seed": per_seed, "aggregate": aggregate}
+    if facts.dead_end is not None:
+        share = box_share(xy.reshape(-1, *xy.shape[2:]), lengths.ravel(), facts.dead_end)
+        share = share.reshape(s_n, p_n)
+        for r, sh in zip(per_seed, share, strict=True):
+            r["final_dead_end_share"] = sh.tolist()
+        out["final_dead_end_share"] = float(share.mean())
+    return out
 
 
 def chosen_trees(run, against: str = "", against_seed: int = 0) -> tuple[dict, dict] | None:
@@ -157,4 +181,4 @@ def _seed_row(s: int, final_paths, best_paths, groups, dists) -> dict[str, Any]:
     return row
 
 
-__all__ = ["chosen_trees", "frechet_to", "selection"]
+__all__ = ["box_share", "chosen_trees", "frechet_to", "selection"]

@@ -89,6 +89,14 @@ def selection(result: dict[str, Any]) -> list[str]:
                 f"{a['policies']}"
             )
         lines.append(line)
+        if "dead_end_share" in g:
+            shares = ", ".join(f"{v:.2f}" for v in g["dead_end_share"])
+            lines.append(f"  share of steps in the dead end: the chosen {shares}")
+    if "final_dead_end_share" in sel:
+        lines.append(
+            "share of steps in the dead end, the final policies (mean): "
+            f"{sel['final_dead_end_share']:.2f}"
+        )
     return lines
 
 
