@@ -84,10 +84,24 @@ def test_eval_counts_ur5_ik_configurations(ur5_run, capsys):
         assert row["distinct_ik_configurations"] == len({c for c in cfgs if c is not None})
         assert all(0 <= c < 8 for c in row["ik_configurations_sampled"])
     assert "distinct_ik_configurations_mean" in result["aggregate"]
-    # 2 seeds x 4 snapshots x 3 episodes: one pass of 24 PyBullet clients
-    assert result["aggregate"]["ik_host_envs"] == {"created": 24, "live_at_end": 0}
+    # the thesis's protocol (Table 11): each policy's saved models, their last pose; a
+    # policy's best model is the snapshot of its best iteration (both policies' 2 iterations
+    # are snapshots here), so it names the snapshot's configuration
+    summ = evaluation.read_summary(ur5_run).seeds
+    snaps = list(ur5_run.trajectories["snapshot_iterations"])
+    for s, row in enumerate(result["per_seed"]):
+        models = row["ik_configurations_models"]
+        assert len(models) == 2 and all(len(m) == 3 for m in models)
+        for p, best_it in enumerate(summ[s].policy_best_iteration):
+            assert models[p][0] == row["ik_configurations"][snaps.index(best_it)]
+            if summ[s].policy_fastest_goal_iteration[p] < 0:  # never reached: never saved
+                assert models[p][1] is None and models[p][2] is None
+        got = {c for m in models for c in m if c is not None}
+        assert row["distinct_ik_configurations_models"] == len(got)
+    # 2 seeds x (4 snapshots + 2 policies x 3 models) x 3 episodes: one pass of 60 clients
+    assert result["aggregate"]["ik_host_envs"] == {"created": 60, "live_at_end": 0}
     eval_cli.print_table(result)
-    assert "IK configurations" in capsys.readouterr().out
+    assert "the saved models' (best/fastest/last a policy)" in capsys.readouterr().out
 
 
 def test_ur5_ik_count_in_passes_bounds_the_simulators_and_keeps_the_numbers(ur5_run, monkeypatch):

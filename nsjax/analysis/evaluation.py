@@ -104,7 +104,7 @@ def evaluate(
     snap = _compared(run)
     dist = snapshot_distances(snap.xy, snap.lengths)
     ret, ev_succ = run.metric("eval_return"), run.metric("eval_success")
-    ik = ur5_ik_configurations(run, ik_sampled) if facts.configurations else (None, None)
+    ik = ur5_ik_configurations(run, ik_sampled) if facts.configurations else (None, None, None)
     grid = facts.coverage_grid
     cover = coverage.run_coverage(tr, grid) if grid is not None else None
     seeds = []
@@ -116,7 +116,9 @@ def evaluate(
         if facts.outcomes:
             row.update(_outcome_row(run, s, snap, facts, summary))
         if facts.configurations:
-            row.update(_configuration_row(ik[0][s], ik_sampled))
+            row.update(
+                _configuration_row(ik[0][s], ik_sampled, None if ik[2] is None else ik[2][s])
+            )
         if cover is not None:
             for name, curve in cover.items():
                 row[f"coverage_{name}"] = int(curve[s, -1])
@@ -312,14 +314,22 @@ def _outcome_aggregate(seeds: list[dict[str, Any]]) -> dict[str, Any]:
     return agg
 
 
-def _configuration_row(configs: Any, ik_sampled: int) -> dict[str, Any]:
+def _configuration_row(configs: Any, ik_sampled: int, models: Any = None) -> dict[str, Any]:
     """A seed's final configurations (the UR5's IK, Table 11) from ``configs [K, 1 + sampled]``
-    (-1: the episode did not reach the goal)."""
+    (-1: the episode did not reach the goal) and, where the run saved them, its policies'
+    saved models' (``models [P, 3]``: best, fastest, last goal-reaching; the thesis's
+    protocol: the configuration of each kept model's last pose)."""
     det = [int(c) if c >= 0 else None for c in configs[:, 0]]
     row: dict[str, Any] = {
         "ik_configurations": det,
         "distinct_ik_configurations": len({c for c in det if c is not None}),
     }
+    if models is not None:
+        per = [[int(c) if c >= 0 else None for c in pol] for pol in models]
+        row.update(
+            ik_configurations_models=per,
+            distinct_ik_configurations_models=len({c for pol in per for c in pol if c is not None}),
+        )
     if ik_sampled:
         found = sorted({int(c) for c in configs[:, 1:].ravel() if c >= 0})
         row.update(
@@ -342,6 +352,10 @@ def _configuration_aggregate(seeds: list[dict[str, Any]], ik_envs: Any, ik_sampl
     if ik_sampled:
         agg["distinct_ik_configurations_sampled_mean"] = float(
             np.mean([r["distinct_ik_configurations_sampled"] for r in seeds])
+        )
+    if seeds and "distinct_ik_configurations_models" in seeds[0]:
+        agg["distinct_ik_configurations_models_mean"] = float(
+            np.mean([r["distinct_ik_configurations_models"] for r in seeds])
         )
     return agg
 

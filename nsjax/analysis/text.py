@@ -286,6 +286,15 @@ def _ik_configurations(seeds: list[dict[str, Any]]) -> list[str]:
                 f"; with sampled actions {r['ik_configurations_sampled']} "
                 f"({r['distinct_ik_configurations_sampled']} of 8)"
             )
+        if "ik_configurations_models" in r:
+            kept = " ".join(
+                "/".join("-" if c is None else str(c) for c in pol)
+                for pol in r["ik_configurations_models"]
+            )
+            line_s += (
+                f"; the saved models' (best/fastest/last a policy) {kept} "
+                f"({r['distinct_ik_configurations_models']} of 8)"
+            )
         lines.append(line_s)
     return lines
 

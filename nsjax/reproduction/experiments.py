@@ -521,6 +521,15 @@ EXPERIMENTS: tuple[Experiment, ...] = (
                 "Table 11",
                 "per_seed[].distinct_ik_configurations_sampled",
             ),
+            Figure(
+                "IK configurations of 8, the thesis's models (each policy's best, fastest and "
+                "last goal-reaching, its last pose)",
+                _key("distinct_ik_configurations_models"),
+                3.8,
+                "3.8 of 8",
+                "Table 11, the models the thesis's code saves",
+                "per_seed[].distinct_ik_configurations_models",
+            ),
         ),
         quick=HOST_Q,
         quick_seeds=1,
