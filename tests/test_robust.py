@@ -208,3 +208,39 @@ def test_the_generality_table_reads_robust_success_where_its_env_has_it():
     ci = report.interval(fig, [fig.value(r) for r in rows])
     assert (ci.mean, ci.n) == (2 / 3, 3) and 0.09 < ci.low < 0.1 and 0.99 < ci.high <= 1.0
     assert report.interval(fig, [fig.value({}) for _ in range(3)]).n == 0
+
+
+def test_robust_without_outcome_classes_gives_the_best_actor_s_rate(tmp_path, monkeypatch):
+    """An env with a goal and a movable start but no path classes (the Lehman-Stanley mazes):
+    no Table 12 counts, the run's best actor's rate (policy 0's best model, iteration 1) and
+    the rate of runs whose best succeeds robustly; the episodes faked (their rates: the
+    models' order), the aggregation real, with no intervals before it."""
+    run = write_policies_run(tmp_path / "run", best=(1, 5))
+    _, still = _actor(0.0)
+    pair = lambda a, b: jax.tree.map(lambda x, y: np.stack([x, y])[None], a, b)
+    rundir.save_params(run, "policies", pair(still, still))
+    rundir.save_params(
+        run,
+        "models",
+        {"best": pair(still, still), "fastest": pair(still, still), "last": pair(still, still)},
+    )
+    summary = json.loads((run / rundir.SUMMARY).read_text())
+    summary["seeds"][0].update(
+        policy_fastest_goal_iteration=[0, -1], policy_last_goal_iteration=[2, -1]
+    )
+    rundir.write_summary(run, summary)
+    facts = config_lib.env_info("ls-hard", "mjx")
+    monkeypatch.setattr(policy_lib, "run_facts", lambda cfg: facts)
+    fake = lambda cfg, f, actors, n, scale, noise: (
+        np.linspace(0.0, 1.0, jax.tree.leaves(actors)[0].shape[0]),
+        ["none"] * jax.tree.leaves(actors)[0].shape[0],
+    )
+    monkeypatch.setattr(robust_lib, "_from_moved_starts", fake)
+    result = {"per_seed": [{"seed": 0}], "aggregate": {}}
+    robust_lib.robust(rundir.load(run), result, 4, 1e-4, "uniform")
+    (r,) = result["per_seed"]
+    best = r["robust_models"][0]["best"]
+    assert best["iteration"] == 1 and r["robust_best"] == best["success"]
+    assert r["robust_best_held"] == float(best["success"] >= robust_lib.ROBUST_LEVEL)
+    assert "distinct_paths_robust" not in r
+    assert result["aggregate"]["intervals"]["robust_best"]["n"] == 1
