@@ -148,6 +148,19 @@ def test_another_config_in_the_directory_is_moved_aside(suite, tmp_path):
     assert json.loads((out / "open-lstm-fit.old0" / "config.json").read_text())["iterations"] == 3
 
 
+def test_a_run_made_in_another_checkout_is_reused(suite, tmp_path):
+    """Where a run was made (its ``out``, the ``env_path`` a ``gym:`` run records: the checkout
+    it started in) is not what it is: a finished run is reused from another checkout."""
+    out, report = _copy(suite, tmp_path)
+    cfg_file = out / "open-lstm-fit" / "config.json"
+    cfg = json.loads(cfg_file.read_text())
+    cfg_file.write_text(json.dumps(dict(cfg, env_path=["/another/checkout"])))
+    exp = next(e for e in experiments.EXPERIMENTS if e.name == "open-lstm-fit")
+    flags = experiments.train_flags(exp, "tiny", None, 0)
+    job = jobs.Job(exp, out / exp.name, flags, reproduce.expected_config(flags, out / exp.name))
+    assert jobs.inspect(job)[0] == "done"
+
+
 def test_a_report_block_is_filled_from_the_reports_json():
     """``nsjax.cli.docblocks``: a marked block takes its table's rows of the JSON (the old text
     goes), a table the report lacks says so, the text around the blocks stays."""

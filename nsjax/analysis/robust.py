@@ -182,7 +182,9 @@ def robust(run, result: dict[str, Any], n_starts: int, scale: float, noise: str)
     }
     names = ("distinct_paths_robust", "distinct_paths_thesis_robust") if facts.outcomes else ()
     for name in names:
-        agg.setdefault("intervals", {})[name] = stats.as_dict(stats.mean_ci([r[name] for r in result["per_seed"]]))
+        agg.setdefault("intervals", {})[name] = stats.as_dict(
+            stats.mean_ci([r[name] for r in result["per_seed"]])
+        )
     held = [r["robust_best_held"] for r in result["per_seed"]]
     if any(h is not None for h in held):  # runs whose best actor succeeds robustly: a rate
         agg.setdefault("intervals", {})["robust_best"] = stats.as_dict(stats.rate_ci(held))

@@ -32,8 +32,14 @@ class Job:
     log: list[str] = field(default_factory=list)
 
 
+#: config fields that say where a run was made, not what it is: left out when a run directory
+#: is compared with the config it must hold (``env_path``: the checkout a ``gym:`` or
+#: ``module:attr`` run started in, so a finished run is reused from another checkout)
+WHERE = ("out", "env_path")
+
+
 def comparable(d: dict) -> dict:
-    return {k: v for k, v in d.items() if k != "out"}
+    return {k: v for k, v in d.items() if k not in WHERE}
 
 
 def _differences(a: dict, b: dict, prefix: str = "") -> list[str]:
