@@ -694,7 +694,9 @@ def test_the_generality_table_draws_a_coverage_figure_per_task(tmp_path, monkeyp
     exps = {e.name: e for e in experiments.EXPERIMENTS}
     drawn = {}
     monkeypatch.setattr(
-        plots, "plot_coverage_comparison", lambda c, path: drawn.setdefault(path.name, c)
+        plots,
+        "plot_coverage_comparison",
+        lambda c, path, task: drawn.setdefault(path.name, (task, c))[1],
     )
     row = lambda *c: {"coverage_trajectories_curve": np.asarray(c)}
     results = [
@@ -714,10 +716,10 @@ def test_the_generality_table_draws_a_coverage_figure_per_task(tmp_path, monkeyp
             str(tmp_path / "generality-maze-coverage.png"),
         ]
     }
-    hard = drawn["generality-ls-hard-coverage.png"]
-    assert list(hard) == ["none", "ae, 2 policies"]
+    task, hard = drawn["generality-ls-hard-coverage.png"]
+    assert task == "Lehman-Stanley hard maze" and list(hard) == ["none", "ae, 2 policies"]
     np.testing.assert_array_equal(np.asarray(hard["ae, 2 policies"]), [[2, 5], [2, 4]])
-    assert list(drawn["generality-maze-coverage.png"]) == ["knn"]
+    assert list(drawn["generality-maze-coverage.png"][1]) == ["knn"]
     # the report shows them under their table
     rep = json.loads(docblocks.REPORT.read_text())
     rows = [dict(r, table="generality") for r in rep["rows"][:1]]

@@ -109,10 +109,13 @@ def plot_coverage(curves: dict[str, Any], path: str | Path | None = None) -> plt
 
 
 def plot_coverage_comparison(
-    curves: Mapping[str, Any], name: str = "trajectories", path: str | Path | None = None
+    curves: Mapping[str, Any],
+    name: str = "trajectories",
+    path: str | Path | None = None,
+    task: str = "",
 ) -> plt.Figure:
-    """Coverage against iterations of several runs (a mode each): ``curves`` maps a label to its
-    ``[S, I]`` cells; the mean over seeds as a line, the range as a band."""
+    """Coverage against iterations of several runs (a mode each) of ``task``: ``curves`` maps
+    a label to its ``[S, I]`` cells; the mean over seeds as a line, the range as a band."""
     fig, ax = plt.subplots(figsize=(6, 3.8))
     for label, c in curves.items():
         c = np.asarray(c, dtype=float)
@@ -121,7 +124,8 @@ def plot_coverage_comparison(
         ax.fill_between(it, c.min(axis=0), c.max(axis=0), alpha=0.2)
     ax.set_xlabel("iteration")
     ax.set_ylabel("cells visited (cumulative)")
-    ax.set_title(f"coverage: {name.replace('_', ' ')} (mean, range over seeds)")
+    where = f"{task}, " if task else ""
+    ax.set_title(f"{where}coverage: {name.replace('_', ' ')} (mean, range over seeds)")
     ax.legend(fontsize=8)
     fig.tight_layout()
     return _finish(fig, path)

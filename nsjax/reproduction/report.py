@@ -46,17 +46,18 @@ def coverage_figures(results: list[tuple[Job, dict]], out: Path) -> dict[str, li
     from nsjax.analysis import plots
     from nsjax.reproduction.experiments import mode_label
 
-    groups: dict[tuple[str, str], dict[str, Any]] = {}
+    groups: dict[tuple[str, str, str], dict[str, Any]] = {}
     for job, result in results:
         rows = result["per_seed"]
         if job.exp.coverage_figure and rows and "coverage_trajectories_curve" in rows[0]:
             curves = [r["coverage_trajectories_curve"] for r in rows]
-            key = (job.exp.table, job.exp.coverage_figure)
+            task = job.exp.title.rsplit(", ", 1)[0]  # "<task>, <mode>"
+            key = (job.exp.table, job.exp.coverage_figure, task)
             groups.setdefault(key, {})[mode_label(job.exp)] = curves
     paths: dict[str, list[str]] = {}
-    for (table, name), curves in groups.items():
+    for (table, name, task), curves in groups.items():
         path = out / f"{name}.png"
-        plots.plot_coverage_comparison(curves, path=path)
+        plots.plot_coverage_comparison(curves, path=path, task=task)
         paths.setdefault(table, []).append(str(path))
     return paths
 
