@@ -76,27 +76,38 @@ def test_gaussian_starts_and_bad_noise():
         robust.perturbed_starts(env, jax.random.key(0), 2, 1e-4, "cauchy")
 
 
-@pytest.mark.slow  # 12 s of MJX episodes; the counts' function: the test of the rates above
-def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
-    """A 2-policy run: policy 0 reached the goal left (iterations 0, 2) and right (1); its best
-    model (iteration 1, right) pushes to the goal from every start, its fastest and last
-    (left) and the final ones sit still at the goal's edge: robust, only the right path
-    counts."""
+def _models_run(tmp_path, best_actor):
+    """test_eval's 2-policy run (its best iteration 1) with saved actors: policy 0's best
+    model ``best_actor``, every other one (its fastest, iteration 0, and last goal-reaching,
+    2; the final ones; policy 1's best) still at the goal's edge."""
     run = write_policies_run(tmp_path / "run", best=(1, 5))
     _, still = _actor(0.0)
-    _, down = _actor(-1.0)
     pair = lambda a, b: jax.tree.map(lambda x, y: np.stack([x, y])[None], a, b)  # [1, 2, ...]
     rundir.save_params(run, "policies", pair(still, still))
     rundir.save_params(
         run,
         "models",
-        {"best": pair(down, still), "fastest": pair(still, still), "last": pair(still, still)},
+        {
+            "best": pair(best_actor, still),
+            "fastest": pair(still, still),
+            "last": pair(still, still),
+        },
     )
     summary = json.loads((run / rundir.SUMMARY).read_text())
     summary["seeds"][0].update(
         policy_fastest_goal_iteration=[0, -1], policy_last_goal_iteration=[2, -1]
     )
     rundir.write_summary(run, summary)
+    return run
+
+
+@pytest.mark.slow  # 12 s of MJX episodes; the counts' function: the test of the rates above
+def test_eval_robust_counts(tmp_path, monkeypatch, capsys):
+    """A 2-policy run: policy 0 reached the goal left (iterations 0, 2) and right (1); its best
+    model (iteration 1, right) pushes to the goal from every start, its fastest and last
+    (left) and the final ones sit still at the goal's edge: robust, only the right path
+    counts."""
+    run = _models_run(tmp_path, best_actor=_actor(-1.0)[1])
     monkeypatch.setattr(policy_lib, "run_env", lambda cfg: _env())
     monkeypatch.setattr(config_lib, "episode_length", lambda cfg: 3)
     assert eval_cli.main([str(run), "--no-plots", "--robust", "16"]) == 0
@@ -215,20 +226,7 @@ def test_robust_without_outcome_classes_gives_the_best_actor_s_rate(tmp_path, mo
     no Table 12 counts, the run's best actor's rate (policy 0's best model, iteration 1) and
     the rate of runs whose best succeeds robustly; the episodes faked (their rates: the
     models' order), the aggregation real, with no intervals before it."""
-    run = write_policies_run(tmp_path / "run", best=(1, 5))
-    _, still = _actor(0.0)
-    pair = lambda a, b: jax.tree.map(lambda x, y: np.stack([x, y])[None], a, b)
-    rundir.save_params(run, "policies", pair(still, still))
-    rundir.save_params(
-        run,
-        "models",
-        {"best": pair(still, still), "fastest": pair(still, still), "last": pair(still, still)},
-    )
-    summary = json.loads((run / rundir.SUMMARY).read_text())
-    summary["seeds"][0].update(
-        policy_fastest_goal_iteration=[0, -1], policy_last_goal_iteration=[2, -1]
-    )
-    rundir.write_summary(run, summary)
+    run = _models_run(tmp_path, best_actor=_actor(0.0)[1])
     facts = config_lib.env_info("ls-hard", "mjx")
     monkeypatch.setattr(policy_lib, "run_facts", lambda cfg: facts)
     fake = lambda cfg, f, actors, n, scale, noise: (
