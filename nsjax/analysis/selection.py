@@ -52,9 +52,10 @@ def box_share(xy: Any, lengths: Any, box: Any) -> Any:
     that lie in ``box = ((x0, x1), (y0, y1))`` (edges included); 0 for an empty one."""
     import numpy as np
 
+    from nsjax.analysis.metrics import in_dead_end
+
     xy, lengths = np.asarray(xy, np.float64), np.asarray(lengths, int)
-    (x0, x1), (y0, y1) = box
-    inside = (xy[..., 0] >= x0) & (xy[..., 0] <= x1) & (xy[..., 1] >= y0) & (xy[..., 1] <= y1)
+    inside = in_dead_end(xy, box)
     valid = np.arange(xy.shape[1])[None, :] < lengths[:, None]
     return (inside & valid).sum(axis=1) / np.maximum(lengths, 1)
 
