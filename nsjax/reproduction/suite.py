@@ -115,7 +115,8 @@ def run(
             continue
         rows += figure_rows(job, result, profile)
         done.append(job)
-        results.append((job, result))
+        if job.exp.coverage_figure:  # kept for its table's figure only
+            results.append((job, result))
     table_figures = coverage_figures(results, out) if plots else {}
     for path in (p for ps in table_figures.values() for p in ps):
         say(f"wrote {path}")
