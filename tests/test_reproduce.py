@@ -189,6 +189,35 @@ def test_a_report_block_is_filled_from_the_reports_json():
         docblocks.fill("<!-- report:table-99 -->\n<!-- /report -->", rep)
 
 
+def test_a_block_that_names_its_own_report_quotes_it_as_a_matrix():
+    """A block ``<!-- report:TABLE SRC.json -->`` takes its rows from the report it names (the
+    others still from the full one); a table the thesis did not run is a matrix, an experiment
+    per row and a figure per column; a named report that is not there is one line."""
+    full = json.loads(docblocks.REPORT.read_text())
+    row = dict(full["rows"][0], table="generality", thesis=None, thesis_text="-")
+    rows = [
+        dict(row, experiment=e, title=e, figure=f, mean=m, ci_low=m - 0.1, ci_high=m + 0.1)
+        for e, m0 in (("gen-a", 0.5), ("gen-b", 0.25))
+        for f, m in (("runs solved", m0), ("cells", 10 * m0))
+    ]
+    own = dict(full, rows=rows, tables=["generality"], command="the own command")
+    first = full["rows"][0]["table"]
+    text = "<!-- report:generality docs/reports/g.json -->\n<!-- /report -->\n"
+    text += f"<!-- report:{first} -->\n<!-- /report -->\n"
+    asked = []
+    new = docblocks.fill(text, full, named=lambda src: asked.append(src) or own)
+    body = new.split("<!-- /report -->")[0]
+    assert asked == ["docs/reports/g.json"] and "`docs/reports/g.md`" in body
+    assert "the own command" in body and "| experiment | runs solved | cells |" in body
+    assert "| gen-a | **0.50** [0.40, 0.60] | **5.00** [4.90, 5.10] |" in body
+    assert "| gen-b | **0.25** [0.15, 0.35] | **2.50** [2.40, 2.60] |" in body
+    other = new.split("<!-- /report -->")[1]
+    assert full["command"] in other and "the own command" not in other
+    with pytest.raises(ValueError, match="no such report; write it with python -m nsjax"):
+        docblocks.fill(text, full)  # docs/reports/g.json is not in the repository
+    assert report.own_table(rows) and not report.own_table(full["rows"])
+
+
 def test_progress_says_the_runs_done_and_left_and_the_time_left(tmp_path, monkeypatch):
     """``Progress``: after each run, [done/total] (reused runs count as done), the runs left and
     the time left: the runs not started at their estimates, the runs in training at theirs less

@@ -10,7 +10,11 @@ hand: each marked block
 
 (``TABLE`` one of ``nsjax.reproduction.experiments.TABLES``, or ``all``) is filled from the
 JSON's rows of that table: the figure, the thesis's value, nsjax's mean with its 95% interval,
-the seeds and runs, under a line naming the report's profile, command, date and commit. A table
+the seeds and runs, under a line naming the report's profile, command, date and commit (a table
+the thesis did not run, as a matrix: an experiment per row, a figure per column). A block may
+name its own report, ``<!-- report:TABLE docs/reports/TABLE.json -->`` (a path from the
+repository's root): a table run on its own (``python -m nsjax.reproduce --only TABLE --report
+docs/reports/TABLE.md``) is quoted from that report, the rest from the full one. A table
 the report does not hold says so, and how to add it; the hand-measured figures beside the block
 stay as they are, with their commands. The suite refreshes the blocks whenever it writes the
 default report; this command refreshes them from the committed JSON, ``--check`` only says
@@ -27,7 +31,11 @@ ROOT = Path(__file__).resolve().parents[2]
 REPORT = ROOT / "docs" / "REPRODUCTION.json"
 #: the documents that quote the report
 DOCS = (ROOT / "README.md", ROOT / "docs" / "RESULTS.md")
-BLOCK = re.compile(r"(<!-- report:(?P<table>[\w-]+) -->\n)(?P<body>.*?)(<!-- /report -->)", re.S)
+BLOCK = re.compile(
+    r"(<!-- report:(?P<table>[\w-]+)(?: (?P<src>[\w./-]+\.json))? -->\n)(?P<body>.*?)"
+    r"(?P<end><!-- /report -->)",
+    re.S,
+)
 
 
 def _ci(r: dict) -> str:
@@ -37,9 +45,11 @@ def _ci(r: dict) -> str:
     return cell(r)
 
 
-def block(report: dict, table: str) -> str:
-    """The markdown of one block: ``table``'s rows of ``report`` (every row for ``all``)."""
+def block(report: dict, table: str, md: str = "docs/REPRODUCTION.md") -> str:
+    """The markdown of one block: ``table``'s rows of ``report`` (every row for ``all``), whose
+    markdown is ``md`` (from the repository's root)."""
     from nsjax.reproduction.experiments import TABLES
+    from nsjax.reproduction.report import matrix, own_table
 
     if table != "all" and table not in TABLES:
         raise ValueError(f"<!-- report:{table} -->: no such table; choose from all, {list(TABLES)}")
@@ -53,14 +63,14 @@ def block(report: dict, table: str) -> str:
     )
     c = report["commit"]
     source = (
-        f"From the report (`docs/REPRODUCTION.md`; profile **{prof}**: {size}), written by "
+        f"From the report (`{md}`; profile **{prof}**: {size}), written by "
         f"`{report['command']}` on {report['date']}, commit `{c['commit'][:12]}`"
         + (" with uncommitted changes" if c["dirty"] else "")
         + "."
     )
     if not rows:
         return (
-            "Not in the report yet (`docs/REPRODUCTION.md` holds "
+            f"Not in the report yet (`{md}` holds "
             + (", ".join(f"`{t}`" for t in held) or "no table")
             + f"; `python -m nsjax.reproduce --only {table}` writes this table's report beside "
             "its runs, and a full `python -m nsjax.reproduce --publish` run of every table adds "
@@ -68,6 +78,8 @@ def block(report: dict, table: str) -> str:
             "in the notes this section links.\n"
         )
     lines = [source, ""]
+    if table != "all" and own_table(rows) and len({r.get("arm", "default") for r in rows}) == 1:
+        return "\n".join(lines + matrix(rows)) + "\n"
     lines += [
         "| experiment | figure | thesis (source) | nsjax mean [95% interval] | seeds | runs |",
         "|---|---|---|---|---|---:|",
@@ -95,16 +107,52 @@ def block(report: dict, table: str) -> str:
     return "\n".join(lines) + "\n"
 
 
-def fill(text: str, report: dict) -> str:
-    """``text`` with every marked block filled from ``report``."""
-    return BLOCK.sub(
-        lambda m: m.group(1) + "\n" + block(report, m.group("table")) + "\n" + m.group(4), text
-    )
+def load(src: str) -> dict:
+    """The report a block names (a path from the repository's root), or the error that says
+    which block names a report that is not there."""
+    path = ROOT / src
+    if not path.is_file():
+        raise ValueError(
+            f"<!-- report:... {src} -->: no such report; write it with python -m "
+            f"nsjax.reproduce --only TABLE --report {Path(src).with_suffix('.md')}"
+        )
+    return json.loads(path.read_text())
+
+
+def fill(text: str, report: dict, named=load) -> str:
+    """``text`` with every marked block filled from ``report``, or from the report the block
+    names (``named(src)``, read once each)."""
+    cache: dict[str, dict] = {}
+
+    def one(m: re.Match) -> str:
+        src = m.group("src")
+        if src is None:
+            rep, md = report, "docs/REPRODUCTION.md"
+        else:
+            if src not in cache:
+                cache[src] = named(src)
+            rep = cache[src]
+            md = str(Path(src).with_suffix(".md"))
+        return m.group(1) + "\n" + block(rep, m.group("table"), md) + "\n" + m.group("end")
+
+    return BLOCK.sub(one, text)
+
+
+def sources(docs=DOCS) -> set[Path]:
+    """Every report a block of ``docs`` quotes: the full one and those blocks name."""
+    named = {
+        ROOT / m.group("src")
+        for doc in docs
+        for m in BLOCK.finditer(Path(doc).read_text())
+        if m.group("src")
+    }
+    return {REPORT} | named
 
 
 def sync(report_path: Path = REPORT, docs=DOCS, check: bool = False) -> list[Path]:
-    """Fill the blocks of ``docs`` from the JSON at ``report_path``; returns the documents that
-    changed (``check``: that would change, nothing written)."""
+    """Fill the blocks of ``docs`` from the JSON at ``report_path`` (a block that names its
+    own report, from that one); returns the documents that changed (``check``: that would
+    change, nothing written)."""
     report = json.loads(Path(report_path).read_text())
     changed = []
     for doc in map(Path, docs):

@@ -245,6 +245,32 @@ def _one_arm(rows: list[dict]) -> list[str]:
     return lines
 
 
+def own_table(rows: list[dict]) -> bool:
+    """Whether ``rows`` are a table the thesis did not run (no thesis value to set beside a
+    figure, the generality table): shown as ``matrix``."""
+    return bool(rows) and all(r.get("thesis") is None and r["thesis_text"] == "-" for r in rows)
+
+
+def matrix(rows: list[dict]) -> list[str]:
+    """A table's lines as a matrix: an experiment per row, a figure per column (mean and 95%
+    interval), its seeds, runs and wall; the compact form of a table of nsjax's own."""
+    figures = list(dict.fromkeys(r["figure"] for r in rows))
+    by = {(r["experiment"], r["figure"]): r for r in rows}
+    lines = [
+        "| experiment | " + " | ".join(figures) + " | seeds (base) | runs | wall s |",
+        "|---|" + "---|" * len(figures) + "---|---:|---:|",
+    ]
+    for exp in dict.fromkeys(r["experiment"] for r in rows):
+        got = [by.get((exp, f)) for f in figures]
+        first = next(r for r in got if r is not None)
+        cells = ["" if r is None else _ci(r) for r in got]
+        lines.append(
+            f"| {first['title']} | " + " | ".join(cells) + f" | {_seeds(first)} | "
+            f"{first['runs']} | {first['wall_s']:,.0f} |"
+        )
+    return lines
+
+
 def _side_by_side(rows: list[dict], arms: list[str]) -> list[str]:
     """A table's lines for a report of several arms: a row per figure of a default-arm
     experiment, each arm's mean, interval and per-seed values side by side (an experiment that
@@ -375,6 +401,8 @@ def _tables(report: dict) -> list[str]:
         if not rows:
             continue
         lines += [f"## {heading}", ""]
+        if own_table(rows) and len(arms) == 1:  # the matrix first, each seed's values below
+            lines += matrix(rows) + ["", "Each figure's values seed by seed:", ""]
         lines += _side_by_side(rows, arms) if len(arms) > 1 else _one_arm(rows)
         lines.append("")
         for fig in report.get("table_figures", {}).get(table, []):

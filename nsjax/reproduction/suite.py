@@ -141,8 +141,8 @@ def run(
         f"wrote {report_path} and {js}: {len(rows)} figures of {len(done)} runs "
         f"in {report['wall_s']:.0f} s"
     )
-    if js.resolve() == docblocks.REPORT.resolve():  # the committed report: its quotes too
-        for doc in docblocks.sync(js):
+    if js.resolve() in {p.resolve() for p in docblocks.sources()}:  # a quoted report: its quotes
+        for doc in docblocks.sync():
             say(f"filled {doc.relative_to(ROOT)}'s report blocks from {js}")
     if failed:
         say(f"failed: {', '.join(j.exp.name for j in failed)} (their logs say why)")
