@@ -549,6 +549,13 @@ def test_list_names_both_arms_and_a_bad_arm_is_refused(tmp_path, capsys):
         "maze-lstm-thesis-code",
     ]
     assert "--lstm-score-window thesis" in listed[2] and "--lstm" not in listed[1]
+    # an arm's run alone, by its name: the default's (5.3 h for the UR5) is not trained with it
+    assert reproduce.main(["--only", "ur5-ae-p8-thesis-code", "--list", "--out", str(out)]) == 0
+    listed = capsys.readouterr().out.splitlines()
+    assert [line.split()[1] for line in listed] == ["ur5-ae-p8-thesis-code"]
+    assert "--ur5-base thesis" in listed[0]
+    assert reproduce.main(["--only", "ur5-ae-p8-lstm-adam", "--out", str(out)]) == 2
+    assert "no such table" in capsys.readouterr().err  # lstm-adam has no UR5 run
     with pytest.raises(SystemExit) as e:
         reproduce.main(["--arm", "literal", "--out", str(out)])
     assert e.value.code == 2 and "invalid choice" in capsys.readouterr().err

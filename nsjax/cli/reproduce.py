@@ -31,6 +31,7 @@ from nsjax.reproduction.experiments import (
     ARMS,
     EXPERIMENTS,
     TABLES,
+    arm_experiments,
     in_arm,
     train_flags,
     with_needs,
@@ -72,8 +73,8 @@ def _add_what_arguments(p: argparse.ArgumentParser) -> None:
         nargs="+",
         default=None,
         metavar="TABLE",
-        help=f"run these tables only: {', '.join(TABLES)}; or experiments by name (--list); "
-        "default all",
+        help=f"run these tables only: {', '.join(TABLES)}; or experiments by name (--list; "
+        "<name>-<arm>: that arm's run alone, without the default's); default all",
     )
     p.add_argument(
         "--seeds",
@@ -183,6 +184,8 @@ def main(argv: list[str] | None = None) -> int:
     arms = [a for a in dict.fromkeys(ns.arm) if a != "default"]
     if arms:  # each experiment, then its run in each other arm where it has one
         exps = [x for e in chosen for x in (e, *(in_arm(e, a) for a in arms)) if x is not None]
+    armed = arm_experiments()  # --only NAME-ARM: that arm's run alone
+    exps += [armed[t] for t in dict.fromkeys(ns.only or []) if t in armed and armed[t] not in exps]
     bad = _set_report(ns, out, profile, chosen)
     if bad:
         return _bad(bad)
@@ -232,12 +235,12 @@ def main(argv: list[str] | None = None) -> int:
 
 def _bad_args(ns: argparse.Namespace) -> str | None:
     """The one-line fix for the first bad flag, or None."""
-    names = {e.name for e in EXPERIMENTS}
+    names = {e.name for e in EXPERIMENTS} | set(arm_experiments())
     unknown = [t for t in ns.only or [] if t not in TABLES and t not in names]
     if unknown:
         return (
             f"--only {unknown[0]}: no such table; choose tables from {', '.join(TABLES)} (or "
-            "experiments: python -m nsjax.reproduce --list)"
+            "experiments, an arm's as <name>-<arm>: python -m nsjax.reproduce --list --arm ARM)"
         )
     if ns.seeds is not None and ns.seeds < 1:
         return f"--seeds {ns.seeds}: give at least 1 seed per experiment"

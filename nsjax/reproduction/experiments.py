@@ -958,6 +958,13 @@ def train_flags(
     return flags + ["--seeds", str(n), "--seed", str(seed)]
 
 
+def arm_experiments() -> dict[str, Experiment]:
+    """Every experiment in an arm other than the default, by its name (``<name>-<arm>``):
+    ``--only`` takes one to train that arm's run alone."""
+    armed = (in_arm(e, a) for e in EXPERIMENTS for a in ARMS[1:])
+    return {x.name: x for x in armed if x is not None}
+
+
 def with_needs(chosen: Sequence[Experiment]) -> list[Experiment]:
     """``chosen`` and every experiment they need (``Experiment.needs``), in the table's order."""
     names = {e.name for e in chosen}
