@@ -49,7 +49,7 @@ def block(report: dict, table: str, md: str = "docs/REPRODUCTION.md") -> str:
     """The markdown of one block: ``table``'s rows of ``report`` (every row for ``all``), whose
     markdown is ``md`` (from the repository's root)."""
     from nsjax.reproduction.experiments import TABLES
-    from nsjax.reproduction.report import matrix, own_table
+    from nsjax.reproduction.report import matrix, own_table, thesis_cell
 
     if table != "all" and table not in TABLES:
         raise ValueError(f"<!-- report:{table} -->: no such table; choose from all, {list(TABLES)}")
@@ -88,7 +88,7 @@ def block(report: dict, table: str, md: str = "docs/REPRODUCTION.md") -> str:
         arm = r.get("arm", "default")
         title = r["title"] + ("" if arm == "default" else f" ({arm} arm)")
         lines.append(
-            f"| {title} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {_ci(r)} "
+            f"| {title} | {r['figure']} | {thesis_cell(r)} | {_ci(r)} "
             f"| {r['seeds'][0]}-{r['seeds'][-1]} | {r['runs']} |"
         )
     if table != "all":

@@ -225,6 +225,12 @@ def _ci(r: dict) -> str:
     return out
 
 
+def thesis_cell(r: dict) -> str:
+    """A row's "thesis (source)" cell: the thesis's value and where it says it, or only the
+    source where the thesis gives none ("section 9.3 (not run by the thesis)")."""
+    return r["source"] if r["thesis_text"] == "-" else f"{r['thesis_text']} ({r['source']})"
+
+
 def _seeds(r: dict) -> str:
     return f"{r['seeds'][0]}-{r['seeds'][-1]} ({r['base_seed']})"
 
@@ -239,7 +245,7 @@ def _one_arm(rows: list[dict]) -> list[str]:
     for r in rows:
         per = ", ".join(_fmt(v) for v in r["per_seed"])
         lines.append(
-            f"| {r['title']} | {r['figure']} | {r['thesis_text']} ({r['source']}) | {_ci(r)} "
+            f"| {r['title']} | {r['figure']} | {thesis_cell(r)} | {_ci(r)} "
             f"| {per} | {_seeds(r)} | {r['runs']} | {r['wall_s']:.0f} | `{r['run_dir']}` |"
         )
     return lines
@@ -300,7 +306,7 @@ def _side_by_side(rows: list[dict], arms: list[str]) -> list[str]:
                 cells.append(f"{_ci(r)}; {', '.join(_fmt(v) for v in r['per_seed'])}")
         present = [r for r in got if r is not None]
         lines.append(
-            f"| {first['title']} | {figure} | {first['thesis_text']} ({first['source']}) | "
+            f"| {first['title']} | {figure} | {thesis_cell(first)} | "
             + " | ".join(cells)
             + f" | {_seeds(first)} | {' / '.join(str(r['runs']) for r in present)} | "
             + " / ".join(f"{r['wall_s']:.0f}" for r in present)
