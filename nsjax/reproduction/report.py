@@ -254,7 +254,7 @@ def _one_arm(rows: list[dict]) -> list[str]:
 def own_table(rows: list[dict]) -> bool:
     """Whether ``rows`` are a table the thesis did not run (no thesis value to set beside a
     figure, the generality table): shown as ``matrix``."""
-    return bool(rows) and all(r.get("thesis") is None and r["thesis_text"] == "-" for r in rows)
+    return bool(rows) and all(r["thesis_text"] == "-" for r in rows)
 
 
 def matrix(rows: list[dict]) -> list[str]:
