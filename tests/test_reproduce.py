@@ -115,12 +115,19 @@ def test_a_second_invocation_trains_nothing(suite, tmp_path, monkeypatch):
     assert [r["per_seed"] for r in rep["rows"]] == [r["per_seed"] for r in suite[2]["rows"]]
 
 
-def test_a_damaged_run_is_redone_and_a_cut_one_resumed(suite, tmp_path, capsys):
+def test_a_damaged_run_is_redone_and_a_cut_one_resumed(suite, tmp_path, capsys, monkeypatch):
     out, report = _copy(suite, tmp_path)
     (out / "open-lstm-fit" / "summary.json").write_text('{"seeds": [')  # unreadable
     (out / "open-ae-fit-p10" / "summary.json").unlink()  # killed before its summary
-    assert _suite(out, report, "--no-plots") == 0
+    started, train_here = [], reproduce._train_here
+    monkeypatch.setattr(reproduce, "_train_here", lambda a: started.append(a) or train_here(a))
+    assert _suite(out, report, "--no-plots", "--watchdog", "900") == 0
+    # --watchdog reaches the run trained again and the resumed one (train.py --resume takes it)
+    assert sorted(a[0] for a in started) == ["--env", "--resume"]
+    assert all(a[-2:] == ["--watchdog", "900"] for a in started)
+    assert reproduce.main(["--only", "open-lstm-fit", "--watchdog", "-1", "--out", str(out)]) == 2
     err = capsys.readouterr().err
+    assert "--watchdog -1: give seconds, or 0 to turn it off" in err
     assert "open-lstm-fit" in err and "is damaged" in err and "open-lstm-fit.old0" in err
     assert "open-ae-fit-p10 was cut short" in err and "resuming it" in err
     assert (out / "open-lstm-fit.old0" / "summary.json").read_text() == '{"seeds": ['  # kept

@@ -62,6 +62,15 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     _add_what_arguments(p)
     _add_executor_arguments(p)
     p.add_argument("--no-plots", action="store_true", help="skip eval.py's PNG figures")
+    p.add_argument(
+        "--watchdog",
+        type=float,
+        default=None,
+        metavar="S",
+        help="passed to every train.py it starts or resumes: end a run when no chunk finishes "
+        "for S seconds (0: off; default train.py's). Raise it for a run starved of CPU (a low "
+        "nice beside busy processes)",
+    )
     p.add_argument("--list", action="store_true", help="print the experiments and exit")
     return p.parse_args(argv)
 
@@ -210,7 +219,10 @@ def main(argv: list[str] | None = None) -> int:
         for e in exps:
             flags = train_flags(e, profile, ns.seeds, ns.seed, out)
             path = out / e.name
-            jobs.append(Job(e, path, flags, expected_config(flags, path)))
+            job = Job(e, path, flags, expected_config(flags, path))
+            if ns.watchdog is not None:  # how the run goes, not what it is: not in its config
+                job.how = ["--watchdog", f"{ns.watchdog:g}"]
+            jobs.append(job)
     except ValueError as e:
         return _bad(str(e))
     out.mkdir(parents=True, exist_ok=True)
@@ -246,6 +258,8 @@ def _bad_args(ns: argparse.Namespace) -> str | None:
         return f"--seeds {ns.seeds}: give at least 1 seed per experiment"
     if ns.procs is not None and ns.procs < 1:
         return f"--procs {ns.procs}: give at least 1"
+    if ns.watchdog is not None and ns.watchdog < 0:
+        return f"--watchdog {ns.watchdog:g}: give seconds, or 0 to turn it off"
     if ns.quick and ns.tiny:
         return "--quick and --tiny are two profiles: pick one"
     return None

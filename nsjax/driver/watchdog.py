@@ -94,8 +94,9 @@ class Watchdog:
         sys.stderr.flush()
         faulthandler.dump_traceback(file=sys.__stderr__, all_threads=True)
         sys.stderr.write(
-            f"error: the run stalled (stacks in {self.path}); if it was only slow, raise "
-            f"--watchdog (0 turns it off); if it hung, try --pin 0 or report the stacks\n"
+            f"error: the run stalled (stacks in {self.path}); if it was only slow (or starved "
+            f"of CPU), resume it with a larger --watchdog (train.py and nsjax.reproduce take "
+            f"it; 0 turns it off); if it hung, try --pin 0 or report the stacks\n"
         )
         sys.stderr.flush()
         os._exit(HANG_EXIT_CODE)

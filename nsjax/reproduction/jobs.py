@@ -30,6 +30,7 @@ class Job:
     trained: bool = False
     wall_s: float | None = None  # this invocation's training wall time
     log: list[str] = field(default_factory=list)
+    how: list[str] = field(default_factory=list)  # train.py flags of how it runs (--watchdog S)
 
 
 #: config fields that say where a run was made, not what it is: left out when a run directory
@@ -109,6 +110,8 @@ def settle(job: Job, say: Callable[[str], None]) -> None:
 
 
 def train_argv(job: Job) -> list[str]:
+    """train.py's arguments for ``job``: its flags, or ``--resume`` of its cut run; then how
+    it runs (``job.how``)."""
     if job.state == "resume":
-        return ["--resume", str(job.path), "--quiet"]
-    return [*job.flags, "--out", str(job.path), "--quiet", "--procs", "1"]
+        return ["--resume", str(job.path), "--quiet", *job.how]
+    return [*job.flags, "--out", str(job.path), "--quiet", "--procs", "1", *job.how]
