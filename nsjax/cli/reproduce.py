@@ -214,15 +214,14 @@ def main(argv: list[str] | None = None) -> int:
     def say(line: str) -> None:
         print(f"reproduce: {line}", file=sys.stderr, flush=True)
 
+    # how each run goes, not what it is: not in its config, so reuse is unchanged
+    how = [] if ns.watchdog is None else ["--watchdog", f"{ns.watchdog:g}"]
     jobs = []
     try:
         for e in exps:
             flags = train_flags(e, profile, ns.seeds, ns.seed, out)
             path = out / e.name
-            job = Job(e, path, flags, expected_config(flags, path))
-            if ns.watchdog is not None:  # how the run goes, not what it is: not in its config
-                job.how = ["--watchdog", f"{ns.watchdog:g}"]
-            jobs.append(job)
+            jobs.append(Job(e, path, flags, expected_config(flags, path), how=list(how)))
     except ValueError as e:
         return _bad(str(e))
     out.mkdir(parents=True, exist_ok=True)
