@@ -769,3 +769,23 @@ def test_the_generality_table_draws_a_coverage_figure_per_task(tmp_path, monkeyp
     report.write_report(dict(rep, rows=rows, table_figures=paths), tmp_path / "R.md")
     md = (tmp_path / "R.md").read_text()
     assert f"![generality-maze-coverage]({tmp_path / 'generality-maze-coverage.png'})" in md
+
+
+def test_a_report_in_the_docs_links_a_committed_copy_of_its_table_figures(tmp_path):
+    """``report.figure_link``: a report inside ``docs`` copies a table figure drawn beside the
+    runs into ``docs/figures`` and links the copy relative to itself (the copy alone when the
+    runs are gone, as in a fresh checkout); a report elsewhere links the drawing."""
+    docs, runs = tmp_path / "docs", tmp_path / "runs"
+    runs.mkdir()
+    fig = runs / "generality-maze-coverage.png"
+    fig.write_bytes(b"png-1")
+    md = docs / "reports" / "R.md"
+    assert report.figure_link(str(fig), md, docs) == "../figures/generality-maze-coverage.png"
+    assert (docs / "figures" / fig.name).read_bytes() == b"png-1"
+    fig.write_bytes(b"png-2")  # drawn again: the copy follows
+    report.figure_link(str(fig), md, docs)
+    assert (docs / "figures" / fig.name).read_bytes() == b"png-2"
+    fig.unlink()  # the runs on another machine: the committed copy
+    assert report.figure_link(str(fig), md, docs) == "../figures/generality-maze-coverage.png"
+    assert report.figure_link(str(runs / "none.png"), md, docs) == str(runs / "none.png")
+    assert report.figure_link(str(fig), tmp_path / "R.md", docs) == str(fig)

@@ -72,7 +72,42 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         "nice beside busy processes)",
     )
     p.add_argument("--list", action="store_true", help="print the experiments and exit")
+    p.add_argument(
+        "--merge",
+        nargs="+",
+        default=None,
+        metavar="REPORT",
+        help="train nothing: join these reports (their JSON) of the same experiments' seeds, "
+        "each trained apart (--seeds 1 --seed k, on other machines or days), into the one "
+        "--report, each figure's interval over all their seeds (nsjax.reproduction.merge)",
+    )
     return p.parse_args(argv)
+
+
+def _merge(ns: argparse.Namespace, argv: list[str]) -> int:
+    """``--merge``: the reports read, joined and written to ``--report``; 2 and one line for
+    a missing, unreadable or unmergeable report."""
+    from nsjax.reproduction import merge, report
+
+    if not ns.report:
+        return _bad("--merge writes a new report: give its path with --report OUT.md")
+    out = Path(ns.report).with_suffix(".json").resolve()
+    if any(Path(p).with_suffix(".json").resolve() == out for p in ns.merge):
+        return _bad(f"--report {ns.report} is one of the reports merged: give a new path")
+    try:
+        merged = merge.merge_reports(
+            merge.read_reports(ns.merge), "python -m nsjax.reproduce " + " ".join(argv)
+        )
+    except merge.MergeError as e:
+        return _bad(str(e))
+    js = report.write_report(merged, Path(ns.report))
+    seeds = max((r["runs"] for r in merged["rows"]), default=0)
+    print(
+        f"reproduce: wrote {ns.report} and {js}: {len(merged['rows'])} figures over {seeds} "
+        f"seeds of {len(ns.merge)} reports",
+        file=sys.stderr,
+    )
+    return 0
 
 
 def _add_what_arguments(p: argparse.ArgumentParser) -> None:
@@ -185,6 +220,8 @@ def main(argv: list[str] | None = None) -> int:
     bad = _bad_args(ns)
     if bad:
         return _bad(bad)
+    if ns.merge:
+        return _merge(ns, argv)
     profile = "tiny" if ns.tiny else "quick" if ns.quick else "full"
     out = Path(ns.out or ("runs/reproduce" if profile == "full" else f"runs/reproduce-{profile}"))
     chosen = [e for e in EXPERIMENTS if ns.only is None or {e.table, e.name} & set(ns.only)]

@@ -11,6 +11,8 @@ side in one line.
 from __future__ import annotations
 
 import json
+import os
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -18,6 +20,21 @@ from nsjax.reproduction.experiments import ARM_SUFFIX, EXPERIMENTS, TABLES
 from nsjax.reproduction.jobs import Job
 
 ROOT = Path(__file__).resolve().parents[2]
+
+
+def figure_link(fig: str, md_path: Path, docs: Path = ROOT / "docs") -> str:
+    """The link a report at ``md_path`` gives its table figure ``fig`` (drawn beside the runs):
+    a report inside ``docs`` copies it into ``docs/figures`` and links the copy relative to
+    itself, so that the committed report shows it in any checkout (the copy alone where the
+    runs are not on this machine); a report elsewhere links the figure where it was drawn."""
+    md_dir = Path(md_path).resolve().parent
+    if not md_dir.is_relative_to(Path(docs).resolve()):
+        return fig
+    src, dest = Path(fig), Path(docs) / "figures" / Path(fig).name
+    if src.is_file() and src.resolve() != dest.resolve():
+        dest.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(src, dest)
+    return os.path.relpath(dest.resolve(), md_dir) if dest.is_file() else fig
 
 
 def evaluate_job(job: Job, plots: bool = True) -> dict:
@@ -232,6 +249,9 @@ def thesis_cell(r: dict) -> str:
 
 
 def _seeds(r: dict) -> str:
+    parts = r.get("parts") or []
+    if len(parts) > 1:  # a merged row (``merge``): each part's seeds and base seed
+        return ", ".join(f"{s} ({p['base_seed']})" for p in parts for s in p["seeds"])
     return f"{r['seeds'][0]}-{r['seeds'][-1]} ({r['base_seed']})"
 
 
@@ -322,7 +342,7 @@ def write_report(report: dict, md_path: Path) -> Path:
     md_path.parent.mkdir(parents=True, exist_ok=True)
     js = md_path.with_suffix(".json")
     js.write_text(json.dumps(report, indent=1) + "\n")
-    lines = _header(report) + _missing(report) + _notes(report) + _tables(report)
+    lines = _header(report) + _missing(report) + _notes(report) + _tables(report, md_path)
     md_path.write_text("\n".join(lines).rstrip() + "\n")
     return js
 
@@ -348,6 +368,21 @@ def _header(report: dict) -> list[str]:
         f"{report['runs_reused']} reused). The JSON beside this file holds every row."
         + _recomputed(report),
         "",
+    ]
+    merged = report.get("merged_from") or []
+    if merged:
+        lines += [
+            f"Merged from {len(merged)} reports of the same experiments' seeds, trained apart "
+            "(`nsjax.reproduction.merge`): "
+            + "; ".join(
+                f"`{m['report']}` (`{m['command']}`, {m['date']}, "
+                f"commit `{m['commit']['commit'][:12]}`)"
+                for m in merged
+            )
+            + ". Each figure's intervals are over all their seeds.",
+            "",
+        ]
+    lines += [
         "Tables in this report: "
         + (", ".join(f"`{t}`" for t in report.get("tables", [])) or "none")
         + "; not run by this command: "
@@ -398,7 +433,7 @@ def _notes(report: dict) -> list[str]:
     return lines
 
 
-def _tables(report: dict) -> list[str]:
+def _tables(report: dict, md_path: Path) -> list[str]:
     """Each table's rows, commands and run directories."""
     lines: list[str] = []
     arms = report.get("arms", ["default"])
@@ -412,8 +447,8 @@ def _tables(report: dict) -> list[str]:
         lines += _side_by_side(rows, arms) if len(arms) > 1 else _one_arm(rows)
         lines.append("")
         for fig in report.get("table_figures", {}).get(table, []):
-            lines += [f"![{Path(fig).stem}]({fig})", ""]
-        for cmd in dict.fromkeys(r["command"] for r in rows):
+            lines += [f"![{Path(fig).stem}]({figure_link(fig, md_path)})", ""]
+        for cmd in dict.fromkeys(p["command"] for r in rows for p in r.get("parts") or [r]):
             lines.append(f"    {cmd}")
         lines.append("")
         for exp, path, figs, trained, dirty in dict.fromkeys(
