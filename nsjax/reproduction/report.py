@@ -363,7 +363,8 @@ def _header(report: dict) -> list[str]:
         f"Written by `{report['command']}` ({report['date']}), commit `{c['commit'][:12]}`"
         + (" (with uncommitted changes)" if c["dirty"] else "")
         + f"; {m['cpu']}, {m['cores_available']} cores available, jax {m['jax']} on "
-        f"{m['backend']}, load average {' / '.join(map(str, m['load_average']))} at the start. "
+        f"{m['backend']}, load average {' / '.join(map(str, m['load_average']))} when it was "
+        "written. "
         f"Suite wall time {report['wall_s']:.0f} s ({report['runs_trained']} runs trained, "
         f"{report['runs_reused']} reused). The JSON beside this file holds every row."
         + _recomputed(report),
