@@ -78,6 +78,8 @@ def test_a_seed_twice_other_flags_or_a_missing_figure_are_refused(parts):
     _, reps = parts
     with pytest.raises(merge.MergeError, match="seed 0 of base seed 1 is in r1.json and r1b"):
         merge.merge_reports([reps[0], reps[1], ("r1b.json", reps[1][1])])
+    with pytest.raises(merge.MergeError, match="seed 0 of base seed 1 is in r1.json and r1.json"):
+        merge.merge_reports([("m.json", merge.merge_reports(reps[:2])), reps[1]])  # again
     other = json.loads(json.dumps(reps[1][1]))
     for r in other["rows"]:
         r["command"] += " --iterations 10"
@@ -104,9 +106,11 @@ def test_the_cli_writes_the_merged_report_or_says_in_one_line_what_is_wrong(
     assert got["rows"][0]["per_seed"] == [2.0, 4.0] and "--merge" in got["command"]
     capsys.readouterr()
     (tmp_path / "bad.json").write_text("{not json")
+    (tmp_path / "list.json").write_text("[1, 2]")
     cases = [
         ([*files, str(tmp_path / "none.json")], str(out), "no such report"),
         ([*files, str(tmp_path / "bad.json")], str(out), "is not a report's JSON"),
+        ([*files, str(tmp_path / "list.json")], str(out), "is not a report's JSON"),
         (files, files[0], "is one of the reports merged"),
         (files, "", "give its path with --report"),
     ]

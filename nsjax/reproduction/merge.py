@@ -89,15 +89,15 @@ def merge_reports(reports: list[tuple[str, dict]], command: str = "") -> dict:
                     f"{parts[0]['report']} (only {', '.join(PER_PART)} may differ): merge runs "
                     "of the same experiment"
                 )
-        seen: dict[tuple, str] = {}
+        seen: dict[tuple, str] = {}  # (base seed, seed) -> the report of its part
         for p in parts:
             for s in p["seeds"]:
-                where = seen.setdefault((p["base_seed"], s), p["report"])
-                if where != p["report"]:
+                if (p["base_seed"], s) in seen:
                     raise MergeError(
-                        f"seed {s} of base seed {p['base_seed']} is in {where} and "
-                        f"{p['report']}: merge each seed once"
+                        f"seed {s} of base seed {p['base_seed']} is in "
+                        f"{seen[p['base_seed'], s]} and {p['report']}: merge each seed once"
                     )
+                seen[p["base_seed"], s] = p["report"]
         bases = {p["base_seed"] for p in parts}
         rows.append(
             dict(
@@ -149,13 +149,14 @@ def read_reports(paths: list[str]) -> list[tuple[str, dict]]:
         path = Path(p).with_suffix(".json")
         try:
             rep = json.loads(path.read_text())
-            rep["rows"]  # noqa: B018 - a report has rows
         except FileNotFoundError:
             raise MergeError(f"--merge {p}: no such report ({path})") from None
-        except (json.JSONDecodeError, KeyError, TypeError, UnicodeDecodeError):
+        except (json.JSONDecodeError, UnicodeDecodeError):
+            rep = None
+        if not isinstance(rep, dict) or not isinstance(rep.get("rows"), list):
             raise MergeError(
                 f"--merge {p}: {path} is not a report's JSON (written by python -m "
                 "nsjax.reproduce): give the .json beside a REPRODUCTION.md"
-            ) from None
+            )
         out.append((str(p), rep))
     return out
