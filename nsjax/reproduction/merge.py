@@ -2,7 +2,7 @@
 --report OUT.md`` joins the reports of the same experiments' seeds, each trained by its own
 command (``--seeds 1 --seed k``), into one with the intervals over all the seeds.
 
-A run longer than a machine is held, the UR5's thesis-code run of Table 11 (about 2 h a seed on
+A run longer than a machine is held, the UR5's thesis-code run of Table 11 (about 1.5 h a seed on
 2 cores, 9-10 h for five), is trained a seed at a time on different machines or sittings; each
 sitting's report (its JSON, ``docs/reports/``) keeps the per-seed values, so the five-seed
 figure is regenerated from the committed reports without their run directories. A figure's
