@@ -30,6 +30,7 @@ def _part(rep: dict, base: int, value_of: dict) -> dict:
                 wall_s=100.0 + base,
                 command=cmd,
                 run_dir=f"/runs/s{base}/ur5-ae-p8",
+                figures=[f"/runs/s{base}/ur5-ae-p8/learning_curves.png"],
             )
         )
     return dict(rep, rows=rows, tables=["ur5"], command=f"reproduce --seed {base}")
@@ -72,6 +73,10 @@ def test_the_merged_report_names_each_part_s_command(parts, tmp_path):
     for b in range(3):
         assert f"--seeds 1 --seed {b} --out /work/runs/suite/s{b}/ur5-ae-p8" in md
     assert "| 2.00, 4.00, 1.00 | 0 (0), 0 (1), 0 (2) | 3 |" in md
+    for b in range(3):  # each run's own line: its eval.json, its figures once
+        assert (
+            f"- `ur5-ae-p8`: `/runs/s{b}/ur5-ae-p8/eval.json`; figures: learning_curves.png;" in md
+        )
 
 
 def test_a_seed_twice_other_flags_or_a_missing_figure_are_refused(parts):

@@ -49,7 +49,16 @@ def _parts(row: dict, path: str) -> list[dict]:
     """The parts a row is made of: its own ``parts`` (an earlier merge) or the row itself."""
     if row.get("parts"):
         return [dict(p) for p in row["parts"]]
-    keys = ("base_seed", "seeds", "per_seed", "command", "run_dir", "trained_commit", "wall_s")
+    keys = (
+        "base_seed",
+        "seeds",
+        "per_seed",
+        "command",
+        "run_dir",
+        "trained_commit",
+        "trained_dirty",
+        "wall_s",
+    )
     return [{"report": path, **{k: row[k] for k in keys if k in row}}]
 
 

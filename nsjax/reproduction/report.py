@@ -455,12 +455,13 @@ def _tables(report: dict, md_path: Path) -> list[str]:
         for exp, path, figs, trained, dirty in dict.fromkeys(
             (
                 r["experiment"],
-                r["run_dir"],
-                tuple(r["figures"]),
-                r.get("trained_commit"),
-                r.get("trained_dirty"),
+                part["run_dir"],
+                tuple(f for f in r["figures"] if Path(f).is_relative_to(part["run_dir"])),
+                part.get("trained_commit"),
+                part.get("trained_dirty"),
             )
             for r in rows
+            for part in r.get("parts") or [r]  # a merged row: each of its runs
         ):
             names = ", ".join(Path(f).name for f in figs) or "none (--no-plots)"
             lines.append(
